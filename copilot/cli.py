@@ -20,6 +20,126 @@ def command(register):
     return register
 
 
+@command
+def _cmd_data(sub) -> None:
+    parser = sub.add_parser("data", help="generate the demonstration datasets; plot the tasks")
+    actions = parser.add_subparsers(dest="data_command", required=True, metavar="ACTION")
+    generate = actions.add_parser(
+        "generate",
+        help="fly the synthetic pilots on tasks A-C and write expert/novice/progressive/uneven Parquet files",
+        description="Fly every pilot profile of each dataset on the tasks in closed loop (batched) and "
+        "write <out>/<dataset>.parquet (schema: trainer/datasets.py). Prints tracking-error sanity tables.",
+    )
+    generate.add_argument("--out", default="data", help="output folder (default: data/)")
+    generate.add_argument("--seed", type=int, default=0, help="seed of the pilots' noise (default: 0)")
+    generate.add_argument(
+        "--datasets", nargs="+", default=["expert", "novice", "progressive", "uneven"],
+        choices=["expert", "novice", "progressive", "uneven"], help="which datasets to write (default: all)",
+    )
+    generate.add_argument("--tasks", nargs="+", default=["A", "B", "C"], choices=["A", "B", "C"],
+                          help="which tasks each pilot flies (default: A B C)")
+    generate.add_argument("--runs", type=int, default=None,
+                          help="runs per pilot per task for every dataset (default: the paper's, 10; uneven 6)")
+    generate.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    generate.set_defaults(func=_data_generate)
+    plot = actions.add_parser("plot-tasks", help="draw tasks A-C in 3D, coloured by designed sub-skill (paper Fig. 2)")
+    plot.add_argument("--out", default="data/tasks.png", help="image file to write (default: data/tasks.png)")
+    plot.set_defaults(func=_data_plot_tasks)
+
+
+def _data_generate(args) -> int:
+    import time
+    from pathlib import Path
+
+    from trainer.datasets import GenerateConfig, format_errors, generate
+
+    config = GenerateConfig(
+        out=Path(args.out), seed=args.seed, datasets=tuple(args.datasets), tasks=tuple(args.tasks),
+        runs=args.runs, progress=not args.no_progress,
+    )
+    start = time.perf_counter()
+    results = generate(config)
+    elapsed = time.perf_counter() - start
+    for name, (path, errors) in results.items():
+        print(f"\n{name}: {len(errors)} runs -> {path}   position RMSE, m, mean (std) over runs")
+        print(format_errors(errors, by="group" if name in ("expert", "novice") else "pilot"))
+    print(f"\ngenerated {sum(len(e) for _, e in results.values())} runs in {elapsed:.1f} s")
+    return 0
+
+
+def _data_plot_tasks(args) -> int:
+    from trainer.plots import plot_tasks
+
+    print(f"wrote {plot_tasks(args.out)}")
+    return 0
+
+
+@command
+def _cmd_sim(sub) -> None:
+    parser = sub.add_parser(
+        "sim",
+        help="run the simulated PX4 quadrotor as a MAVLink vehicle",
+        description="Run the built-in 6-DOF multirotor as a PX4-flavoured MAVLink vehicle (system 1, "
+        "component 1 by default). Like PX4 SITL it sends to 127.0.0.1:14550 (QGroundControl) and "
+        "127.0.0.1:14540 (MAVSDK) unless links are given. Stops cleanly on Ctrl-C or SIGTERM.",
+    )
+    parser.add_argument(
+        "--link", action="append", metavar="URL", type=_link,
+        help="connection string, repeatable: udpin:HOST:PORT (listen; port 0 picks one), udpout:HOST:PORT "
+        "(send to a listener), tcpin:HOST:PORT (TCP server) (default: udpout:127.0.0.1:14550 and "
+        "udpout:127.0.0.1:14540)",
+    )
+    parser.add_argument("--speed", type=_positive, default=1.0,
+                        help="simulated seconds per wall second (default: 1, real time at 50 Hz)")
+    parser.add_argument("--lockstep", action="store_true",
+                        help="advance one 20 ms tick per SET_ATTITUDE_TARGET received, for fast deterministic "
+                        "scripted flights; the clock runs free (times --speed) while no setpoints come")
+    parser.add_argument("--system-id", type=_system_id, default=1, help="MAVLink system id of the vehicle (default: 1)")
+    parser.add_argument("--home", type=_lat_lon_alt, default="47.397742,8.545594,488.0", metavar="LAT,LON,ALT",
+                        help="geodetic origin of the local frame, deg, deg, m AMSL (default: PX4 SITL's, Zurich)")
+    parser.set_defaults(func=_sim)
+
+
+def _sim(args) -> int:
+    from sim.endpoint import DEFAULT_LINKS, serve
+    from sim.vehicle import Home
+
+    serve(args.link or list(DEFAULT_LINKS), speed=args.speed, lockstep=args.lockstep,
+          system_id=args.system_id, home=Home(*args.home))
+    return 0
+
+
+def _link(text: str) -> str:
+    from sim.endpoint import parse_link
+
+    try:
+        parse_link(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    return text
+
+
+def _positive(text: str) -> float:
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
+def _system_id(text: str) -> int:
+    value = int(text)
+    if not 1 <= value <= 255:
+        raise argparse.ArgumentTypeError(f"must be 1..255, got {text}")
+    return value
+
+
+def _lat_lon_alt(text: str) -> tuple[float, float, float]:
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"expected LAT,LON,ALT, got {text!r}")
+    return tuple(float(p) for p in parts)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="copilot",
