@@ -54,14 +54,17 @@ def accel_from_attitude(roll, pitch, yaw, thrust, vehicle: VehicleLimits) -> np.
 def attitude_from_accel(accel, yaw, vehicle: VehicleLimits) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """U^-1: NED acceleration (N, 3) and yaw (N,) to (roll, pitch, thrust), saturated as above."""
     accel = np.atleast_2d(np.asarray(accel, dtype=float))
-    yaw = np.broadcast_to(np.asarray(yaw, dtype=float), accel.shape[:1])
+    yaw = np.asarray(yaw, dtype=float)
+    if yaw.shape != accel.shape[:1]:
+        yaw = np.broadcast_to(yaw, accel.shape[:1])
     m = vehicle.mass
     # T R(yaw) b = m (g - a): the thrust vector, resolved in the yaw frame.
     cy, sy = np.cos(yaw), np.sin(yaw)
     t_n, t_e = -m * accel[:, 0], -m * accel[:, 1]
     t_fwd = cy * t_n + sy * t_e
     t_right = -sy * t_n + cy * t_e
-    t_vert = np.clip(m * (vehicle.gravity - accel[:, 2]), 0.0, vehicle.max_thrust)
+    # np.minimum/np.maximum rather than np.clip: several times faster on the MPC's single row.
+    t_vert = np.minimum(np.maximum(m * (vehicle.gravity - accel[:, 2]), 0.0), vehicle.max_thrust)
 
     horizontal = np.hypot(t_fwd, t_right)
     budget = np.minimum(
@@ -74,7 +77,7 @@ def attitude_from_accel(accel, yaw, vehicle: VehicleLimits) -> tuple[np.ndarray,
     thrust = np.sqrt(t_fwd**2 + t_right**2 + t_vert**2)
     safe = np.maximum(thrust, 1e-12)
     # t / T is body z (down) in the yaw frame: [cos r sin p, -sin r, cos r cos p].
-    roll = np.arcsin(np.clip(-t_right / safe, -1.0, 1.0))
+    roll = np.arcsin(np.minimum(np.maximum(-t_right / safe, -1.0), 1.0))
     pitch = np.arctan2(t_fwd, t_vert)
     idle = thrust < 1e-9
     return np.where(idle, 0.0, roll), np.where(idle, 0.0, pitch), thrust
