@@ -1,0 +1,266 @@
+"""Thin asyncio transports for pymavlink-style connection strings.
+
+    udpin:HOST:PORT   listen for datagrams; reply to every peer heard from recently
+    udpout:HOST:PORT  send datagrams to HOST:PORT (and hear its replies)
+    tcpin:HOST:PORT   accept TCP clients; send to all of them
+    tcp:HOST:PORT     connect to a TCP server, reconnecting when it goes away
+
+(``udp:`` is pymavlink's alias of ``udpin:``; MAVSDK's ``udpin://HOST:PORT`` spelling is
+accepted too.) A link only moves bytes: whatever arrives goes to ``on_receive(link, data,
+peer)``, and ``send(data)`` is the one place bytes leave. The MAVLink logic lives in
+``copilot.mavlink``; a send that fails is reported as 0 peers reached, never raised.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from copilot.mavlink.errors import ConnectionStringError
+
+__all__ = ["Endpoint", "parse_connection_string", "open_link", "Link"]
+
+log = logging.getLogger(__name__)
+
+_KINDS = {"udpin": "udpin", "udp": "udpin", "udpout": "udpout", "tcpin": "tcpin", "tcp": "tcp"}
+_MAX_TCP_BUFFER = 1 << 20  # bytes queued for a slow TCP client before its frames are dropped
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    kind: str  # "udpin", "udpout", "tcpin" or "tcp"
+    host: str
+    port: int
+
+    def __str__(self) -> str:
+        return f"{self.kind}:{self.host}:{self.port}"
+
+
+def parse_connection_string(url: str) -> Endpoint:
+    """``"udpin:0.0.0.0:14550"`` -> ``Endpoint``; raises ``ConnectionStringError``."""
+    kind, sep, rest = url.partition(":")
+    rest = rest.removeprefix("//")
+    host, sep2, port = rest.rpartition(":")
+    if not sep or kind not in _KINDS or not sep2 or not port.isdigit() or int(port) > 65535:
+        raise ConnectionStringError(
+            f"{url!r} is not a connection string: use udpin:HOST:PORT, udpout:HOST:PORT, tcpin:HOST:PORT or tcp:HOST:PORT"
+        )
+    kind = _KINDS[kind]
+    if not host:
+        host = "0.0.0.0" if kind in ("udpin", "tcpin") else "127.0.0.1"
+    return Endpoint(kind, host, int(port))
+
+
+OnReceive = Callable[["Link", bytes, object], None]
+
+
+class Link:
+    """One endpoint's transport. ``stream`` says whether ``peer`` chunks form a byte stream."""
+
+    stream = False
+
+    def __init__(self, endpoint: Endpoint, on_receive: OnReceive, name: str | None = None):
+        self.endpoint = endpoint
+        self.name = name or str(endpoint)
+        self._on_receive = on_receive
+        self.on_peer_gone: Callable[[Link, object], None] | None = None  # a stream peer closed
+
+    async def open(self) -> None:
+        raise NotImplementedError
+
+    def send(self, data: bytes) -> int:
+        """Send to every current peer; returns how many it reached."""
+        raise NotImplementedError
+
+    def expire(self, now: float) -> list:
+        """Forget peers silent for too long; returns them."""
+        return []
+
+    @property
+    def address(self) -> tuple[str, int]:
+        """The local (host, port) actually bound, useful with port 0."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+
+class _Datagrams(asyncio.DatagramProtocol):
+    def __init__(self, link: _UdpLink):
+        self.link = link
+
+    def datagram_received(self, data: bytes, addr) -> None:
+        self.link._received(data, addr)
+
+    def error_received(self, exc: Exception) -> None:
+        # ICMP port unreachable on udpout before the other side listens: normal, not fatal.
+        log.debug("%s: %s", self.link.name, exc)
+
+
+class _UdpLink(Link):
+    _transport: asyncio.DatagramTransport | None = None
+
+    @property
+    def address(self) -> tuple[str, int]:
+        return self._transport.get_extra_info("sockname")[:2]
+
+    def close(self) -> None:
+        if self._transport is not None:
+            self._transport.close()
+
+
+class UdpInLink(_UdpLink):
+    """A UDP server: every address that sent something in the last ``peer_timeout`` s is a peer."""
+
+    def __init__(self, endpoint: Endpoint, on_receive: OnReceive, name: str | None = None, peer_timeout: float = 10.0):
+        super().__init__(endpoint, on_receive, name)
+        self.peer_timeout = peer_timeout
+        self.peers: dict[tuple, float] = {}  # address -> time.monotonic() of its last datagram
+
+    async def open(self) -> None:
+        loop = asyncio.get_running_loop()
+        self._transport, _ = await loop.create_datagram_endpoint(
+            lambda: _Datagrams(self), local_addr=(self.endpoint.host, self.endpoint.port)
+        )
+
+    def _received(self, data: bytes, addr) -> None:
+        if addr not in self.peers:
+            log.info("%s: new peer %s:%s", self.name, *addr[:2])
+        self.peers[addr] = time.monotonic()
+        self._on_receive(self, data, addr)
+
+    def send(self, data: bytes) -> int:
+        for addr in self.peers:
+            self._transport.sendto(data, addr)
+        return len(self.peers)
+
+    def expire(self, now: float) -> list:
+        gone = [addr for addr, seen in self.peers.items() if now - seen > self.peer_timeout]
+        for addr in gone:
+            del self.peers[addr]
+            log.info("%s: peer %s:%s silent for %.0f s, forgotten", self.name, *addr[:2], self.peer_timeout)
+        return gone
+
+
+class UdpOutLink(_UdpLink):
+    """A UDP client bound to one remote address."""
+
+    async def open(self) -> None:
+        loop = asyncio.get_running_loop()
+        self._transport, _ = await loop.create_datagram_endpoint(
+            lambda: _Datagrams(self), remote_addr=(self.endpoint.host, self.endpoint.port)
+        )
+
+    def _received(self, data: bytes, addr) -> None:
+        self._on_receive(self, data, addr)
+
+    def send(self, data: bytes) -> int:
+        self._transport.sendto(data)
+        return 1
+
+
+class _TcpLink(Link):
+    stream = True
+
+    def __init__(self, endpoint: Endpoint, on_receive: OnReceive, name: str | None = None):
+        super().__init__(endpoint, on_receive, name)
+        self._writers: dict[int, asyncio.StreamWriter] = {}
+        self._ids = itertools.count()
+        self._tasks: set[asyncio.Task] = set()
+
+    async def _pump(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        peer = next(self._ids)
+        self._writers[peer] = writer
+        log.info("%s: connected %s", self.name, writer.get_extra_info("peername"))
+        try:
+            while data := await reader.read(65536):
+                self._on_receive(self, data, peer)
+        except ConnectionError:
+            pass
+        finally:
+            del self._writers[peer]
+            writer.close()
+            if self.on_peer_gone is not None:
+                self.on_peer_gone(self, peer)
+            log.info("%s: disconnected %s", self.name, writer.get_extra_info("peername"))
+
+    def send(self, data: bytes) -> int:
+        reached = 0
+        for writer in self._writers.values():
+            if writer.transport.get_write_buffer_size() < _MAX_TCP_BUFFER and not writer.is_closing():
+                writer.write(data)
+                reached += 1
+        return reached
+
+    def close(self) -> None:
+        for task in self._tasks:
+            task.cancel()
+        for writer in self._writers.values():
+            writer.close()
+
+
+class TcpInLink(_TcpLink):
+    """A TCP server; every connected client is a peer."""
+
+    _server: asyncio.Server | None = None
+
+    async def open(self) -> None:
+        self._server = await asyncio.start_server(self._serve, self.endpoint.host, self.endpoint.port)
+
+    async def _serve(self, reader, writer) -> None:
+        task = asyncio.current_task()
+        self._tasks.add(task)
+        try:
+            await self._pump(reader, writer)
+        finally:
+            self._tasks.discard(task)
+
+    @property
+    def address(self) -> tuple[str, int]:
+        return self._server.sockets[0].getsockname()[:2]
+
+    def close(self) -> None:
+        if self._server is not None:
+            self._server.close()
+        super().close()
+
+
+class TcpLink(_TcpLink):
+    """A TCP client that keeps reconnecting (every ``retry_s``) while the server is away."""
+
+    def __init__(self, endpoint: Endpoint, on_receive: OnReceive, name: str | None = None, retry_s: float = 1.0):
+        super().__init__(endpoint, on_receive, name)
+        self.retry_s = retry_s
+
+    async def open(self) -> None:
+        self._tasks.add(asyncio.create_task(self._connect_forever()))
+
+    async def _connect_forever(self) -> None:
+        while True:
+            try:
+                reader, writer = await asyncio.open_connection(self.endpoint.host, self.endpoint.port)
+            except OSError as exc:
+                log.debug("%s: %s; retrying in %.1f s", self.name, exc, self.retry_s)
+            else:
+                await self._pump(reader, writer)
+            await asyncio.sleep(self.retry_s)
+
+    @property
+    def address(self) -> tuple[str, int]:
+        writer = next(iter(self._writers.values()), None)
+        return writer.get_extra_info("sockname")[:2] if writer else ("", 0)
+
+
+_LINKS = {"udpin": UdpInLink, "udpout": UdpOutLink, "tcpin": TcpInLink, "tcp": TcpLink}
+
+
+async def open_link(url: str, on_receive: OnReceive, name: str | None = None) -> Link:
+    """Parse ``url`` and open its transport (binding, listening or connecting)."""
+    endpoint = parse_connection_string(url)
+    link = _LINKS[endpoint.kind](endpoint, on_receive, name)
+    await link.open()
+    return link

@@ -1,0 +1,128 @@
+"""SET_ATTITUDE_TARGET <-> the control vector u = [roll, pitch, yaw_rate, thrust_N].
+
+Decoding reads the fields straight from the payload; encoding *patches* the original frame's
+payload bytes and recomputes the CRC (CRC_EXTRA 49), so every field the assist did not mean
+to change survives, including the MAVLink 2 extension ``thrust_body`` and type_mask bit 32
+that pymavlink 2.4.50's dialect lacks (a decode + re-encode there silently drops them).
+Header bytes (sequence, source ids) are kept; a signed frame is re-signed with the key.
+
+Channel conventions (design.md: radians, thrust normalised 0..1 by the vehicle's max thrust):
+
+* roll and pitch come from the quaternion (ZYX Euler angles); encoding keeps its yaw;
+* yaw rate is ``body_yaw_rate``. When the type_mask says to ignore it (MAVSDK's
+  ``set_attitude`` does), the pilot commands a heading instead, and the yaw rate is the
+  proportional heading controller ``YAW_P_GAIN * wrap(yaw_sp - yaw)`` on the vehicle's
+  yaw; encoding inverts it by moving the quaternion's heading;
+* thrust is ``thrust`` * max_thrust, or ``-thrust_body[2]`` * max_thrust when bit 32 is set.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import numpy as np
+
+from .dialect import msgid_of, spec
+from .errors import SigningKeyError, WrongMessageError
+from .framing import Frame, with_crc
+from .signing import resign
+
+__all__ = [
+    "SET_ATTITUDE_TARGET",
+    "YAW_P_GAIN",
+    "decode_attitude_target",
+    "encode_attitude_target",
+    "euler_from_quaternion",
+    "quaternion_from_euler",
+]
+
+SET_ATTITUDE_TARGET = msgid_of("SET_ATTITUDE_TARGET")
+_SPEC = spec(SET_ATTITUDE_TARGET)
+_Q = _SPEC.fields["q"].offset
+_YAW_RATE = _SPEC.fields["body_yaw_rate"].offset
+_THRUST = _SPEC.fields["thrust"].offset
+_TYPE_MASK = _SPEC.fields["type_mask"].offset
+_THRUST_BODY_Z = _SPEC.length + 8  # extension float[3] thrust_body after the base payload
+_FULL_LEN = _SPEC.length + 12
+
+YAW_RATE_IGNORE = 4
+THRUST_BODY_SET = 32
+YAW_P_GAIN = 2.8  # 1/s, heading error -> yaw-rate command (PX4's MC_YAW_P default)
+
+
+def euler_from_quaternion(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _full_payload(frame: Frame) -> bytes:
+    return frame.payload.ljust(_FULL_LEN, b"\0")
+
+
+def decode_attitude_target(frame: Frame, max_thrust: float, yaw: float | None = None) -> np.ndarray:
+    """u = [roll, pitch, yaw_rate, thrust_N] of a SET_ATTITUDE_TARGET frame.
+
+    ``yaw`` is the vehicle's current heading (rad), needed when the frame commands a
+    heading rather than a yaw rate; without it that yaw rate reads as 0.
+    """
+    if frame.msgid != SET_ATTITUDE_TARGET:
+        raise WrongMessageError(f"message id {frame.msgid} is not SET_ATTITUDE_TARGET ({SET_ATTITUDE_TARGET})")
+    p = _full_payload(frame)
+    roll, pitch, yaw_sp = euler_from_quaternion(*struct.unpack_from("<4f", p, _Q))
+    mask = p[_TYPE_MASK]
+    if not mask & YAW_RATE_IGNORE:
+        yaw_rate = struct.unpack_from("<f", p, _YAW_RATE)[0]
+    else:
+        yaw_rate = 0.0 if yaw is None else YAW_P_GAIN * _wrap(yaw_sp - yaw)
+    if mask & THRUST_BODY_SET:
+        thrust = -struct.unpack_from("<f", p, _THRUST_BODY_Z)[0]
+    else:
+        thrust = struct.unpack_from("<f", p, _THRUST)[0]
+    return np.array([roll, pitch, yaw_rate, thrust * max_thrust])
+
+
+def encode_attitude_target(frame: Frame, u, max_thrust: float, yaw: float | None = None, key: bytes | None = None) -> bytes:
+    """The bytes of ``frame`` with its command replaced by ``u`` (the inverse of decode).
+
+    A signed frame needs ``key``; the CRC is recomputed and the signature redone.
+    """
+    if frame.msgid != SET_ATTITUDE_TARGET:
+        raise WrongMessageError(f"message id {frame.msgid} is not SET_ATTITUDE_TARGET ({SET_ATTITUDE_TARGET})")
+    if frame.signed and key is None:
+        raise SigningKeyError("this SET_ATTITUDE_TARGET is signed; re-encoding it needs the signing key")
+    roll, pitch, yaw_rate, thrust_n = (float(v) for v in u)
+    mask = _full_payload(frame)[_TYPE_MASK]
+    plen = max(frame.payload_len, _FULL_LEN if mask & THRUST_BODY_SET else _SPEC.length)
+    p = bytearray(frame.payload.ljust(plen, b"\0"))  # un-truncate: every patched field must exist
+    yaw_sp = euler_from_quaternion(*struct.unpack_from("<4f", p, _Q))[2]
+    if not mask & YAW_RATE_IGNORE:
+        struct.pack_into("<f", p, _YAW_RATE, yaw_rate)
+    elif yaw is not None:
+        yaw_sp = _wrap(yaw + yaw_rate / YAW_P_GAIN)
+    struct.pack_into("<4f", p, _Q, *quaternion_from_euler(roll, pitch, yaw_sp))
+    thrust = min(max(thrust_n / max_thrust, 0.0), 1.0)
+    if mask & THRUST_BODY_SET:
+        struct.pack_into("<f", p, _THRUST_BODY_Z, -thrust)
+    else:
+        struct.pack_into("<f", p, _THRUST, thrust)
+    hl, raw = frame.header_len, frame.raw
+    out = bytearray(raw[:hl]) + p + bytes(2) + raw[hl + frame.payload_len + 2 :]
+    out[1] = plen
+    with_crc(out, hl, plen, _SPEC.crc_extra)
+    if frame.signed:
+        resign(out, key)
+    return bytes(out)

@@ -1,0 +1,254 @@
+"""The proxy's protocol core, sans-IO: bytes in from named endpoints, bytes out, ticks for the assist.
+
+``ProxyCore.receive(endpoint, data, now)`` parses what one endpoint sent, records and routes
+every frame, and returns what to do, in order: ``Transmit(endpoint, data)`` items to send and,
+when a pilot's SET_ATTITUDE_TARGET heads for the vehicle, a ``Tick`` the assist must answer.
+That is the one interception point; every other frame leaves as its original bytes.
+``timer(now)`` is the fixed-rate (50 Hz) tick: it asks the assist whether to send a command
+from the latest pilot command (zero-order hold) and state, while that command is fresh.
+``finish(tick, u, now, fallback=None)`` takes the assist's answer (``None``: no change) or the
+reason it has none, and returns the transmissions. The caller owns clocks, sockets and the
+assist's time budget; nothing here blocks or raises on input.
+
+While a pilot tick is out, later frames to the vehicle wait behind it, so the vehicle sees
+every pilot stream in order. Commands the timer inserts take the next sequence number of the
+pilot they speak for, and that pilot's later frames to the vehicle are renumbered after them
+(CRC recomputed, signatures redone with the key; without it they go out unchanged).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter, deque
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from .attitude import SET_ATTITUDE_TARGET, decode_attitude_target, encode_attitude_target
+from .dialect import CRC_EXTRA
+from .framing import Frame, FrameDropped, FrameParser, with_crc
+from .routing import Router
+from .signing import check_key, resign
+from .state import StateEstimate
+
+__all__ = ["ProxyCore", "Transmit", "Tick", "Fallback", "EndpointCounters"]
+
+
+@dataclass(frozen=True, slots=True)
+class Transmit:
+    endpoint: str
+    data: bytes
+
+
+@dataclass(frozen=True, slots=True)
+class Tick:
+    """One question to the assist: what to send the vehicle now."""
+
+    now: float  # s, the proxy's monotonic clock
+    u_h: np.ndarray  # (4,) latest pilot command [roll, pitch, yaw_rate, thrust_N]
+    x: np.ndarray | None  # (12,) latest state estimate, None before telemetry arrived
+    pilot_age: float  # s since u_h arrived (0 for a pilot tick)
+    trigger: str  # "pilot": a pilot frame to transform; "timer": the fixed-rate tick
+
+
+@dataclass(frozen=True, slots=True)
+class Fallback:
+    """The pilot's command went out unchanged (or the tick sent nothing) because of ``reason``."""
+
+    now: float
+    trigger: str
+    reason: str  # "late", "busy", "raised: ...", "bad_command", "non_finite_pilot", "signed_no_key"
+
+
+@dataclass(slots=True)
+class EndpointCounters:
+    frames_in: int = 0
+    bytes_in: int = 0
+    frames_out: int = 0
+    bytes_out: int = 0
+    parse_errors: int = 0  # bad-CRC / bad-flag candidates
+    garbage_bytes: int = 0  # bytes skipped between frames
+    drops: int = 0  # frames with no route, or that the transport failed to send
+
+    def as_dict(self) -> dict[str, int]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+class ProxyCore:
+    def __init__(
+        self,
+        pilots: list[str],
+        vehicle: str,
+        *,
+        max_thrust: float,
+        vehicle_sysid: int = 1,
+        stale_after: float = 0.5,
+        signing_key: bytes | None = None,
+        record=None,
+    ):
+        """``record(raw)`` is called once per frame received and per frame the core makes."""
+        self.vehicle = vehicle
+        self.pilots = frozenset(pilots)
+        self.max_thrust = max_thrust
+        self.stale_after = stale_after  # s; older pilot commands are not held by the timer
+        self.key = None if signing_key is None else check_key(signing_key)
+        self._record = record
+        self.router = Router([*pilots, vehicle])
+        self.state = StateEstimate(vehicle_sysid)
+        self.counters = {e: EndpointCounters() for e in self.router.endpoints}
+        self.fallbacks: deque[Fallback] = deque(maxlen=1000)
+        self.fallback_counts: Counter[str] = Counter()
+        self.ticks: Counter[str] = Counter()  # answered ticks by trigger, plus "stale" timer skips
+        self._parsers: dict[tuple[str, object], FrameParser] = {}
+        self._pending: Tick | None = None
+        self._pending_frame: Frame | None = None
+        self._held: deque[tuple[Frame, bool]] = deque()  # (frame, intercept?)
+        self._pilot_frame: Frame | None = None  # latest intercepted frame: the timer's template
+        self._pilot_u: np.ndarray | None = None
+        self._pilot_at = -math.inf
+        self._seq_offset: dict[tuple[int, int], int] = {}
+        self._last_seq: dict[tuple[int, int], int] = {}
+
+    # -- input ---------------------------------------------------------------------------
+    def receive(self, endpoint: str, data: bytes, now: float, peer=None, stream: bool = False) -> list:
+        """Bytes from ``endpoint`` (one datagram, or a chunk of ``peer``'s stream)."""
+        key = (endpoint, peer)
+        parser = self._parsers.get(key)
+        if parser is None:
+            parser = self._parsers[key] = FrameParser(datagram=not stream)
+        counters = self.counters[endpoint]
+        counters.bytes_in += len(data)
+        out: list = []
+        from_vehicle = endpoint == self.vehicle
+        for item in parser.feed(data):
+            if type(item) is FrameDropped:
+                if item.reason == "bad_crc" or item.reason == "bad_flags":
+                    counters.parse_errors += 1
+                else:
+                    counters.garbage_bytes += item.nbytes
+                continue
+            counters.frames_in += 1
+            if self._record is not None:
+                self._record(item.raw)
+            if from_vehicle:
+                self.state.update(item, now)
+            destinations = self.router.destinations(endpoint, item)
+            if not destinations:
+                counters.drops += 1
+            for dest in destinations:
+                if dest == self.vehicle:
+                    self._to_vehicle(item, item.msgid == SET_ATTITUDE_TARGET and endpoint in self.pilots, now, out)
+                else:
+                    self._send(dest, item.raw, out)
+        return out
+
+    def forget(self, endpoint: str, peer) -> None:
+        """A stream peer went away (or a UDP peer expired): drop its half-read bytes."""
+        self._parsers.pop((endpoint, peer), None)
+
+    def send_failed(self, endpoint: str) -> None:
+        self.counters[endpoint].drops += 1
+
+    def timer(self, now: float) -> list:
+        """The fixed-rate tick: a ``Tick`` for the assist, or nothing."""
+        if self._pilot_u is None or self._pending is not None:
+            return []
+        age = now - self._pilot_at
+        if age > self.stale_after:
+            self.ticks["stale"] += 1
+            return []
+        self._pending = Tick(now, self._pilot_u, self.state.x, age, "timer")
+        self._pending_frame = self._pilot_frame
+        return [self._pending]
+
+    def finish(self, tick: Tick, u, now: float, fallback: str | None = None) -> list:
+        """The assist's answer to ``tick``: a command ``u`` (4,), ``None`` for none, or why not."""
+        if tick is not self._pending:
+            return []
+        frame, self._pending, self._pending_frame = self._pending_frame, None, None
+        self.ticks[tick.trigger] += 1
+        if fallback is None and u is not None:
+            u = np.asarray(u, dtype=float)
+            if u.shape != (4,) or not np.isfinite(u).all():
+                fallback = "bad_command"
+            elif frame.signed and self.key is None:
+                fallback = "signed_no_key"
+        if fallback is not None:
+            self._fall_back(now, tick.trigger, fallback)
+        out: list = []
+        changed = fallback is None and u is not None and not np.array_equal(u, tick.u_h)
+        if tick.trigger == "pilot":
+            raw = self._encode(frame, u, tick) if changed else None
+            self._emit_to_vehicle(frame, out, raw)
+        elif changed:
+            self._insert(frame, self._encode(frame, u, tick), out)
+        while self._held and self._pending is None:
+            self._to_vehicle(*self._held.popleft(), now, out)
+        return out
+
+    # -- inside --------------------------------------------------------------------------
+    def _fall_back(self, now: float, trigger: str, reason: str) -> None:
+        self.fallbacks.append(Fallback(now, trigger, reason))
+        self.fallback_counts[reason.split(":")[0]] += 1
+
+    def _to_vehicle(self, frame: Frame, intercept: bool, now: float, out: list) -> None:
+        if self._held or (self._pending is not None and (intercept or self._pending.trigger == "pilot")):
+            self._held.append((frame, intercept))
+            return
+        if not intercept:
+            self._emit_to_vehicle(frame, out)
+            return
+        yaw = None if (x := self.state.x) is None else x[8]
+        u_h = decode_attitude_target(frame, self.max_thrust, yaw)
+        if not np.isfinite(u_h).all():
+            self._fall_back(now, "pilot", "non_finite_pilot")
+            self._emit_to_vehicle(frame, out)
+            return
+        self._pilot_frame, self._pilot_u, self._pilot_at = frame, u_h, now
+        self._pending = Tick(now, u_h, x, 0.0, "pilot")
+        self._pending_frame = frame
+        out.append(self._pending)
+
+    def _encode(self, frame: Frame, u: np.ndarray, tick: Tick) -> bytes:
+        yaw = None if tick.x is None else tick.x[8]
+        return encode_attitude_target(frame, u, self.max_thrust, yaw, self.key)
+
+    def _send(self, endpoint: str, raw: bytes, out: list) -> None:
+        counters = self.counters[endpoint]
+        counters.frames_out += 1
+        counters.bytes_out += len(raw)
+        out.append(Transmit(endpoint, raw))
+
+    def _emit_to_vehicle(self, frame: Frame, out: list, raw: bytes | None = None) -> None:
+        """Send a pilot-side frame (or its re-encoding ``raw``) on, renumbered if needed."""
+        source = (frame.sysid, frame.compid)
+        offset = self._seq_offset.get(source, 0)
+        seq = (frame.seq + offset) & 0xFF
+        self._last_seq[source] = seq
+        if offset:
+            raw = self._with_seq(bytearray(frame.raw if raw is None else raw), frame, seq)
+        elif raw is not None and self._record is not None:
+            self._record(raw)
+        self._send(self.vehicle, frame.raw if raw is None else raw, out)
+
+    def _insert(self, template: Frame, raw: bytes, out: list) -> None:
+        """A new command from the timer, in the name of the pilot whose frame it is based on."""
+        source = (template.sysid, template.compid)
+        seq = (self._last_seq.get(source, template.seq) + 1) & 0xFF
+        self._seq_offset[source] = self._seq_offset.get(source, 0) + 1
+        self._last_seq[source] = seq
+        self._send(self.vehicle, self._with_seq(bytearray(raw), template, seq), out)
+
+    def _with_seq(self, raw: bytearray, frame: Frame, seq: int) -> bytes:
+        """``raw`` with sequence number ``seq`` and a valid CRC/signature, recorded; else unchanged."""
+        extra = CRC_EXTRA.get(frame.msgid)
+        if extra is None or (frame.signed and self.key is None):
+            return bytes(raw)  # cannot be re-checksummed or re-signed: keep the pilot's numbering
+        raw[4 if frame.version == 2 else 2] = seq
+        with_crc(raw, frame.header_len, raw[1], extra)
+        if frame.signed:
+            resign(raw, self.key)
+        raw = bytes(raw)
+        if self._record is not None:
+            self._record(raw)
+        return raw

@@ -1,0 +1,53 @@
+"""The vehicle's state estimate x_k, kept up to date from its telemetry frames.
+
+    x = [p_n, p_e, p_d, v_n, v_e, v_d, roll, pitch, yaw, p, q, r]   (design.md, SI, NED/FRD)
+
+``LOCAL_POSITION_NED`` gives position and velocity, ``ATTITUDE`` the Euler angles and body
+rates. Only these frames are decoded (a handful of fields each); everything else the
+vehicle sends passes by untouched. ``x`` is ``None`` until both have been seen once.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .dialect import msgid_of, read_fields
+from .framing import Frame
+
+__all__ = ["StateEstimate", "STATE_MSGIDS"]
+
+LOCAL_POSITION_NED = msgid_of("LOCAL_POSITION_NED")
+ATTITUDE = msgid_of("ATTITUDE")
+STATE_MSGIDS = frozenset((LOCAL_POSITION_NED, ATTITUDE))
+
+_FIELDS = {
+    LOCAL_POSITION_NED: (slice(0, 6), ("x", "y", "z", "vx", "vy", "vz")),
+    ATTITUDE: (slice(6, 12), ("roll", "pitch", "yaw", "rollspeed", "pitchspeed", "yawspeed")),
+}
+
+
+class StateEstimate:
+    """Latest x_k of one vehicle and when (proxy clock, s) each part last changed."""
+
+    def __init__(self, sysid: int = 1):
+        self.sysid = sysid
+        self._x = np.zeros(12)
+        self._seen: dict[int, float] = {}
+
+    def update(self, frame: Frame, now: float) -> bool:
+        """Fold one telemetry frame in; returns whether it was one of ours."""
+        if frame.msgid not in STATE_MSGIDS or frame.sysid != self.sysid:
+            return False
+        where, names = _FIELDS[frame.msgid]
+        self._x[where] = read_fields(frame.msgid, frame.payload, names)
+        self._seen[frame.msgid] = now
+        return True
+
+    @property
+    def x(self) -> np.ndarray | None:
+        """A copy of x_k, or ``None`` before position and attitude have both arrived."""
+        return self._x.copy() if len(self._seen) == len(STATE_MSGIDS) else None
+
+    def age(self, now: float) -> float:
+        """Seconds since the older of the two parts was updated (inf before both exist)."""
+        return now - min(self._seen.values()) if len(self._seen) == len(STATE_MSGIDS) else float("inf")

@@ -1,0 +1,203 @@
+"""The MAVLink proxy: pilot-side links and one vehicle link around ``ProxyCore``, and the assist seam.
+
+Every frame is forwarded unchanged except a pilot's ``SET_ATTITUDE_TARGET`` to the vehicle,
+which becomes a ``Tick`` for the ``Assist``: it gets the pilot's command u_h, the state
+estimate x and the time, and returns the command to send (or ``None``: the pilot's, untouched).
+A fixed-rate tick (50 Hz) asks the same assist whether to send a command of its own from the
+latest pilot command (zero-order hold) while that command is fresh, because pilots stream at
+their own rates (MAVSDK at 20 Hz) while the co-pilot thinks in 50 Hz ticks.
+
+The assist runs in one worker thread under a per-tick time budget. If it raises, returns
+rubbish, is still busy with the previous tick, or misses the budget, the pilot's frame goes
+out unchanged within the budget and the fallback is recorded in ``core.fallbacks``. This
+module ships only ``PassThroughAssist``; the co-pilot's MPC assist plugs into the same seam.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from copilot.links import Link, open_link
+from copilot.mavlink.core import ProxyCore, Tick, Transmit
+from copilot.mavlink.tlog import TlogWriter
+
+__all__ = ["Assist", "PassThroughAssist", "AssistRunner", "ProxyConfig", "Proxy", "Tick", "DEFAULT_PILOTS", "DEFAULT_VEHICLE"]
+
+log = logging.getLogger(__name__)
+
+# PX4 SITL's layout: the vehicle sends to QGroundControl on 14550 and to MAVSDK apps on
+# 14540, which listen there; the built-in simulator listens on 14580 like PX4's MAVSDK port.
+DEFAULT_PILOTS = ("udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540")
+DEFAULT_VEHICLE = "udpout:127.0.0.1:14580"
+DEFAULT_MAX_THRUST = 2.0 * 1.5 * 9.81  # N, the built-in simulator's default vehicle
+
+
+class Assist(Protocol):
+    def command(self, tick: Tick) -> np.ndarray | None:
+        """The command u (4,) to send for ``tick``, or ``None`` to leave the pilot's (send nothing on a timer tick)."""
+
+
+class PassThroughAssist:
+    """No co-pilot: the pilot's commands go through as they are, the timer sends nothing."""
+
+    def command(self, tick: Tick) -> None:
+        return None
+
+
+class AssistRunner:
+    """Calls a synchronous assist in one worker thread and answers within ``budget_s`` whatever it does."""
+
+    def __init__(self, assist: Assist, budget_s: float):
+        self.assist = assist
+        self.budget_s = budget_s
+        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="assist")
+        self._running = None  # the concurrent future of the call in progress
+
+    async def answer(self, tick: Tick) -> tuple[np.ndarray | None, str | None]:
+        """(command, None) or (None, fallback reason)."""
+        if self._running is not None and not self._running.done():
+            return None, "busy"
+        self._running = self._executor.submit(self.assist.command, tick)
+        try:
+            return await asyncio.wait_for(asyncio.wrap_future(self._running), self.budget_s), None
+        except TimeoutError:
+            return None, "late"
+        except Exception as exc:  # the assist's own failure, recorded as data
+            return None, f"raised: {type(exc).__name__}: {exc}"
+
+    def close(self) -> None:
+        self._executor.shutdown(wait=False, cancel_futures=True)
+
+
+@dataclass
+class ProxyConfig:
+    vehicle: str = DEFAULT_VEHICLE
+    """Connection string of the vehicle (autopilot) side."""
+    pilots: list[str] = field(default_factory=lambda: list(DEFAULT_PILOTS))
+    """Connection strings of the pilot side (ground stations, MAVSDK apps, scripts)."""
+    tlog: Path | None = None
+    """Write every frame of the session, both directions, to this .tlog."""
+    max_thrust: float = DEFAULT_MAX_THRUST
+    """N; the vehicle's thrust at normalised thrust 1.0 (to read u_h in newtons)."""
+    vehicle_sysid: int = 1
+    """MAVLink system id of the vehicle whose telemetry feeds the state estimate."""
+    tick_hz: float = 50.0
+    """Rate of the fixed tick at which the assist may send commands of its own."""
+    budget_s: float = 0.010
+    """Time the assist has per tick before the pilot's command goes out unchanged."""
+    stale_after_s: float = 0.5
+    """A pilot command older than this is not held by the fixed tick (the vehicle's failsafe sees the silence)."""
+    stats_every_s: float = 10.0
+    """Log the per-endpoint counters this often (0: never)."""
+    signing_key: bytes | None = None
+    """MAVLink 2 signing secret (32 bytes): lets the proxy re-sign the signed frames it changes."""
+
+
+class Proxy:
+    """Runs the core over real links until cancelled. ``await start()``, then ``await run()``."""
+
+    def __init__(self, config: ProxyConfig, assist: Assist | None = None):
+        self.config = config
+        self.runner = AssistRunner(assist or PassThroughAssist(), config.budget_s)
+        self.tlog = TlogWriter(config.tlog) if config.tlog else None
+        self.links: dict[str, Link] = {}
+        pilot_names = [f"pilot{i}" for i in range(len(config.pilots))]
+        self.core = ProxyCore(
+            pilot_names,
+            "vehicle",
+            max_thrust=config.max_thrust,
+            vehicle_sysid=config.vehicle_sysid,
+            stale_after=config.stale_after_s,
+            signing_key=config.signing_key,
+            record=self._record if self.tlog else None,
+        )
+        self._urls = dict(zip(pilot_names, config.pilots)) | {"vehicle": config.vehicle}
+        self._tasks: set[asyncio.Task] = set()
+
+    def _record(self, raw: bytes) -> None:
+        self.tlog.write(raw, time.time())
+
+    async def start(self) -> None:
+        for name, url in self._urls.items():
+            link = await open_link(url, self._on_receive, name)
+            link.on_peer_gone = self._on_peer_gone
+            self.links[name] = link
+            log.info("%s: %s", name, url)
+
+    def _on_receive(self, link: Link, data: bytes, peer) -> None:
+        self._dispatch(self.core.receive(link.name, data, time.monotonic(), peer, link.stream))
+
+    def _on_peer_gone(self, link: Link, peer) -> None:
+        self.core.forget(link.name, peer)
+
+    def _dispatch(self, out: list) -> None:
+        for item in out:
+            if type(item) is Transmit:
+                if not self.links[item.endpoint].send(item.data):
+                    self.core.send_failed(item.endpoint)
+            else:
+                task = asyncio.create_task(self._answer(item))
+                self._tasks.add(task)
+                task.add_done_callback(self._tasks.discard)
+
+    async def _answer(self, tick: Tick) -> None:
+        u, fallback = await self.runner.answer(tick)
+        if fallback is not None:
+            log.debug("assist fell back on %s tick: %s", tick.trigger, fallback)
+        self._dispatch(self.core.finish(tick, u, time.monotonic(), fallback))
+
+    async def run(self) -> None:
+        """Tick at ``tick_hz``, expire UDP peers, log counters; returns only when cancelled."""
+        if not self.links:
+            await self.start()
+        loop = asyncio.get_running_loop()
+        period = 1.0 / self.config.tick_hz
+        next_tick = next_stats = loop.time()
+        try:
+            while True:
+                next_tick += period
+                await asyncio.sleep(max(0.0, next_tick - loop.time()))
+                now = time.monotonic()
+                self._dispatch(self.core.timer(now))
+                if loop.time() >= next_stats:
+                    next_stats = loop.time() + (self.config.stats_every_s or 1.0)
+                    self._housekeeping(now)
+        finally:
+            self.close()
+
+    def _housekeeping(self, now: float) -> None:
+        for name, link in self.links.items():
+            for peer in link.expire(now):
+                self.core.forget(name, peer)
+        if self.tlog:
+            self.tlog.flush()
+        if self.config.stats_every_s:
+            self.log_counters()
+
+    def log_counters(self) -> None:
+        for name, c in self.core.counters.items():
+            log.info(
+                "%-7s in %d frames/%d B, out %d frames/%d B, parse errors %d, garbage %d B, drops %d",
+                name, c.frames_in, c.bytes_in, c.frames_out, c.bytes_out, c.parse_errors, c.garbage_bytes, c.drops,
+            )
+        if self.core.fallback_counts:
+            log.info("assist fallbacks: %s", dict(self.core.fallback_counts))
+
+    def close(self) -> None:
+        for task in self._tasks:
+            task.cancel()
+        for link in self.links.values():
+            link.close()
+        self.runner.close()
+        if self.tlog:
+            with contextlib.suppress(ValueError):
+                self.tlog.close()
