@@ -1,0 +1,73 @@
+"""Seconds per Gibbs sweep of our HSMM against pyhsmm 0.1.7, and ARI after 50 sweeps.
+
+The set-up is the one issue 5 measured pyhsmm on (0.58 s per sweep on this machine, its C++
+messages): 3 true states, D = 6, T = 3000, durations 1 + Poisson(50), means 3 * randn(3, 6),
+unit noise, next state (s + 1 + randint(2)) % 3; a model of 20 states, duration truncation
+200, alpha = gamma = init concentration = 6, NIW(0, I, 0.25, D + 2), Gamma(60, 2) durations;
+50 sweeps after one warm-up. Target: <= 0.058 s per sweep (10x) with equal or better ARI.
+Also times labelling the paper-size expert dataset when ``data/`` holds it.
+
+    .venv/bin/python bench/hsmm.py
+"""
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from trainer.hsmm import GibbsSampler, HSMMConfig, adjusted_rand_index
+
+PYHSMM_SECONDS_PER_SWEEP = 0.58
+SWEEPS = 50
+
+
+def benchmark_data(rng: np.random.Generator, T: int = 3000, D: int = 6):
+    means = 3 * rng.standard_normal((3, D))
+    z = np.empty(T, dtype=np.int64)
+    t, s = 0, 0
+    while t < T:
+        d = 1 + rng.poisson(50)
+        z[t:t + d] = s
+        t += d
+        s = (s + 1 + rng.integers(2)) % 3
+    return means[z] + rng.standard_normal((T, D)), z
+
+
+def gibbs_seconds_per_sweep(seed: int = 0) -> tuple[float, float, int]:
+    rng = np.random.default_rng(seed)
+    X, truth = benchmark_data(rng)
+    config = HSMMConfig(max_states=20, trunc=200, alpha=6.0, gamma=6.0, init_concentration=6.0,
+                        mu0=0.0, sigma0=1.0, kappa0=0.25, nu0=X.shape[1] + 2,
+                        dur_alpha0=60.0, dur_beta0=2.0)
+    sampler = GibbsSampler([X], config, rng)
+    sampler.sweep()  # warm-up: numba compile or cache load
+    start = time.perf_counter()
+    for _ in range(SWEEPS):
+        sampler.sweep()
+    per_sweep = (time.perf_counter() - start) / SWEEPS
+    return per_sweep, adjusted_rand_index(truth, sampler.states), int(sampler.fell_back.sum())
+
+
+def time_expert_labelling() -> None:
+    try:
+        from trainer.skills import label_expert_dataset_timed
+    except ImportError:
+        print("expert dataset labelling: trainer.skills not available yet")
+        return
+    if not Path("data").is_dir():
+        print("expert dataset labelling: no data/ (run `copilot data generate` first)")
+        return
+    label_expert_dataset_timed(Path("data"))
+
+
+def main() -> None:
+    per_sweep, ari, fallbacks = gibbs_seconds_per_sweep()
+    print(f"ours   {per_sweep:.4f} s/sweep   ARI after {SWEEPS} sweeps {ari:.3f}"
+          f"   (log-space fallbacks in the last sweep: {fallbacks})")
+    print(f"pyhsmm {PYHSMM_SECONDS_PER_SWEEP:.4f} s/sweep   (0.1.7, C++ messages, issue 5)")
+    print(f"speed-up {PYHSMM_SECONDS_PER_SWEEP / per_sweep:.1f}x   (target >= 10x, <= 0.058 s/sweep)")
+    time_expert_labelling()
+
+
+if __name__ == "__main__":
+    main()
