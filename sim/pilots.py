@@ -3,7 +3,8 @@
 A pilot is
 
 * a nominal tracker: PD on position and velocity towards the task reference plus the
-  reference acceleration as feed-forward gives a desired NED acceleration, which the thrust
+  reference acceleration as feed-forward (read slightly ahead, since the pilot knows the
+  plan and the attitude takes a moment to respond) gives a desired NED acceleration, which the thrust
   map's inverse U^-1 turns into roll, pitch and thrust; a P controller on heading plus the
   reference yaw rate gives the yaw-rate command;
 * additive Gaussian noise on the four control inputs. It is band-limited (an
@@ -96,6 +97,7 @@ class TrackingGains:
     kp: float = 2.0  # 1/s^2, position error -> acceleration
     kd: float = 2.6  # 1/s, velocity error -> acceleration
     k_yaw: float = 2.0  # 1/s, heading error -> yaw rate
+    lead: float = 0.12  # s, feed-forward acceleration is read this far ahead: the attitude's response time
     max_horizontal_accel: float = 5.0  # m/s^2, asked of U^-1 at most
     max_vertical_accel: float = 4.0  # m/s^2, up or down
 
@@ -112,9 +114,10 @@ def tracking_command(
     gains: TrackingGains = TrackingGains(),
 ) -> np.ndarray:
     """The noise-free, undelayed expert command (N, 4) for states (N, 12) at tick ``k`` of ``task``."""
+    ahead = task.at(k + int(round(gains.lead / DT)))
     k = task.at(k)
     accel = (
-        task.acceleration[k]
+        task.acceleration[ahead]
         + gains.kp * (task.position[k] - state[:, 0:3])
         + gains.kd * (task.velocity[k] - state[:, 3:6])
     )
