@@ -26,7 +26,7 @@ from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
 
 from sim.dynamics import DT, MultirotorParams
-from sim.vehicle import CommandRejected, Home, InputDropped, PeerSeen, Vehicle
+from sim.vehicle import ArmingChanged, CommandRejected, Home, InputDropped, ModeChanged, PeerSeen, Vehicle
 
 __all__ = ["DEFAULT_LINKS", "LinkAddress", "VehicleEndpoint", "parse_link", "run_vehicle", "serve"]
 
@@ -222,8 +222,11 @@ class VehicleEndpoint:
                 log.warning("command %d rejected (result %d): %s", event.command, event.result, event.reason)
             elif isinstance(event, PeerSeen):
                 log.info("heartbeat from %d/%d", event.system, event.component)
-            else:
-                log.info("%s", event)
+            elif isinstance(event, ModeChanged):
+                log.log(logging.WARNING if "failsafe" in event.reason else logging.INFO,
+                        "mode %s (%s)", event.mode.name, event.reason)
+            elif isinstance(event, ArmingChanged):
+                log.info("%s (%s)", "armed" if event.armed else "disarmed", event.reason)
 
     def _report_drops(self) -> None:
         refused = self.vehicle.counters

@@ -412,6 +412,7 @@ class Vehicle:
         if mode is self.mode:
             return
         self.mode = mode
+        self._send(self._heartbeat())  # tell GCSs now rather than at the next 1 Hz beat
         self._announce(ModeChanged(mode, reason), f"{mode.name}: {reason}", failsafe=reason.startswith("failsafe"))
 
     def _set_armed(self, armed: bool, reason: str) -> None:
@@ -420,6 +421,7 @@ class Vehicle:
         self.armed, self._airborne = armed, False
         if not armed and self.mode is not FlightMode.OFFBOARD:
             self._set_mode(FlightMode.HOLD, "disarmed")
+        self._send(self._heartbeat())
         self._announce(ArmingChanged(armed, reason), f"{'Armed' if armed else 'Disarmed'}: {reason}")
 
     def _announce(self, event, text: str, failsafe: bool = False) -> None:

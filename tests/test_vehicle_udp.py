@@ -1,0 +1,266 @@
+"""The simulated vehicle over real UDP, flown by pymavlink, MAVSDK-Python and seen by MAVProxy."""
+
+import asyncio
+import math
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+
+from sim.dynamics import DT
+from sim.endpoint import VehicleEndpoint
+from sim.vehicle import FlightMode, Vehicle, quaternion_from_euler
+
+REPO = Path(__file__).resolve().parents[1]
+HOVER = 0.5  # normalised hover thrust of the default vehicle
+HOLD_MODE = 4 << 16 | 3 << 24
+OFFBOARD_MODE = 6 << 16
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Process:
+    """A subprocess whose output lines are collected in a thread (the pipe never fills)."""
+
+    def __init__(self, args: list[str], stream: str = "stderr"):
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.STDOUT} if stream == "stdout" else {
+            "stdout": subprocess.DEVNULL, "stderr": subprocess.PIPE}
+        self.proc = subprocess.Popen(args, cwd=REPO, env=env, text=True, **pipes)
+        self.lines: list[str] = []
+        self._pipe = self.proc.stdout if stream == "stdout" else self.proc.stderr
+        self._reader = threading.Thread(target=lambda: self.lines.extend(self._pipe), daemon=True)
+        self._reader.start()
+
+    def wait_for(self, pattern: str, timeout: float = 20.0) -> re.Match:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for line in list(self.lines):
+                if match := re.search(pattern, line):
+                    return match
+            if self.proc.poll() is not None and not self._reader.is_alive():
+                break
+            time.sleep(0.02)
+        raise AssertionError(f"no {pattern!r} in output:\n{''.join(self.lines)}")
+
+    def stop(self, sig=signal.SIGTERM) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        try:
+            return self.proc.wait(timeout=10)
+        finally:
+            self._reader.join(timeout=5)
+            self._pipe.close()
+
+
+@pytest.fixture
+def sim_process():
+    """Start ``copilot sim`` with a udpin link on a port it picks; yields (process, port)."""
+    started: list[Process] = []
+
+    def start(*options: str) -> tuple[Process, int]:
+        process = Process([sys.executable, "-m", "copilot.cli", "sim", "--link", "udpin:127.0.0.1:0", *options])
+        started.append(process)
+        port = int(process.wait_for(r"listening on udpin:127\.0\.0\.1:(\d+)").group(1))
+        return process, port
+
+    yield start
+    for process in started:
+        process.stop(signal.SIGKILL)
+
+
+class ScriptPilot:
+    """A pymavlink offboard script: one setpoint, then the telemetry of the tick it caused."""
+
+    def __init__(self, port: int):
+        self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190)
+        self.setpoints = 0
+
+    def close(self) -> None:
+        self.conn.close()
+
+    def connect(self):
+        self.conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        heartbeat = self.conn.wait_heartbeat(timeout=10)
+        assert heartbeat is not None, "no HEARTBEAT from the sim"
+        return heartbeat
+
+    def command(self, command: int, *params: float) -> int:
+        params = (list(params) + [0.0] * 7)[:7]
+        self.conn.mav.command_long_send(1, 1, command, 0, *params)
+        ack = self.conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
+        assert ack is not None and ack.command == command
+        return ack.result
+
+    def fly(self, seconds: float, roll_deg: float = 0.0, thrust: float = HOVER) -> None:
+        q = quaternion_from_euler(math.radians(roll_deg), 0.0, 0.0)
+        for _ in range(round(seconds / DT)):
+            self.conn.mav.set_attitude_target_send(0, 1, 1, 0b111, q, 0.0, 0.0, 0.0, thrust)
+            self.setpoints += 1
+            assert self.conn.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=5) is not None
+
+    def latest(self, kind: str):
+        return self.conn.messages[kind]
+
+
+def test_pymavlink_script_flight_over_udp(sim_process):
+    """Arm, offboard, climb above hover thrust, roll sideways, land, disarm: in lockstep."""
+    process, port = sim_process("--lockstep", "--speed", "4")
+    pilot = ScriptPilot(port)
+    try:
+        heartbeat = pilot.connect()
+        assert heartbeat.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4
+        assert heartbeat.type == mavutil.mavlink.MAV_TYPE_QUADROTOR
+        assert heartbeat.custom_mode == HOLD_MODE and not pilot.conn.motors_armed()
+
+        pilot.fly(0.3, thrust=0.0)  # the stream PX4 wants before OFFBOARD
+        assert pilot.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavutil.mavlink.MAV_RESULT_ACCEPTED
+        set_mode = mavutil.mavlink.MAV_CMD_DO_SET_MODE
+        assert pilot.command(set_mode, 1, 6) == mavutil.mavlink.MAV_RESULT_ACCEPTED
+        heartbeat = pilot.latest("HEARTBEAT")  # sent on the change, ahead of the ACK
+        assert heartbeat.custom_mode == OFFBOARD_MODE and heartbeat.base_mode & 128
+        assert pilot.conn.flightmode == "OFFBOARD" and pilot.conn.motors_armed()
+
+        start = pilot.latest("LOCAL_POSITION_NED").time_boot_ms
+        pilot.fly(2.0, thrust=0.62)
+        climbed = pilot.latest("LOCAL_POSITION_NED")
+        assert climbed.time_boot_ms - start == 100 * 20  # lockstep: one 20 ms tick per setpoint
+        assert climbed.z < -1.5 and climbed.vz < -1.0
+        assert pilot.latest("GLOBAL_POSITION_INT").relative_alt > 1500
+        in_air = pilot.conn.recv_match(type="EXTENDED_SYS_STATE", blocking=True, timeout=5)
+        assert in_air.landed_state == mavutil.mavlink.MAV_LANDED_STATE_IN_AIR
+
+        pilot.fly(1.5, roll_deg=12.0, thrust=HOVER / math.cos(math.radians(12.0)))
+        assert pilot.latest("ATTITUDE").roll == pytest.approx(math.radians(12.0), abs=0.01)
+        pilot.fly(0.5, thrust=HOVER)
+        moved = pilot.latest("LOCAL_POSITION_NED")
+        assert moved.y > 1.0 and moved.vy > 1.0  # rolled right at heading north: went east
+        assert abs(moved.x) < 0.05
+        assert pilot.latest("GLOBAL_POSITION_INT").lon > pilot.latest("HOME_POSITION").longitude
+
+        for _ in range(40):  # descend below hover thrust until on the ground
+            pilot.fly(0.5, thrust=0.45)
+            if pilot.latest("EXTENDED_SYS_STATE").landed_state == mavutil.mavlink.MAV_LANDED_STATE_ON_GROUND:
+                break
+        assert pilot.latest("LOCAL_POSITION_NED").z == 0.0
+        assert pilot.command(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0) == mavutil.mavlink.MAV_RESULT_ACCEPTED
+        assert not pilot.latest("HEARTBEAT").base_mode & 128 and not pilot.conn.motors_armed()
+    finally:
+        pilot.close()
+    assert process.stop(signal.SIGTERM) == 0
+    log = "".join(process.lines)
+    assert "armed (external command)" in log and "mode OFFBOARD (external command)" in log
+    assert "stopped" in log
+
+
+def test_sim_rejects_bad_links_and_stops_on_sigint():
+    bad = subprocess.run([sys.executable, "-m", "copilot.cli", "sim", "--link", "udp:nowhere"],
+                         cwd=REPO, capture_output=True, text=True, timeout=30)
+    assert bad.returncode == 2 and "bad link 'udp:nowhere'" in bad.stderr
+    process = Process([sys.executable, "-m", "copilot.cli", "sim", "--link", "udpin:127.0.0.1:0",
+                       "--link", "udpout:127.0.0.1:9", "--link", "tcpin:127.0.0.1:0", "--system-id", "7"])
+    process.wait_for(r"vehicle 7/1 listening on tcpin:127\.0\.0\.1:\d+")
+    process.wait_for(r"vehicle 7/1 sending to udpout:127\.0\.0\.1:9")
+    assert process.stop(signal.SIGINT) == 0
+
+
+async def _wait_for(stream, predicate, timeout: float = 10.0):
+    """The first item of an async telemetry stream that satisfies ``predicate``."""
+
+    async def first():
+        async for item in stream:
+            if predicate(item):
+                return item
+
+    return await asyncio.wait_for(first(), timeout)
+
+
+def test_mavsdk_offboard_attitude_flight():
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync
+    from mavsdk.asyncio.plugins.telemetry import FlightMode as MavsdkMode
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+    async def flight():
+        port = free_udp_port()
+        vehicle = Vehicle()
+        endpoint = VehicleEndpoint(vehicle, [f"udpout:127.0.0.1:{port}"])  # PX4 SITL's way to reach MAVSDK
+        runner = asyncio.create_task(endpoint.run())
+        config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        async with Mavsdk(config) as mavsdk:
+            await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+            system = await mavsdk.first_autopilot(timeout_s=10.0)
+            assert system is not None
+            telemetry, action, offboard = TelemetryAsync(system), ActionAsync(system), OffboardAsync(system)
+            await _wait_for(telemetry.subscribe_health(), lambda health: health.is_armable)
+            await action.arm()
+            assert await _wait_for(telemetry.subscribe_armed(), bool, timeout=3.0)
+
+            await offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.0))
+            await offboard.start()  # DO_SET_MODE; MAVSDK keeps streaming only if OFFBOARD shows up
+            await _wait_for(telemetry.subscribe_flight_mode(), lambda mode: mode == MavsdkMode.OFFBOARD, 3.0)
+            await offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.65))
+            position = await _wait_for(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > 2.0)
+            assert position.latitude_deg == pytest.approx(47.397742, abs=1e-6)
+
+            await offboard.set_attitude(Attitude(10.0, 0.0, 30.0, 0.52))
+            attitude = await _wait_for(telemetry.subscribe_attitude_euler(),
+                                       lambda a: abs(a.roll_deg - 10.0) < 0.5 and abs(a.yaw_deg - 30.0) < 1.0)
+            assert abs(attitude.pitch_deg) < 0.5
+            await asyncio.sleep(1.0)
+            assert vehicle.mode is FlightMode.OFFBOARD  # MAVSDK's 20 Hz stream keeps it there
+            assert vehicle.x[1] > 0.3 and vehicle.counters.total() == 0
+            assert vehicle.setpoints_accepted > 40
+
+            await offboard.stop()  # MAVSDK switches to Hold
+            await _wait_for(telemetry.subscribe_flight_mode(), lambda mode: mode == MavsdkMode.HOLD, 3.0)
+            assert await telemetry.armed() and await telemetry.in_air()
+        runner.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await runner
+
+    asyncio.run(flight())
+
+
+def test_mavproxy_sees_the_vehicle_and_its_modes(sim_process):
+    """MAVProxy, non-interactive, routes a pymavlink pilot to the sim and reports the mode."""
+    _, sim_port = sim_process()
+    pilot_port = free_udp_port()
+    mavproxy = Process(
+        [str(Path(sys.executable).with_name("mavproxy.py")), f"--master=udpout:127.0.0.1:{sim_port}",
+         f"--out=udpout:127.0.0.1:{pilot_port}", "--non-interactive", "--no-state", "--default-modules="],
+        stream="stdout",
+    )
+    try:
+        mavproxy.wait_for(r"Detected vehicle 1:1")
+        mavproxy.wait_for(r"Mode LOITER")
+        pilot = mavutil.mavlink_connection(f"udpin:127.0.0.1:{pilot_port}", source_system=254, source_component=190)
+        try:
+            assert pilot.wait_heartbeat(timeout=10).autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4
+            q = quaternion_from_euler(0.0, 0.0, 0.0)
+            for _ in range(10):
+                pilot.mav.set_attitude_target_send(0, 1, 1, 0b111, q, 0.0, 0.0, 0.0, 0.0)
+                time.sleep(DT)
+            pilot.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 6, 0, 0, 0, 0, 0)
+            ack = pilot.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
+            assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED
+            mavproxy.wait_for(r"^OFFBOARD> ")  # its prompt is the vehicle's mode
+            # The stream stopped: the failsafe's HOLD (PX4 AUTO.LOITER) and its STATUSTEXT show up too.
+            mavproxy.wait_for(r"^LOITER> AP: HOLD: failsafe", timeout=10)
+        finally:
+            pilot.close()
+    finally:
+        mavproxy.stop()
