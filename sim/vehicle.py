@@ -76,6 +76,8 @@ VEL_GAIN = 2.5  # 1/s, velocity error -> acceleration
 MAX_SPEED_XY = 3.0  # m/s
 YAW_GAIN = 2.8  # 1/s, heading error -> yaw rate (PX4 MC_YAW_P)
 
+_MOVING = [2, 3, 4, 5, 6, 7, 9, 10, 11]  # state entries that are all 0 when resting on the ground, level
+
 # SET_ATTITUDE_TARGET type_mask bits.
 IGNORE_ROLL_RATE, IGNORE_PITCH_RATE, IGNORE_YAW_RATE = 1, 2, 4
 IGNORE_THRUST, IGNORE_ATTITUDE = 64, 128
@@ -249,6 +251,7 @@ class Vehicle:
             raise ValueError(f"system_id must be 1..255, got {system_id}")
         self.params, self.system_id, self.component_id, self.home = params, system_id, component_id, home
         self.x = hover_state(1)[0]
+        self.landed = True  # on the ground at rest (``is_landed``), updated every tick
         self.u = np.zeros(4)  # the control the last tick flew
         self.time = 0.0
         self.armed = False
@@ -311,10 +314,6 @@ class Vehicle:
 
     # ------------------------------------------------------------------ public API
 
-    @property
-    def landed(self) -> bool:
-        return bool(is_landed(self.x[None])[0])
-
     def receive(self, data: bytes, now: float, link: Hashable = 0) -> None:
         """Handle bytes that arrived on ``link`` (a TCP stream may split frames: one parser per link)."""
         parser = self._parsers.get(link)
@@ -355,7 +354,9 @@ class Vehicle:
     def _tick(self) -> None:
         self._check_offboard_stream()
         self.u = self._control()
-        self.x = step(self.x[None], self.u[None], DT, self.params)[0]
+        if self.armed or self.x[_MOVING].any():  # at rest with motors off nothing can change
+            self.x = step(self.x[None], self.u[None], DT, self.params)[0]
+            self.landed = bool(is_landed(self.x[None])[0])
         self.time = round(self.time + DT, 9)
         self._update_landing()
         for msg_id, interval in self.intervals.items():

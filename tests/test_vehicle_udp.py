@@ -165,6 +165,25 @@ def test_pymavlink_script_flight_over_udp(sim_process):
     assert "stopped" in log
 
 
+def test_tcpin_link_serves_each_client():
+    process = Process([sys.executable, "-m", "copilot.cli", "sim", "--link", "tcpin:127.0.0.1:0", "--speed", "5"])
+    try:
+        port = int(process.wait_for(r"listening on tcpin:127\.0\.0\.1:(\d+)").group(1))
+        for _ in range(2):  # a second client after the first left
+            client = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=255)
+            try:
+                assert client.wait_heartbeat(timeout=10).autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4
+                client.mav.param_request_read_send(1, 1, b"MPC_THR_HOVER", -1)
+                value = client.recv_match(type="PARAM_VALUE", blocking=True, timeout=5)
+                assert value.param_id == "MPC_THR_HOVER" and value.param_value == pytest.approx(HOVER)
+            finally:
+                client.close()
+            process.wait_for(r"tcpin:127\.0\.0\.1:\d+: client 127\.0\.0\.1:\d+ gone")
+            process.lines.clear()
+    finally:
+        assert process.stop() == 0
+
+
 def test_sim_rejects_bad_links_and_stops_on_sigint():
     bad = subprocess.run([sys.executable, "-m", "copilot.cli", "sim", "--link", "udp:nowhere"],
                          cwd=REPO, capture_output=True, text=True, timeout=30)
