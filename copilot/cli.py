@@ -75,6 +75,54 @@ def _data_plot_tasks(args) -> int:
 
 
 @command
+def _cmd_pilot(sub) -> None:
+    parser = sub.add_parser(
+        "pilot",
+        help="fly a task as a synthetic pilot over MAVLink (through the proxy or straight at the sim)",
+        description="Fly task A, B or C as one of the synthetic pilot profiles over MAVLink: arm, switch "
+        "to OFFBOARD, take off to the task's start, stream SET_ATTITUDE_TARGET at the vehicle's "
+        "telemetry rate (50 Hz), then land and disarm. Prints the tracking error; exits 1 if the "
+        "flight failed.",
+    )
+    parser.add_argument("--profile", type=_pilot_profile, default="novice-2",
+                        help="pilot profile: expert-1..6, novice-1..6, progressive-1..10, uneven-1..3 (default: novice-2)")
+    parser.add_argument("--task", choices=["A", "B", "C"], default="C", help="task to fly (default: C)")
+    parser.add_argument("--connect", type=_link, default="udpout:127.0.0.1:14540",
+                        help="udpout:HOST:PORT (send to a listening proxy or sim) or udpin:HOST:PORT (listen for "
+                        "a vehicle that sends to us) (default: udpout:127.0.0.1:14540)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the pilot's noise (default: 0)")
+    parser.add_argument("--system-id", type=_system_id, default=255,
+                        help="our MAVLink system id (default: 255, like a ground station)")
+    parser.add_argument("--target-system", type=_system_id, default=None,
+                        help="fly only the vehicle with this system id (default: the first that beats)")
+    parser.add_argument("--timeout", type=_positive, default=None,
+                        help="give the flight up after this many wall seconds (default: never)")
+    parser.set_defaults(func=_pilot)
+
+
+def _pilot_profile(text: str):
+    from sim.pilots import get_profile
+
+    try:
+        return get_profile(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def _pilot(args) -> int:
+    import asyncio
+
+    from sim.pilot_endpoint import fly_session
+    from sim.pilot_session import PilotSession
+    from sim.tasks import get_task
+
+    session = PilotSession(args.profile, get_task(args.task), seed=args.seed, target_system=args.target_system)
+    report = asyncio.run(fly_session(session, args.connect, system_id=args.system_id, timeout=args.timeout))
+    print(report.summary())
+    return 1 if report.error else 0
+
+
+@command
 def _cmd_sim(sub) -> None:
     parser = sub.add_parser(
         "sim",
@@ -138,6 +186,102 @@ def _lat_lon_alt(text: str) -> tuple[float, float, float]:
     if len(parts) != 3:
         raise argparse.ArgumentTypeError(f"expected LAT,LON,ALT, got {text!r}")
     return tuple(float(p) for p in parts)
+
+
+@command
+def _cmd_proxy(sub) -> None:
+    parser = sub.add_parser(
+        "proxy",
+        help="run the MAVLink proxy between pilots (GCS, MAVSDK, scripts) and a vehicle",
+        description="Forward MAVLink between pilot-side links and one vehicle link, unchanged except "
+        "SET_ATTITUDE_TARGET, which passes the assist seam (pass-through for now). Defaults follow PX4 "
+        "SITL: QGroundControl (UDP 14550) and MAVSDK apps (UDP 14540) need no configuration, and the "
+        "vehicle is the built-in simulator started with `copilot sim --link udpout:127.0.0.1:14580`.",
+    )
+    parser.add_argument("--vehicle", default="udpin:127.0.0.1:14580", type=_proxy_link, metavar="URL",
+                        help="the vehicle's connection string (default: udpin:127.0.0.1:14580, where "
+                        "`copilot sim --link udpout:127.0.0.1:14580` sends)")
+    _proxy_options(parser)
+    parser.set_defaults(func=_proxy)
+
+
+@command
+def _cmd_demo(sub) -> None:
+    parser = sub.add_parser(
+        "demo",
+        help="start the simulator and the proxy together and print how to connect",
+        description="Run the built-in simulated PX4 quadrotor behind the MAVLink proxy in one process. "
+        "Connect QGroundControl, MAVProxy or a MAVSDK app as printed; Ctrl-C stops.",
+    )
+    _proxy_options(parser)
+    parser.add_argument("--speed", type=_positive, default=1.0,
+                        help="simulated seconds per wall second (default: 1, real time)")
+    parser.set_defaults(func=_demo)
+
+
+def _proxy_options(parser) -> None:
+    parser.add_argument("--pilot", action="append", type=_proxy_link, metavar="URL",
+                        help="a pilot-side connection string (udpin:, udpout:, tcpin:, tcp:HOST:PORT), repeatable "
+                        "(default: udpout:127.0.0.1:14550 and udpout:127.0.0.1:14540, where QGroundControl "
+                        "and MAVSDK apps listen)")
+    parser.add_argument("--tlog", metavar="PATH", help="record every frame, both directions, to this .tlog")
+    parser.add_argument("--max-thrust", type=_positive, default=None, metavar="N",
+                        help="vehicle thrust at normalised thrust 1.0, newtons (default: the simulator's, 29.43)")
+    parser.add_argument("--stats-every", type=float, default=10.0, metavar="S",
+                        help="log the per-endpoint frame counters every S seconds, 0 never (default: 10)")
+    parser.add_argument("--signing-key", type=_signing_key, default=None, metavar="HEX",
+                        help="MAVLink 2 signing secret as 64 hex digits, to re-sign signed frames the "
+                        "proxy changes (default: none; such frames go out unchanged)")
+
+
+def _proxy_config(args):
+    from copilot.proxy import DEFAULT_PILOTS, ProxyConfig
+
+    config = ProxyConfig(pilots=args.pilot or list(DEFAULT_PILOTS), tlog=args.tlog,
+                         stats_every_s=args.stats_every, signing_key=args.signing_key)
+    if getattr(args, "vehicle", None):
+        config.vehicle = args.vehicle
+    if args.max_thrust:
+        config.max_thrust = args.max_thrust
+    return config
+
+
+def _proxy(args) -> int:
+    import asyncio
+
+    from copilot.proxy import serve, until_signalled
+
+    asyncio.run(until_signalled(serve(_proxy_config(args))))
+    return 0
+
+
+def _demo(args) -> int:
+    import asyncio
+
+    from copilot.proxy import run_demo, until_signalled
+
+    asyncio.run(until_signalled(run_demo(_proxy_config(args), speed=args.speed)))
+    return 0
+
+
+def _proxy_link(text: str) -> str:
+    from copilot.links import parse_connection_string
+
+    try:
+        parse_connection_string(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    return text
+
+
+def _signing_key(text: str) -> bytes:
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        key = b""
+    if len(key) != 32:
+        raise argparse.ArgumentTypeError("a signing key is 32 bytes: 64 hex digits")
+    return key
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import signal
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -35,9 +36,10 @@ __all__ = ["Assist", "PassThroughAssist", "AssistRunner", "ProxyConfig", "Proxy"
 log = logging.getLogger(__name__)
 
 # PX4 SITL's layout: the vehicle sends to QGroundControl on 14550 and to MAVSDK apps on
-# 14540, which listen there; the built-in simulator listens on 14580 like PX4's MAVSDK port.
+# 14540, which listen there. The vehicle side listens, so the vehicle's telemetry starts
+# flowing before any pilot speaks: `copilot sim --link udpout:127.0.0.1:14580` sends here.
 DEFAULT_PILOTS = ("udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540")
-DEFAULT_VEHICLE = "udpout:127.0.0.1:14580"
+DEFAULT_VEHICLE = "udpin:127.0.0.1:14580"
 DEFAULT_MAX_THRUST = 2.0 * 1.5 * 9.81  # N, the built-in simulator's default vehicle
 
 
@@ -201,3 +203,59 @@ class Proxy:
         if self.tlog:
             with contextlib.suppress(ValueError):
                 self.tlog.close()
+
+
+async def until_signalled(coro) -> None:
+    """Await ``coro`` until it ends or SIGINT/SIGTERM cancels it (so the tlog is closed cleanly)."""
+    task = asyncio.ensure_future(coro)
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, task.cancel)
+    with contextlib.suppress(asyncio.CancelledError):
+        await task
+    log.info("stopped")
+
+
+async def serve(config: ProxyConfig, assist: Assist | None = None) -> None:
+    """Run a proxy until cancelled (``copilot proxy``)."""
+    await Proxy(config, assist).run()
+
+
+async def run_demo(config: ProxyConfig, speed: float = 1.0, announce=print) -> None:
+    """The built-in simulator behind a proxy, in one process, until cancelled (``copilot demo``).
+
+    ``config.vehicle`` is replaced: the simulator sends to a loopback port the proxy listens on.
+    """
+    from sim.dynamics import MultirotorParams
+    from sim.endpoint import run_vehicle
+
+    params = MultirotorParams()
+    config.vehicle, config.max_thrust = "udpin:127.0.0.1:0", params.max_thrust
+    proxy = Proxy(config)
+    await proxy.start()
+    port = proxy.links["vehicle"].address[1]
+    announce(demo_banner(config))
+    sim = asyncio.create_task(run_vehicle([f"udpout:127.0.0.1:{port}"], speed=speed, params=params))
+    try:
+        await proxy.run()
+    finally:
+        sim.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await sim
+
+
+def demo_banner(config: ProxyConfig) -> str:
+    lines = ["skill-copilot demo: a simulated PX4 quadrotor (system 1) behind the MAVLink proxy.", "Pilot links:"]
+    lines += [f"  {url}" for url in config.pilots]
+    if list(config.pilots) == list(DEFAULT_PILOTS):
+        lines += [
+            "Connect with:",
+            "  QGroundControl  just start it (it listens on UDP 14550)",
+            "  MAVProxy        mavproxy.py --master=udpin:127.0.0.1:14550",
+            '  MAVSDK-Python   await System().connect("udpin://0.0.0.0:14540")',
+            '  pymavlink       mavutil.mavlink_connection("udpin:0.0.0.0:14540")',
+        ]
+    if config.tlog:
+        lines.append(f"Recording the session to {config.tlog}")
+    lines.append("Ctrl-C stops.")
+    return "\n".join(lines)

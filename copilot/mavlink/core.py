@@ -182,8 +182,8 @@ class ProxyCore:
             self._emit_to_vehicle(frame, out, raw)
         elif changed:
             self._insert(frame, self._encode(frame, u, tick), out)
-        while self._held and self._pending is None:
-            self._to_vehicle(*self._held.popleft(), now, out)
+        while self._held and not self._blocks(self._held[0][1]):
+            self._forward(*self._held.popleft(), now, out)
         return out
 
     # -- inside --------------------------------------------------------------------------
@@ -191,10 +191,17 @@ class ProxyCore:
         self.fallbacks.append(Fallback(now, trigger, reason))
         self.fallback_counts[reason.split(":")[0]] += 1
 
+    def _blocks(self, intercept: bool) -> bool:
+        """Whether a frame to the vehicle must wait for the pending tick."""
+        return self._pending is not None and (intercept or self._pending.trigger == "pilot")
+
     def _to_vehicle(self, frame: Frame, intercept: bool, now: float, out: list) -> None:
-        if self._held or (self._pending is not None and (intercept or self._pending.trigger == "pilot")):
+        if self._held or self._blocks(intercept):
             self._held.append((frame, intercept))
-            return
+        else:
+            self._forward(frame, intercept, now, out)
+
+    def _forward(self, frame: Frame, intercept: bool, now: float, out: list) -> None:
         if not intercept:
             self._emit_to_vehicle(frame, out)
             return

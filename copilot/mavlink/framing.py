@@ -6,11 +6,14 @@
 ``FrameParser.feed`` takes whatever bytes arrived and returns the complete frames plus a
 ``FrameDropped`` event for everything it had to skip; it never raises. A candidate frame is
 accepted when its checksum (X.25 over header and payload, then the message's CRC_EXTRA)
-matches. A candidate cut off by the end of a datagram, or one in a stream that a checked
-frame starts inside of, is noise. A message id the dialect does not know cannot be checked; like mavlink-router the
-parser still forwards it, but only when what follows it is itself a frame start or the end of
-the data, so a stray magic byte in line noise cannot swallow the valid frames behind it.
-After a bad candidate the parser resynchronises one byte further on.
+matches; after a bad one the parser resynchronises one byte further on. A candidate cut off
+by the end of a datagram, or one in a stream that a checked frame starts inside of, is noise.
+
+A message id the dialect does not know cannot be checked. Like mavlink-router the parser
+still forwards it, but only while in sync (nothing skipped since the last good frame or the
+start of the datagram) and only when what follows is the end of the data or a chain of
+frames ending in a checked one, so a stray magic byte in line noise cannot swallow the
+valid frames behind it. After noise, only a checked frame resynchronises.
 """
 
 from __future__ import annotations
@@ -75,7 +78,12 @@ class Frame:
 
 @dataclass(frozen=True, slots=True)
 class FrameDropped:
-    """Bytes the parser skipped: ``reason`` is "garbage", "bad_crc", "bad_flags" or "truncated"."""
+    """Bytes the parser skipped.
+
+    ``reason``: "garbage" (bytes between frames, or a frame cut off by the end of a datagram),
+    "bad_crc" / "bad_flags" (a candidate header that failed; its bytes count as garbage), or
+    "truncated" (a stream's unfinished tail longer than any frame).
+    """
 
     reason: str
     nbytes: int
@@ -126,19 +134,20 @@ def _crc_ok(data: bytes, i: int, header_len: int, payload_len: int, crc_extra: i
     return data[end] == crc & 0xFF and data[end + 1] == crc >> 8
 
 
-def _followed_by_frame(data: bytes, j: int) -> bool:
-    """Whether position ``j`` is the end of the data or the start of a plausible frame chain."""
+def _followed_by_frame(data: bytes, j: int, datagram: bool) -> bool | None:
+    """Whether ``j`` is the end of the data or starts frames that end in a checked one.
+
+    ``None``: a stream must wait for more bytes to tell.
+    """
     while j < len(data):
         if data[j] != MAGIC_V1 and data[j] != MAGIC_V2:
             return False
         head = _candidate(data, j)
-        if head is None:
-            return True
         if head == "bad_flags":
             return False
+        if head is None or j + head[0] > len(data):
+            return False if datagram else None
         flen, hl, plen, msgid, _ = head
-        if j + flen > len(data):
-            return True
         extra = CRC_EXTRA.get(msgid)
         if extra is not None:
             return _crc_ok(data, j, hl, plen, extra)
@@ -168,6 +177,7 @@ class FrameParser:
     def __init__(self, datagram: bool = False):
         self.datagram = datagram
         self._pending = b""
+        self._synced = True  # nothing skipped since the last good frame
         self.frames = 0
         self.garbage_bytes = 0
         self.errors = 0  # bad-CRC and bad-flag candidates
@@ -176,6 +186,8 @@ class FrameParser:
         if self._pending:
             data = self._pending + data
             self._pending = b""
+        elif self.datagram:
+            self._synced = True
         out: list[Frame | FrameDropped] = []
         i, n, skipped = 0, len(data), 0
         while i < n:
@@ -203,7 +215,9 @@ class FrameParser:
             flen, hl, plen, msgid, signed = head
             extra = CRC_EXTRA.get(msgid)
             if extra is None:
-                ok = _followed_by_frame(data, i + flen)
+                ok = skipped == 0 and self._synced and _followed_by_frame(data, i + flen, self.datagram)
+                if ok is None:
+                    break
             else:
                 ok = _crc_ok(data, i, hl, plen, extra)
                 if not ok:
@@ -220,10 +234,12 @@ class FrameParser:
             raw = data if (i == 0 and flen == n) else data[i : i + flen]
             out.append(_frame(raw, data, i, head, extra is not None))
             self.frames += 1
+            self._synced = True
             i += flen
         if skipped:
             out.append(FrameDropped("garbage", skipped))
             self.garbage_bytes += skipped
+            self._synced = False
         if i < n:
             rest = data[i:]
             if self.datagram or len(rest) > _MAX_PENDING:

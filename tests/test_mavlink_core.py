@@ -1,0 +1,135 @@
+"""ProxyCore as a playbook: feed bytes and assist answers, assert the bytes that come out."""
+
+import numpy as np
+import pytest
+from mavlink_helpers import KEY, sender
+
+from copilot.mavlink.attitude import decode_attitude_target, quaternion_from_euler
+from copilot.mavlink.core import ProxyCore, Tick, Transmit
+from copilot.mavlink.framing import parse_frame
+from copilot.mavlink.signing import signature_ok
+
+MAX_THRUST = 29.43
+
+
+def make_core(**options):
+    return ProxyCore(["pilot"], "vehicle", max_thrust=MAX_THRUST, **options)
+
+
+def sat(mav, thrust=0.5, roll=0.1, seq=None):
+    if seq is not None:
+        mav.seq = seq
+    return mav.set_attitude_target_encode(0, 1, 1, 0, quaternion_from_euler(roll, 0.0, 0.0), 0, 0, 0.2, thrust).pack(mav)
+
+
+def sent(out, endpoint="vehicle"):
+    return [item.data for item in out if isinstance(item, Transmit) and item.endpoint == endpoint]
+
+
+def ticks(out):
+    return [item for item in out if isinstance(item, Tick)]
+
+
+def test_other_frames_pass_as_their_bytes_and_the_seam_sees_only_attitude_targets():
+    core, pilot, vehicle = make_core(), sender(), sender(2, 1, 1)
+    hb = pilot.heartbeat_encode(6, 8, 0, 0, 0).pack(pilot)
+    assert sent(core.receive("pilot", hb, 0.0)) == [hb]
+    telemetry = vehicle.attitude_encode(0, 0.1, 0.2, 0.3, 0, 0, 0).pack(vehicle)
+    out = core.receive("vehicle", telemetry, 0.0)
+    assert sent(out, "pilot") == [telemetry] and not ticks(out)
+    command = sat(pilot)
+    out = core.receive("pilot", command, 0.01)
+    (tick,) = ticks(out)
+    assert sent(out) == [] and tick.trigger == "pilot" and tick.pilot_age == 0.0
+    np.testing.assert_allclose(tick.u_h, [0.1, 0, 0.2, 0.5 * MAX_THRUST], rtol=1e-6)
+    assert sent(core.finish(tick, None, 0.012)) == [command]  # pass-through: the very bytes
+    assert core.counters["pilot"].frames_in == 2 and core.counters["vehicle"].frames_out == 2
+
+
+def test_frames_behind_a_pending_tick_wait_and_keep_their_order():
+    core, pilot = make_core(), sender()
+    first, hb, second = sat(pilot, 0.5), pilot.heartbeat_encode(6, 8, 0, 0, 0).pack(pilot), sat(pilot, 0.6)
+    (tick,) = ticks(core.receive("pilot", first, 0.0))
+    assert sent(core.receive("pilot", hb + second, 0.001)) == []
+    out = core.finish(tick, None, 0.002)
+    assert sent(out) == [first, hb]
+    (tick2,) = ticks(out)  # the second command got its own tick
+    assert tick2.u_h[3] == pytest.approx(0.6 * MAX_THRUST)
+    assert sent(core.finish(tick2, None, 0.003)) == [second]
+
+
+def test_assist_command_is_patched_in_and_fallbacks_are_recorded():
+    core, pilot = make_core(), sender()
+    command = sat(pilot)
+    (tick,) = ticks(core.receive("pilot", command, 0.0))
+    u = tick.u_h + [0.0, 0.05, 0.0, 2.0]
+    (raw,) = sent(core.finish(tick, u, 0.001))
+    out = parse_frame(raw)
+    assert (out.seq, out.sysid, out.compid) == (parse_frame(command).seq, 255, 190)
+    np.testing.assert_allclose(decode_attitude_target(out, MAX_THRUST), u, rtol=1e-5, atol=1e-6)
+    for answer, fallback, reason in [(None, "late", "late"), (np.array([np.nan, 0, 0, 1]), None, "bad_command"),
+                                     ([1, 2], None, "bad_command"), (None, "raised: RuntimeError: boom", "raised")]:
+        command = sat(pilot)
+        (tick,) = ticks(core.receive("pilot", command, 1.0))
+        assert sent(core.finish(tick, answer, 1.01, fallback)) == [command]
+        assert core.fallbacks[-1].reason.startswith(reason)
+    assert core.fallback_counts == {"late": 1, "bad_command": 2, "raised": 1}
+
+
+def test_non_finite_pilot_command_goes_through_without_the_assist():
+    core, pilot = make_core(), sender()
+    mav_frame = pilot.set_attitude_target_encode(0, 1, 1, 0, [1, 0, 0, 0], 0, 0, 0, float("nan")).pack(pilot)
+    out = core.receive("pilot", mav_frame, 0.0)
+    assert sent(out) == [mav_frame] and not ticks(out)
+    assert core.fallbacks[-1].reason == "non_finite_pilot"
+
+
+def test_timer_holds_the_pilot_command_and_renumbers_after_an_insert():
+    core, pilot = make_core(stale_after=0.5), sender()
+    assert core.timer(0.0) == []  # no pilot command yet
+    (tick,) = ticks(core.receive("pilot", sat(pilot, seq=10), 0.0))
+    core.finish(tick, None, 0.001)
+    (timer_tick,) = core.timer(0.02)
+    assert timer_tick.trigger == "timer" and timer_tick.pilot_age == pytest.approx(0.02)
+    assert core.finish(timer_tick, None, 0.021) == []  # pass-through sends nothing of its own
+    (timer_tick,) = core.timer(0.04)
+    (inserted,) = sent(core.finish(timer_tick, timer_tick.u_h * [1, 1, 1, 1.1], 0.041))
+    inserted = parse_frame(inserted)
+    assert inserted.seq == 11 and (inserted.sysid, inserted.compid) == (255, 190)
+    assert decode_attitude_target(inserted, MAX_THRUST)[3] == pytest.approx(0.55 * MAX_THRUST, rel=1e-5)
+    pilot.seq = 11  # the pilot's next frame, which the vehicle must see as 12
+    hb = pilot.heartbeat_encode(6, 8, 0, 0, 0).pack(pilot)
+    (renumbered,) = sent(core.receive("pilot", hb, 0.05))
+    assert parse_frame(renumbered).seq == 12 and renumbered[5:-2] == hb[5:-2]
+    assert core.timer(0.6) == [] and core.ticks["stale"] == 1
+
+
+def test_signed_commands_without_the_key_go_out_unchanged_and_with_it_re_signed():
+    for key in (None, KEY):
+        core, pilot = make_core(signing_key=key), sender(signed=True)
+        command = sat(pilot)
+        (tick,) = ticks(core.receive("pilot", command, 0.0))
+        (raw,) = sent(core.finish(tick, tick.u_h * [1, 1, 1, 0.9], 0.001))
+        if key is None:
+            assert raw == command and core.fallback_counts == {"signed_no_key": 1}
+        else:
+            assert raw != command and signature_ok(raw, KEY) and not core.fallbacks
+
+
+def test_telemetry_feeds_the_state_the_assist_sees():
+    core, pilot, vehicle = make_core(), sender(), sender(2, 1, 1)
+    core.receive("vehicle", vehicle.attitude_encode(0, 0.0, 0.0, 1.2, 0, 0, 0).pack(vehicle), 0.0)
+    core.receive("vehicle", vehicle.local_position_ned_encode(0, 1, 2, -3, 0, 0, 0).pack(vehicle), 0.0)
+    (tick,) = ticks(core.receive("pilot", sat(pilot), 0.01))
+    np.testing.assert_allclose(tick.x[[0, 1, 2, 8]], [1, 2, -3, 1.2], rtol=1e-6)
+
+
+def test_malformed_input_is_counted_never_raised():
+    core, pilot = make_core(), sender()
+    hb = pilot.heartbeat_encode(6, 8, 0, 0, 0).pack(pilot)
+    bad = bytearray(hb)
+    bad[-2] ^= 1
+    out = core.receive("pilot", b"\xfe\xfd garbage" + bytes(bad) + hb, 0.0)
+    assert sent(out) == [hb]
+    counters = core.counters["pilot"]
+    assert counters.parse_errors >= 1 and counters.garbage_bytes >= len(bad) and counters.frames_in == 1
