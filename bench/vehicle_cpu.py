@@ -29,8 +29,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def per_call_seconds(call, seconds: float = 1.0) -> float:
-    count, start = 0, time.perf_counter()
-    while (elapsed := time.perf_counter() - start) < seconds:
+    """CPU seconds per call (thread CPU time, so other load on the machine does not count)."""
+    count, start = 0, time.thread_time()
+    while (elapsed := time.thread_time() - start) < seconds:
         for _ in range(50):
             call()
         count += 50
@@ -102,7 +103,8 @@ def main() -> None:
     tick_share = vehicle_tick_cost() / DT
     share, frames = endpoint_share(args.seconds)
     print(f"dynamics step at 50 Hz          {100 * step_share:6.2f}% of a core")
-    print(f"Vehicle tick (sans-IO) at 50 Hz {100 * tick_share:6.2f}% of a core  ({tick_share / step_share:.1f}x the step)")
+    print(f"Vehicle tick (sans-IO) at 50 Hz {100 * tick_share:6.2f}% of a core  "
+          f"({tick_share / step_share:.1f}x the step)")
     print(f"copilot sim process, UDP, OFFBOARD at 50 Hz: {100 * share:6.2f}% of a core  (target < 5%), "
           f"{frames:.0f} frames/s out, {share / step_share:.1f}x the step")
 

@@ -7,7 +7,8 @@ Links are pymavlink-style connection strings:
   MAVSDK on 14540); replies come back to the same socket
 * ``tcpin:HOST:PORT``  listen for TCP clients; each client is a link of its own
 
-Every frame the vehicle emits goes out on every link. The clock is the vehicle's
+Every frame the vehicle emits goes out on every link; on UDP a tick's frames share datagrams
+(up to 1472 bytes), as PX4's do. The clock is the vehicle's
 simulated time: real time times ``speed`` by default (50 Hz ticks, so ``speed=10``
 flies ten seconds a second). With ``lockstep`` the pilot drives it instead: each
 SET_ATTITUDE_TARGET advances exactly one 20 ms tick (``design.md``: one tick = one
@@ -36,6 +37,7 @@ DEFAULT_LINKS = ("udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540")  # QGC and 
 LOCKSTEP_IDLE = 0.5  # s of wall time without a setpoint before a lockstep clock runs free
 DROP_REPORT_INTERVAL = 10.0  # s of wall time between summaries of refused input
 MAX_TCP_BUFFER = 1 << 20  # bytes queued for a slow TCP client before its frames are dropped
+MAX_DATAGRAM = 1472  # bytes, an Ethernet MTU less the IP and UDP headers
 
 OnData = Callable[[Hashable, bytes], None]
 
@@ -57,6 +59,20 @@ def parse_link(url: str) -> LinkAddress:
     if kind not in ("udpin", "udpout", "tcpin") or not host or not port.isdigit() or int(port) > 65535:
         raise ValueError(f"bad link {url!r}: expected udpin:HOST:PORT, udpout:HOST:PORT or tcpin:HOST:PORT")
     return LinkAddress(kind, host, int(port))
+
+
+def _packed(frames: list[bytes], limit: int = MAX_DATAGRAM):
+    """Frames joined into datagrams of at most ``limit`` bytes, as PX4 sends them (a tick's
+    telemetry in one datagram: MAVLink parsers read several frames from one)."""
+    chunk, size = [], 0
+    for frame in frames:
+        if chunk and size + len(frame) > limit:
+            yield b"".join(chunk)
+            chunk, size = [], 0
+        chunk.append(frame)
+        size += len(frame)
+    if chunk:
+        yield b"".join(chunk)
 
 
 class _Datagrams(asyncio.DatagramProtocol):
@@ -84,9 +100,9 @@ class _Datagrams(asyncio.DatagramProtocol):
         if self.transport is None or self.transport.is_closing():
             return
         targets = self.peers if self.address.kind == "udpin" else (None,)
-        for addr in targets:
-            for frame in frames:
-                self.transport.sendto(frame, addr)
+        for datagram in _packed(frames):
+            for addr in targets:
+                self.transport.sendto(datagram, addr)
 
     def close(self) -> None:
         if self.transport is not None:

@@ -427,7 +427,8 @@ class Vehicle:
 
     def _announce(self, event, text: str, failsafe: bool = False) -> None:
         self._events.append(event)
-        severity = mavlink.MAV_SEVERITY_WARNING if failsafe or isinstance(event, CommandRejected) else mavlink.MAV_SEVERITY_INFO
+        warn = failsafe or isinstance(event, CommandRejected)
+        severity = mavlink.MAV_SEVERITY_WARNING if warn else mavlink.MAV_SEVERITY_INFO
         self._send(self._mav.statustext_encode(severity, text[:50].encode()))
 
     def _drop(self, reason: str) -> None:
@@ -458,8 +459,8 @@ class Vehicle:
         use_attitude = not mask & IGNORE_ATTITUDE
         use_yaw_rate = not mask & IGNORE_YAW_RATE
         use_thrust = not mask & IGNORE_THRUST
-        used = [*msg.q] * use_attitude + [msg.body_yaw_rate] * use_yaw_rate + [msg.thrust] * use_thrust
-        if not all(math.isfinite(v) for v in used):
+        used = (list(msg.q) if use_attitude else []) + [msg.body_yaw_rate] * use_yaw_rate + [msg.thrust] * use_thrust
+        if not all(math.isfinite(v) for v in used):  # only the fields the mask uses
             return self._drop("non_finite_setpoint")
         if not use_attitude and not (mask & IGNORE_ROLL_RATE and mask & IGNORE_PITCH_RATE):
             return self._drop("rate_setpoint_unsupported")
@@ -484,7 +485,8 @@ class Vehicle:
         try:
             self._cmd_set_mode([msg.base_mode, (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF])
         except _Rejected as rejected:
-            self._announce(CommandRejected(mavlink.MAV_CMD_DO_SET_MODE, rejected.result, rejected.reason), rejected.reason)
+            event = CommandRejected(mavlink.MAV_CMD_DO_SET_MODE, rejected.result, rejected.reason)
+            self._announce(event, rejected.reason)
 
     def _on_command(self, msg, now, link) -> None:
         if not self._for_me(msg.target_system, msg.target_component):
@@ -517,7 +519,10 @@ class Vehicle:
         if not self._for_me(msg.target_system, msg.target_component):
             return
         names = list(self.params_table)
-        name = msg.param_id if msg.param_index < 0 else (names[msg.param_index] if msg.param_index < len(names) else None)
+        if msg.param_index < 0:
+            name = msg.param_id
+        else:
+            name = names[msg.param_index] if msg.param_index < len(names) else None
         if name in self.params_table:
             self._send_param(name)
         else:
@@ -691,7 +696,9 @@ class Vehicle:
 
     def _heartbeat(self):
         base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
-        base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | (mavlink.MAV_MODE_FLAG_AUTO_ENABLED if self.mode.value[0] == 4 else 0)
+        base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+        if self.mode is not FlightMode.OFFBOARD:
+            base |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED
         if self.armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         state = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
@@ -734,7 +741,8 @@ class Vehicle:
         yaw = self._setpoint.yaw if self.mode is FlightMode.OFFBOARD and self._setpoint.yaw is not None else self.x[8]
         q = quaternion_from_euler(roll, pitch, yaw)
         mask = IGNORE_ROLL_RATE | IGNORE_PITCH_RATE
-        return self._mav.attitude_target_encode(self._boot_ms, mask, q, 0.0, 0.0, yaw_rate, thrust / self.params.max_thrust)
+        normalised = thrust / self.params.max_thrust
+        return self._mav.attitude_target_encode(self._boot_ms, mask, q, 0.0, 0.0, yaw_rate, normalised)
 
     def _home_position(self):
         return self._mav.home_position_encode(
