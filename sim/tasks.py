@@ -45,6 +45,7 @@ __all__ = [
     "Task",
     "get_task",
     "all_tasks",
+    "takeoff",
 ]
 
 SUBSKILLS = ("hover", "turn", "strafe", "ascend_descend", "slow_stop")
@@ -148,9 +149,9 @@ def _plateau_length(duration: float, ramp_in: bool, ramp_out: bool) -> float:
 class _Builder:
     """Chains segments from the pose and velocity where the last one ended."""
 
-    def __init__(self, name: str, title: str):
+    def __init__(self, name: str, title: str, altitude: float = TAKEOFF_ALTITUDE):
         self.name, self.title = name, title
-        self.pos = np.array([0.0, 0.0, -TAKEOFF_ALTITUDE])
+        self.pos = np.array([0.0, 0.0, -altitude])
         self.vel = np.zeros(3)
         self.yaw = 0.0
         self.rows: list[tuple[np.ndarray, ...]] = []
@@ -338,6 +339,12 @@ def _task_c() -> Task:
 
 
 _FACTORIES = {"A": _task_a, "B": _task_b, "C": _task_c}
+
+
+@cache
+def takeoff() -> Task:
+    """From the ground at the origin up to the tasks' start, for a client that begins landed (9 s)."""
+    return _Builder("takeoff", "Takeoff", altitude=0.0).hover(1.0).climb(TAKEOFF_ALTITUDE, 5.0).hover(3.0).build()
 
 
 @cache

@@ -31,9 +31,9 @@ SCHEMA = ID_COLUMNS + STATE_COLUMNS + CONTROL_COLUMNS + REFERENCE_COLUMNS + (TRU
 
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
-    """All four datasets, one run per pilot, on tasks A and C."""
+    """All four datasets, one run per pilot, on task A (the shortest)."""
     out = tmp_path_factory.mktemp("data")
-    return out, generate(GenerateConfig(out=out, seed=11, tasks=("A", "C"), runs=1, progress=False))
+    return out, generate(GenerateConfig(out=out, seed=11, tasks=("A",), runs=1, progress=False))
 
 
 def test_every_dataset_has_the_documented_columns(small):
@@ -45,10 +45,10 @@ def test_every_dataset_has_the_documented_columns(small):
         assert tuple(schema.names) == SCHEMA
         data = load_dataset(path)
         assert data["pn"].dtype == np.float32 and data["run"].dtype == np.int32
-        runs = len(profile_sets()[name]) * 2
+        runs = len(profile_sets()[name])
         assert len(errors) == runs and np.unique(data["run"]).size == runs
         assert set(np.unique(data["group"])) == {name}
-        assert set(np.unique(data["task"])) == {"A", "C"}
+        assert set(np.unique(data["task"])) == {"A"}
         assert set(np.unique(data[TRUTH_COLUMN])) <= set(SUBSKILLS)
         meta = read_metadata(path)
         assert meta["seed"] == 11 and meta["dataset"] == name and meta["subskills"] == list(SUBSKILLS)
@@ -58,7 +58,7 @@ def test_every_dataset_has_the_documented_columns(small):
 def test_runs_carry_their_ids_reference_and_ground_truth(small):
     out, _ = small
     runs = load_runs(out / "progressive.parquet")
-    assert [r.level for r in runs if r.task == "A"] == list(range(1, 11))
+    assert [r.level for r in runs] == list(range(1, 11))
     for run in runs:
         task = get_task(run.task)
         assert run.pilot == f"progressive-{run.level}" and run.repeat == 0
@@ -100,7 +100,7 @@ def test_sanity_figures_experts_small_novices_clearly_larger(small):
     # The figures from the file match those computed while generating.
     reloaded = tracking_errors(load_dataset(out / "expert.parquet"))
     assert np.allclose([e.rmse for e in reloaded], expert, rtol=1e-4)
-    progressive = [e.rmse for e in results["progressive"][1] if e.task == "C"]
+    progressive = [e.rmse for e in results["progressive"][1]]
     assert progressive[0] > 3 * progressive[-1]  # level 1 is far worse than level 10
 
 

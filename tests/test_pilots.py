@@ -1,7 +1,14 @@
-"""Synthetic pilots: the tracker, its per-sub-skill noise and delay, and the profile sets."""
+"""Synthetic pilots: the tracker, its per-sub-skill noise and delay, the profile sets, and the
+pilot flying over MAVLink (in memory against the vehicle, and over real UDP against `copilot sim`)."""
+
+import re
+import socket
+import subprocess
+import sys
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
 from sim.dynamics import DT, MultirotorParams, hover_state, step
 from sim.pilots import (
@@ -18,7 +25,9 @@ from sim.pilots import (
     tracking_command,
     uneven_profiles,
 )
-from sim.tasks import SUBSKILLS, TASK_NAMES, get_task
+from sim.pilot_session import Phase, PilotSession
+from sim.tasks import SUBSKILLS, get_task
+from sim.vehicle import FlightMode, Vehicle
 
 PARAMS = MultirotorParams()
 
@@ -47,7 +56,7 @@ def _rmse_by_subskill(error, task, columns):
     }
 
 
-@pytest.mark.parametrize("name", TASK_NAMES)
+@pytest.mark.parametrize("name", ["B", "C"])  # A, the simplest, is flown over MAVLink below
 def test_nominal_tracker_follows_every_task_closely(name):
     task = get_task(name)
     error = _fly([_uniform("perfect", 0.0, 0.0)], task)
@@ -194,3 +203,87 @@ def test_bad_profiles_and_states_are_refused():
     pilots = Pilots(expert_profiles()[:2], get_task("A"), np.random.default_rng(0))
     with pytest.raises(ValueError, match="expected states"):
         pilots.command(hover_state(3), 0)
+
+
+# ---------------------------------------------------------------- the pilot over MAVLink
+
+
+def _transfer(session, vehicle, until: float, mute=lambda now: False):
+    """Wire a PilotSession to an in-memory Vehicle, one 50 Hz tick per round, for ``until`` s.
+
+    ``mute(now)`` true drops the pilot's messages (a dead uplink).
+    """
+    gcs = mavlink.MAVLink(None, 255, mavlink.MAV_COMP_ID_MISSIONPLANNER)
+    parser = mavlink.MAVLink(None)
+    now = 0.0
+    while session.phase not in (Phase.DONE, Phase.FAILED) and now < until:
+        vehicle.advance(now)
+        for frame in vehicle.frames_to_send():
+            for msg in parser.parse_buffer(frame) or ():
+                session.receive(msg, now)
+        for msg in session.poll(now):
+            if not mute(now):
+                vehicle.receive(msg.pack(gcs), now)
+        now = round(now + DT, 9)
+    return now
+
+
+def test_session_flies_a_task_over_mavlink_like_the_batch_pilot():
+    task = get_task("A")
+    profile = get_profile("expert-1")
+    vehicle = Vehicle()
+    session = PilotSession(profile, task, seed=1)
+    _transfer(session, vehicle, until=120.0)
+    report = session.report
+    print("\n" + report.summary())
+    assert session.phase is Phase.DONE, report.error
+    assert report.ticks == len(task) and report.skipped == 0
+    assert not vehicle.armed and vehicle.landed
+    # The same pilot flown straight on the dynamics errs alike: MAVLink changed nothing.
+    batch = np.sqrt((_fly([profile] * 3, task, seed=1) ** 2).mean(axis=0))
+    assert report.rmse < 0.2 and 0.6 * batch.min() < report.rmse < 1.6 * batch.max()
+    assert set(report.rmse_by_subskill()) == {"hover", "strafe"}
+
+
+def test_session_gives_up_when_the_vehicle_fails_over_out_of_offboard():
+    vehicle = Vehicle()
+    session = PilotSession(get_profile("novice-1"), get_task("C"))
+    # The uplink dies 4 s into the flight: the vehicle's offboard failsafe puts it in HOLD.
+    _transfer(session, vehicle, until=60.0, mute=lambda now: now > 4.0)
+    assert session.phase is Phase.FAILED and "left OFFBOARD" in session.report.error
+    assert vehicle.mode is FlightMode.HOLD
+
+
+def test_session_ignores_other_systems_and_fails_cleanly_without_its_vehicle():
+    session = PilotSession(get_profile("expert-2"), get_task("B"), target_system=7)
+    _transfer(session, Vehicle(system_id=1), until=20.0)
+    assert session.phase is Phase.FAILED and "no vehicle" in session.report.error
+    assert session.target == (7, 0)  # never adopted system 1
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def test_copilot_pilot_flies_the_simulator_over_real_udp():
+    port = _free_udp_port()
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "copilot.cli", "sim", "--link", f"udpin:127.0.0.1:{port}", "--lockstep", "--speed", "10"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        pilot = subprocess.run(
+            [sys.executable, "-m", "copilot.cli", "pilot", "--profile", "expert-3", "--task", "A",
+             "--connect", f"udpout:127.0.0.1:{port}", "--timeout", "90"],
+            capture_output=True, text=True, timeout=120,
+        )
+    finally:
+        sim.terminate()
+        sim_log = sim.communicate(timeout=10)[1]
+    assert pilot.returncode == 0, pilot.stdout + pilot.stderr
+    rmse = float(re.search(r"position RMSE ([0-9.]+) m", pilot.stdout).group(1))
+    assert rmse < 0.3, pilot.stdout
+    for step_seen in ("mode OFFBOARD", "armed", "mode LAND", "disarmed (landed)"):
+        assert step_seen in sim_log

@@ -1,0 +1,302 @@
+"""A synthetic pilot flying a task over MAVLink, sans-IO: messages and time in, messages out.
+
+``PilotSession`` is what ``copilot pilot`` runs: the same ``Pilots`` tracker that makes the
+datasets, driven by the telemetry of a real MAVLink vehicle (the simulator, or anything
+behind the co-pilot proxy) instead of by ``sim.dynamics`` directly::
+
+    session = PilotSession(get_profile("novice-2"), get_task("C"))
+    session.receive(msg, now)       # pymavlink messages from the vehicle
+    session.poll(now)               # messages to send now (heartbeat, commands, setpoints)
+    session.phase, session.report   # where it is; how it flew
+
+The flight, phase by phase:
+
+1. ``CONNECTING``: heartbeats out at 1 Hz until the vehicle's heartbeat and telemetry arrive.
+2. ``ARMING``: idle setpoints (level, zero thrust) stream so PX4 accepts OFFBOARD; then
+   ``MAV_CMD_DO_SET_MODE`` (custom mode, main mode 6: OFFBOARD) and
+   ``MAV_CMD_COMPONENT_ARM_DISARM``, each repeated every second until accepted (a temporary
+   refusal is tried again; five unanswered tries or a denial fail the flight).
+3. ``TAKEOFF``: the pilot flies ``sim.tasks.takeoff()`` from where the vehicle stands up to
+   the task's start (the task is flown relative to that horizontal spot).
+4. ``TASK``: one SET_ATTITUDE_TARGET per telemetry tick (ATTITUDE + LOCAL_POSITION_NED of
+   the same ``time_boot_ms``): roll and pitch in the quaternion, ``body_yaw_rate``, thrust
+   normalised by ``max_thrust``. The task's tick follows the vehicle's clock, so a lost
+   datagram skips a tick rather than slowing the reference.
+5. ``LANDING``: ``MAV_CMD_NAV_LAND``; done once the vehicle reports itself disarmed (PX4
+   disarms after landing; the session disarms it itself if it sits landed and armed).
+
+Whatever goes wrong ends in ``FAILED`` with the reason in ``report.error``: a refused
+command, no vehicle within ``CONNECT_TIMEOUT``, telemetry silent for ``TELEMETRY_TIMEOUT``,
+or the vehicle leaving OFFBOARD mid-flight (its failsafe). Messages from other systems are ignored.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from sim.dynamics import MultirotorParams
+from sim.pilots import PilotProfile, Pilots
+from sim.tasks import SUBSKILLS, Task, takeoff
+from sim.vehicle import FlightMode, quaternion_from_euler
+
+__all__ = ["FlightReport", "Phase", "PilotSession"]
+
+log = logging.getLogger(__name__)
+
+HEARTBEAT_INTERVAL = 1.0  # s
+COMMAND_RETRY = 1.0  # s between repeats of an unacknowledged command
+COMMAND_TRIES = 5
+TELEMETRY_TIMEOUT = 3.0  # s without a state sample before the flight is given up
+CONNECT_TIMEOUT = 10.0  # s to hear a vehicle's heartbeat and telemetry at all
+IDLE_SETPOINTS = 10  # setpoints streamed before asking for OFFBOARD (PX4 wants a live stream)
+SETPOINT_MASK = 1 | 2  # ignore body roll and pitch rates: attitude + yaw rate + thrust
+TICK_MS = 20
+_NOT_VEHICLES = (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER)
+
+
+class Phase(enum.Enum):
+    CONNECTING = "connecting"
+    ARMING = "arming"
+    TAKEOFF = "takeoff"
+    TASK = "task"
+    LANDING = "landing"
+    DONE = "done"
+    FAILED = "failed"
+
+
+@dataclass
+class FlightReport:
+    """How the flight went: what was flown and how closely, m."""
+
+    profile: str
+    task: str
+    ticks: int = 0  # task ticks commanded
+    skipped: int = 0  # task ticks with no telemetry (lost datagrams)
+    squared_error: dict[str, float] = field(default_factory=dict)  # per sub-skill sum of |p - p_ref|^2
+    counts: dict[str, int] = field(default_factory=dict)
+    error: str | None = None
+
+    @property
+    def rmse(self) -> float:
+        """Position RMSE over the task, m."""
+        total = sum(self.counts.values())
+        return math.sqrt(sum(self.squared_error.values()) / total) if total else math.nan
+
+    def rmse_by_subskill(self) -> dict[str, float]:
+        return {s: math.sqrt(self.squared_error[s] / self.counts[s]) for s in SUBSKILLS if self.counts.get(s)}
+
+    def summary(self) -> str:
+        if self.error:
+            return f"{self.profile} on task {self.task}: FAILED after {self.ticks} ticks: {self.error}"
+        parts = ", ".join(f"{s} {v:.3f}" for s, v in self.rmse_by_subskill().items())
+        return (f"{self.profile} flew task {self.task}: {self.ticks} ticks ({self.skipped} without telemetry), "
+                f"position RMSE {self.rmse:.3f} m ({parts})")
+
+
+@dataclass
+class _Command:
+    command: int
+    params: tuple[float, ...]
+    sent_at: float = -math.inf
+    tries: int = 0
+
+
+class PilotSession:
+    """One pilot, one task, one vehicle; see the module docstring."""
+
+    def __init__(
+        self,
+        profile: PilotProfile,
+        task: Task,
+        seed: int = 0,
+        params: MultirotorParams = MultirotorParams(),
+        target_system: int | None = None,
+    ):
+        self.profile, self.task, self.params = profile, task, params
+        self.rng = np.random.default_rng(seed)
+        self.target: tuple[int, int] | None = (target_system, 0) if target_system else None
+        self.phase = Phase.CONNECTING
+        self.report = FlightReport(profile.name, task.name)
+        self.armed = False
+        self.mode: int | None = None  # the vehicle's custom_mode
+        self._mav = mavlink.MAVLink(None)  # builds messages; the runner packs them
+        self._attitude: tuple[int, np.ndarray] | None = None
+        self._position: tuple[int, np.ndarray] | None = None
+        self._state: np.ndarray | None = None  # the latest full sample, NED relative to the start
+        self._state_ms = -1  # time_boot_ms of the last sample used
+        self._fresh = False
+        self._last_sample_at: float | None = None
+        self._next_heartbeat = -math.inf
+        self._started_at: float | None = None
+        self._pending: _Command | None = None
+        self._idle_sent = 0
+        self._origin = np.zeros(2)  # horizontal spot the takeoff started from
+        self._pilots: Pilots | None = None
+        self._plan: Task | None = None
+        self._tick = 0
+        self._landed_since: float | None = None
+
+    # ------------------------------------------------------------------ input
+
+    def receive(self, msg, now: float) -> None:
+        """Take one decoded message from the vehicle."""
+        kind = msg.get_type()
+        if kind == "BAD_DATA" or not self._from_vehicle(msg):
+            return
+        if kind == "HEARTBEAT":
+            self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            self.mode = msg.custom_mode
+        elif kind == "ATTITUDE":
+            self._attitude = (msg.time_boot_ms, np.array([msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed, msg.yawspeed]))
+        elif kind == "LOCAL_POSITION_NED":
+            self._position = (msg.time_boot_ms, np.array([msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz]))
+        elif kind == "COMMAND_ACK":
+            self._on_ack(msg)
+        elif kind == "STATUSTEXT":
+            log.info("vehicle: %s", msg.text)
+        if kind in ("ATTITUDE", "LOCAL_POSITION_NED"):
+            self._take_sample(now)
+
+    def _from_vehicle(self, msg) -> bool:
+        """Adopt the first vehicle that beats (of ``target_system`` if given); ignore everyone else."""
+        source = (msg.get_srcSystem(), msg.get_srcComponent())
+        unknown = self.target is None or (self.target[1] == 0 and source[0] == self.target[0])
+        if unknown and msg.get_type() == "HEARTBEAT" and msg.type not in _NOT_VEHICLES:
+            self.target = source
+            log.info("vehicle %d/%d found", *source)
+        return source == self.target
+
+    def _take_sample(self, now: float) -> None:
+        if self._attitude is None or self._position is None or self._attitude[0] != self._position[0]:
+            return
+        ms = self._attitude[0]
+        if ms <= self._state_ms:
+            return
+        state = np.concatenate([self._position[1], self._attitude[1]])
+        if not np.isfinite(state).all():
+            return
+        if self._state_ms >= 0 and self.phase in (Phase.TAKEOFF, Phase.TASK):
+            self._tick += max(1, round((ms - self._state_ms) / TICK_MS)) - 1  # ticks lost in transit
+            if self.phase is Phase.TASK:
+                self.report.skipped += max(0, round((ms - self._state_ms) / TICK_MS) - 1)
+        self._state, self._state_ms, self._fresh = state, ms, True
+        self._last_sample_at = now
+
+    def _on_ack(self, msg) -> None:
+        pending = self._pending
+        if pending is None or msg.command != pending.command:
+            return
+        if msg.result == mavlink.MAV_RESULT_ACCEPTED:
+            self._pending = None
+            self._after_accepted(pending.command)
+        elif msg.result not in (mavlink.MAV_RESULT_TEMPORARILY_REJECTED, mavlink.MAV_RESULT_IN_PROGRESS):
+            self.fail(f"command {pending.command} refused (MAV_RESULT {msg.result})")
+
+    def _after_accepted(self, command: int) -> None:
+        if command == mavlink.MAV_CMD_DO_SET_MODE:
+            self._pending = _Command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))
+
+    # ------------------------------------------------------------------ output
+
+    def poll(self, now: float) -> list:
+        """Messages to send at ``now``; call after every receive and on a steady timer."""
+        out = []
+        if now >= self._next_heartbeat:
+            out.append(self._mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+            self._next_heartbeat = now + HEARTBEAT_INTERVAL
+        if self.phase in (Phase.DONE, Phase.FAILED):
+            return out
+        self._started_at = now if self._started_at is None else self._started_at
+        if self._last_sample_at is not None and now - self._last_sample_at > TELEMETRY_TIMEOUT:
+            self.fail(f"no telemetry for {TELEMETRY_TIMEOUT:g} s")
+            return out
+        if self.phase is Phase.CONNECTING and now - self._started_at > CONNECT_TIMEOUT:
+            self.fail(f"no vehicle heard within {CONNECT_TIMEOUT:g} s")
+            return out
+        self._advance_phase(now)
+        if self._fresh and self.phase in (Phase.ARMING, Phase.TAKEOFF, Phase.TASK):
+            out.append(self._setpoint())
+            self._fresh = False
+        if self._pending is not None and now - self._pending.sent_at >= COMMAND_RETRY:
+            if self._pending.tries >= COMMAND_TRIES:
+                self.fail(f"command {self._pending.command} not accepted after {COMMAND_TRIES} tries")
+                return out
+            self._pending.sent_at, self._pending.tries = now, self._pending.tries + 1
+            out.append(self._mav.command_long_encode(
+                *self.target, self._pending.command, 0, *self._pending.params, *[0.0] * (7 - len(self._pending.params))
+            ))
+        return out
+
+    def _advance_phase(self, now: float) -> None:
+        offboard = FlightMode.OFFBOARD.custom_mode
+        if self.phase is Phase.CONNECTING and self.target is not None and self._state is not None:
+            self.phase = Phase.ARMING
+        elif self.phase is Phase.ARMING:
+            if self._idle_sent >= IDLE_SETPOINTS and self._pending is None and not (self.armed and self.mode == offboard):
+                if self.mode != offboard:
+                    self._pending = _Command(mavlink.MAV_CMD_DO_SET_MODE, (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6.0))
+                else:
+                    self._pending = _Command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))
+            if self.armed and self.mode == offboard and self._pending is None:
+                self._origin = self._state[:2].copy()
+                self._start(Phase.TAKEOFF, takeoff())
+        elif self.phase in (Phase.TAKEOFF, Phase.TASK):
+            if self.mode != offboard or not self.armed:
+                self.fail("the vehicle left OFFBOARD mid-flight (failsafe or another client)")
+            elif self._tick >= len(self._plan):
+                if self.phase is Phase.TAKEOFF:
+                    self._start(Phase.TASK, self.task)
+                else:
+                    self.phase = Phase.LANDING
+                    self._pending = _Command(mavlink.MAV_CMD_NAV_LAND, ())
+                    log.info("%s", self.report.summary())
+        elif self.phase is Phase.LANDING and self._pending is None:
+            if not self.armed:
+                self.phase = Phase.DONE
+            elif self._state is not None and -self._state[2] < 0.05 and np.abs(self._state[3:6]).max() < 0.05:
+                self._landed_since = now if self._landed_since is None else self._landed_since
+                if now - self._landed_since > 3.0:
+                    self._pending = _Command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0.0,))
+
+    def _start(self, phase: Phase, plan: Task) -> None:
+        log.info("%s: %s (%d ticks)", self.profile.name, phase.value, len(plan))
+        self.phase, self._plan, self._tick = phase, plan, 0
+        self._pilots = Pilots([self.profile], plan, self.rng, self.params)
+
+    def _setpoint(self):
+        state = self._state
+        if self.phase is Phase.ARMING:
+            self._idle_sent += 1
+            roll = pitch = yaw_rate = thrust = 0.0
+        else:
+            relative = state.copy()
+            relative[:2] -= self._origin
+            k = self._tick
+            roll, pitch, yaw_rate, thrust = self._pilots.command(relative[None], k)[0]
+            if self.phase is Phase.TASK:
+                self._record(relative, k)
+            self._tick += 1
+        q = quaternion_from_euler(float(roll), float(pitch), float(state[8]))
+        return self._mav.set_attitude_target_encode(
+            self._state_ms, *self.target, SETPOINT_MASK, q, 0.0, 0.0, float(yaw_rate),
+            min(max(float(thrust) / self.params.max_thrust, 0.0), 1.0),
+        )
+
+    def _record(self, state: np.ndarray, k: int) -> None:
+        k = self.task.at(k)
+        subskill = SUBSKILLS[self.task.subskill[k]]
+        squared = float(np.sum((state[:3] - self.task.position[k]) ** 2))
+        self.report.squared_error[subskill] = self.report.squared_error.get(subskill, 0.0) + squared
+        self.report.counts[subskill] = self.report.counts.get(subskill, 0) + 1
+        self.report.ticks += 1
+
+    def fail(self, reason: str) -> None:
+        """Give the flight up (the runner's timeout uses this too)."""
+        log.error("flight failed in %s: %s", self.phase.value, reason)
+        self.phase, self.report.error, self._pending = Phase.FAILED, reason, None
