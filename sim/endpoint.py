@@ -164,35 +164,41 @@ class VehicleEndpoint:
 
     async def open(self) -> list[LinkAddress]:
         """Bind and connect every link; returns their addresses with the ports actually bound."""
-        loop = asyncio.get_running_loop()
         for index, address in enumerate(self.addresses):
-            if address.kind == "tcpin":
-                link = _TcpServer(index, address, self._on_data, self.vehicle.close_link)
-                link.server = await asyncio.start_server(link._client, address.host, address.port)
-                sockname = link.server.sockets[0].getsockname()
-            else:
-                where = {"local_addr" if address.kind == "udpin" else "remote_addr": (address.host, address.port)}
-                transport, link = await loop.create_datagram_endpoint(
-                    lambda: _Datagrams(index, address, self._on_data), **where
-                )
-                sockname = transport.get_extra_info("sockname")
-            if address.kind != "udpout":
-                address = self.addresses[index] = LinkAddress(address.kind, address.host, sockname[1])
-            link.address = address
-            self._links.append(link)
-            verb = "sending to" if address.kind == "udpout" else "listening on"
-            log.info("vehicle %d/%d %s %s", self.vehicle.system_id, self.vehicle.component_id, verb, address)
+            try:
+                await self._open(index, address)
+            except OSError as error:
+                raise OSError(error.errno, f"cannot open {address}: {error.strerror}") from None
         return self.addresses
+
+    async def _open(self, index: int, address: LinkAddress) -> None:
+        """Open one link; the address of a listening one gets the port actually bound."""
+        if address.kind == "tcpin":
+            link = _TcpServer(index, address, self._on_data, self.vehicle.close_link)
+            link.server = await asyncio.start_server(link._client, address.host, address.port)
+            sockname = link.server.sockets[0].getsockname()
+        else:
+            where = {"local_addr" if address.kind == "udpin" else "remote_addr": (address.host, address.port)}
+            transport, link = await asyncio.get_running_loop().create_datagram_endpoint(
+                lambda: _Datagrams(index, address, self._on_data), **where
+            )
+            sockname = transport.get_extra_info("sockname")
+        if address.kind != "udpout":
+            address = self.addresses[index] = LinkAddress(address.kind, address.host, sockname[1])
+        link.address = address
+        self._links.append(link)
+        verb = "sending to" if address.kind == "udpout" else "listening on"
+        log.info("vehicle %d/%d %s %s", self.vehicle.system_id, self.vehicle.component_id, verb, address)
 
     async def run(self) -> None:
         """Tick the vehicle on the clock and ship its frames until cancelled; closes the links."""
-        if not self._links:
-            await self.open()
-        mode = "lockstep (one tick per setpoint)" if self.lockstep else "real time"
-        log.info("clock: %s, speed x%g, %d Hz ticks", mode, self.speed, round(1 / DT))
-        self._wall = time.monotonic()
-        last_report = self._wall
         try:
+            if not self._links:
+                await self.open()
+            mode = "lockstep (one tick per setpoint)" if self.lockstep else "real time"
+            log.info("clock: %s, speed x%g, %d Hz ticks", mode, self.speed, round(1 / DT))
+            self._wall = time.monotonic()
+            last_report = self._wall
             while True:
                 self._advance_wall_clock()
                 self.vehicle.advance(self._sim_time)
@@ -278,4 +284,8 @@ def serve(links: Sequence[str], **options) -> None:
         except asyncio.CancelledError:
             log.info("stopped")
 
-    asyncio.run(main())
+    try:
+        asyncio.run(main())
+    except OSError as error:  # a port in use, an address not ours
+        log.error("%s", error.strerror)
+        raise SystemExit(1) from None

@@ -257,7 +257,6 @@ class Vehicle:
         self.armed = False
         self.mode = FlightMode.HOLD
         self.counters: Counter[str] = Counter()  # refused input, by reason
-        self.frames_in = 0
         self.setpoints_accepted = 0  # SET_ATTITUDE_TARGETs taken (a lockstep clock ticks once per setpoint)
         self._mav = mavlink.MAVLink(None, system_id, component_id)
         self._parsers: dict[Hashable, mavlink.MAVLink] = {}
@@ -321,7 +320,6 @@ class Vehicle:
             parser = self._parsers[link] = mavlink.MAVLink(None)
             parser.robust_parsing = True
         for msg in parser.parse_buffer(data) or ():
-            self.frames_in += 1
             if isinstance(msg, mavlink.MAVLink_bad_data):
                 self._drop("bad_frame")
                 continue

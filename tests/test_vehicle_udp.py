@@ -188,6 +188,13 @@ def test_sim_rejects_bad_links_and_stops_on_sigint():
     bad = subprocess.run([sys.executable, "-m", "copilot.cli", "sim", "--link", "udp:nowhere"],
                          cwd=REPO, capture_output=True, text=True, timeout=30)
     assert bad.returncode == 2 and "bad link 'udp:nowhere'" in bad.stderr
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        busy = f"tcpin:127.0.0.1:{taken.getsockname()[1]}"
+        in_use = subprocess.run([sys.executable, "-m", "copilot.cli", "sim", "--link", busy],
+                                cwd=REPO, capture_output=True, text=True, timeout=30)
+    assert in_use.returncode == 1 and f"cannot open {busy}" in in_use.stderr
     process = Process([sys.executable, "-m", "copilot.cli", "sim", "--link", "udpin:127.0.0.1:0",
                        "--link", "udpout:127.0.0.1:9", "--link", "tcpin:127.0.0.1:0", "--system-id", "7"])
     process.wait_for(r"vehicle 7/1 listening on tcpin:127\.0\.0\.1:\d+")
