@@ -58,3 +58,66 @@ def random_frame(rng: random.Random, mav, targets: tuple[int, ...] = (0,)) -> by
     raw = cls(*values).pack(mav)
     mav.seq = (mav.seq + 1) % 256  # as pymavlink's send() would
     return raw
+
+
+class ProxyThread:
+    """A ``Proxy`` (and optionally the simulator) on real sockets, in a thread with its own loop.
+
+    ``with ProxyThread(config) as proxy:`` starts it; ``proxy.port(name)`` is a link's bound
+    port; leaving the block cancels everything and closes the tlog.
+    """
+
+    def __init__(self, config, assist=None, vehicle_links=None):
+        import threading
+
+        self.config, self.assist, self.vehicle_links = config, assist, vehicle_links
+        self._ready = threading.Event()
+        self._thread = threading.Thread(target=self._main, daemon=True)
+        self.error: BaseException | None = None
+
+    def _main(self) -> None:
+        import asyncio
+
+        from copilot.proxy import Proxy
+
+        async def run():
+            self.loop = asyncio.get_running_loop()
+            self.proxy = Proxy(self.config, self.assist)
+            await self.proxy.start()
+            tasks = [asyncio.create_task(self.proxy.run())]
+            if self.vehicle_links is not None:
+                from sim.endpoint import run_vehicle
+
+                links = [url.format(vehicle_port=self.port("vehicle")) for url in self.vehicle_links]
+                tasks.append(asyncio.create_task(run_vehicle(links)))
+            self.task = asyncio.current_task()
+            self._ready.set()
+            try:
+                await asyncio.gather(*tasks)
+            finally:
+                for task in tasks:
+                    task.cancel()
+                await asyncio.gather(*tasks, return_exceptions=True)
+
+        try:
+            asyncio.run(run())
+        except asyncio.CancelledError:
+            pass
+        except BaseException as exc:  # surfaced by __exit__
+            self.error = exc
+            self._ready.set()
+
+    def port(self, name: str) -> int:
+        return self.proxy.links[name].address[1]
+
+    def __enter__(self) -> "ProxyThread":
+        self._thread.start()
+        if not self._ready.wait(10) or self.error:
+            raise RuntimeError(f"proxy did not start: {self.error!r}")
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.loop.call_soon_threadsafe(self.task.cancel)
+        self._thread.join(10)
+        if self.error:
+            raise self.error

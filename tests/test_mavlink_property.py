@@ -1,0 +1,63 @@
+"""Property: thousands of random valid frames both ways come out byte-identical and in order.
+
+Frames of every message type of the dialect, MAVLink 1 and 2, signed and unsigned, with
+garbage between them, cut into datagrams or stream chunks at random, through ``ProxyCore``
+(the pass-through assist answering every intercepted SET_ATTITUDE_TARGET, sometimes late
+enough that later frames queue behind it).
+"""
+
+import random
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from mavlink_helpers import random_frame, sender
+
+from copilot.mavlink.core import ProxyCore, Tick, Transmit
+
+PILOT_SYSTEMS, VEHICLE_SYSTEM = (200, 201), 1
+UNANNOUNCED = 77  # a target nobody has sent from: the router floods it
+
+one_frame = st.tuples(
+    st.sampled_from(["pilot", "vehicle"]),
+    st.sampled_from([(1, False), (2, False), (2, True)]),  # (version, signed)
+    st.binary(max_size=24),  # garbage before the frame
+    st.integers(0, 3),  # 0: answer the pending ticks now; otherwise leave them pending
+)
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(st.lists(one_frame, min_size=50, max_size=200), st.integers(0, 2**32), st.booleans())
+def test_every_frame_out_byte_identical_and_in_order(plan, seed, stream):
+    rng = random.Random(seed)
+    core = ProxyCore(["pilot"], "vehicle", max_thrust=29.43)
+    senders = {
+        ("pilot", v, s): sender(v, rng.choice(PILOT_SYSTEMS), 190, signed=s) for v, s in [(1, False), (2, False), (2, True)]
+    } | {("vehicle", v, s): sender(v, VEHICLE_SYSTEM, 1, signed=s) for v, s in [(1, False), (2, False), (2, True)]}
+    targets = {"pilot": (0, VEHICLE_SYSTEM, UNANNOUNCED), "vehicle": (0, *PILOT_SYSTEMS, UNANNOUNCED)}
+    expected = {"pilot": [], "vehicle": []}  # what each endpoint must receive
+    received = {"pilot": [], "vehicle": []}
+    pending: list[tuple[Tick, int]] = []
+
+    def collect(out):
+        for item in out:
+            if isinstance(item, Transmit):
+                received[item.endpoint].append(item.data)
+            else:
+                pending.append(item)
+
+    for source, (version, signed), garbage, delay in plan:
+        raw = random_frame(rng, senders[(source, version, signed)], targets[source])
+        expected["vehicle" if source == "pilot" else "pilot"].append(raw)
+        data = garbage + raw
+        cut = rng.randrange(len(data) + 1)  # a stream chunk may end anywhere
+        for chunk in [data[:cut], data[cut:]] if stream else [data]:
+            collect(core.receive(source, chunk, 0.0, stream=stream))
+        while pending and delay == 0:
+            collect(core.finish(pending.pop(0), None, 0.0))
+    while pending:
+        collect(core.finish(pending.pop(0), None, 0.0))
+
+    for endpoint in ("pilot", "vehicle"):
+        assert received[endpoint] == expected[endpoint]
+    assert core.counters["pilot"].drops == core.counters["vehicle"].drops == 0
+    assert not core.fallbacks
