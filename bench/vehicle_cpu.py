@@ -1,10 +1,11 @@
 """CPU share of the simulated vehicle at 50 Hz real time (target, issue 2: < 5% of a core).
 
-Three figures, cheapest first, measured in the same run:
+Four figures, cheapest first, measured in the same run:
 
-1. the dynamics step alone, times 50 Hz;
-2. one sans-IO ``Vehicle`` tick (dynamics, autopilot, telemetry encoding), times 50 Hz;
-3. the real thing: a ``copilot sim`` process on UDP flying in OFFBOARD, with this script
+1. the floor: a bare Python process whose asyncio loop wakes at 50 Hz and does nothing;
+2. the dynamics step alone, times 50 Hz;
+3. one sans-IO ``Vehicle`` tick (dynamics, autopilot, telemetry encoding), times 50 Hz;
+4. the real thing: a ``copilot sim`` process on UDP flying in OFFBOARD, with this script
    streaming SET_ATTITUDE_TARGET at 50 Hz and reading all its telemetry; its process CPU
    time (from /proc) over wall time.
 
@@ -59,6 +60,28 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
 
 
+IDLE_LOOP = """
+import asyncio
+async def main():
+    while True:
+        await asyncio.sleep(0.02)
+asyncio.run(main())
+"""
+
+
+def idle_loop_share(seconds: float) -> float:
+    """CPU share of a process that only wakes its asyncio loop at 50 Hz."""
+    process = subprocess.Popen([sys.executable, "-c", IDLE_LOOP])
+    try:
+        time.sleep(0.5)
+        cpu0, wall0 = cpu_seconds(process.pid), time.monotonic()
+        time.sleep(seconds)
+        return (cpu_seconds(process.pid) - cpu0) / (time.monotonic() - wall0)
+    finally:
+        process.terminate()
+        process.wait(timeout=10)
+
+
 def endpoint_share(seconds: float) -> tuple[float, float]:
     """CPU share of a ``copilot sim`` process in a 50 Hz offboard flight, and its frames/s."""
     sim = subprocess.Popen([sys.executable, "-m", "copilot.cli", "sim", "--link", "udpin:127.0.0.1:0"],
@@ -99,9 +122,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=5.0, help="measuring window of the endpoint (default: 5)")
     args = parser.parse_args()
+    floor = idle_loop_share(args.seconds)
     step_share = dynamics_step_cost() / DT
     tick_share = vehicle_tick_cost() / DT
     share, frames = endpoint_share(args.seconds)
+    print(f"bare asyncio loop at 50 Hz      {100 * floor:6.2f}% of a core  (the floor)")
     print(f"dynamics step at 50 Hz          {100 * step_share:6.2f}% of a core")
     print(f"Vehicle tick (sans-IO) at 50 Hz {100 * tick_share:6.2f}% of a core  "
           f"({tick_share / step_share:.1f}x the step)")

@@ -8,9 +8,8 @@ Links are pymavlink-style connection strings:
 * ``tcpin:HOST:PORT``  listen for TCP clients; each client is a link of its own
 
 Every frame the vehicle emits goes out on every link; on UDP a tick's frames share datagrams
-(up to 1472 bytes), as PX4's do. The clock is the vehicle's
-simulated time: real time times ``speed`` by default (50 Hz ticks, so ``speed=10``
-flies ten seconds a second). With ``lockstep`` the pilot drives it instead: each
+(up to 1472 bytes), as PX4's do. The clock is the vehicle's simulated time: real time times
+``speed`` by default (50 Hz ticks, so ``speed=10`` flies ten seconds a second). With ``lockstep`` the pilot drives it instead: each
 SET_ATTITUDE_TARGET advances exactly one 20 ms tick (``design.md``: one tick = one
 pilot command), which makes scripted flights fast and deterministic; when no setpoint
 has come for ``LOCKSTEP_IDLE`` wall seconds the clock runs free again, so heartbeats,
