@@ -176,6 +176,11 @@ def test_tcpin_link_serves_each_client():
                 client.mav.param_request_read_send(1, 1, b"MPC_THR_HOVER", -1)
                 value = client.recv_match(type="PARAM_VALUE", blocking=True, timeout=5)
                 assert value.param_id == "MPC_THR_HOVER" and value.param_value == pytest.approx(HOVER)
+                first, wall = client.recv_match(type="ATTITUDE", blocking=True, timeout=5), time.monotonic()
+                while time.monotonic() - wall < 1.0:
+                    last = client.recv_match(type="ATTITUDE", blocking=True, timeout=5)
+                speed = (last.time_boot_ms - first.time_boot_ms) / 1000 / (time.monotonic() - wall)
+                assert 4.0 < speed < 6.0  # --speed 5
             finally:
                 client.close()
             process.wait_for(r"tcpin:127\.0\.0\.1:\d+: client 127\.0\.0\.1:\d+ gone")
