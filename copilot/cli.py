@@ -75,6 +75,76 @@ def _data_plot_tasks(args) -> int:
 
 
 @command
+def _cmd_train(sub) -> None:
+    parser = sub.add_parser("train", help="offline training: HSMM sub-skill labels, ...")
+    actions = parser.add_subparsers(dest="train_command", required=True, metavar="ACTION")
+    hsmm = actions.add_parser(
+        "hsmm",
+        help="segment the expert demos with the HSMM and label every dataset with named sub-skills",
+        description="Gibbs-sample the explicit-duration HSMM (paper II.B, III.B) on the expert runs until "
+        "its log-likelihood converges, name its states by majority overlap with the expert runs' designed "
+        "segments, Viterbi-label every dataset and print the frame-level agreement. Writes "
+        "<out>/<dataset>.labels.parquet and <out>/hsmm/{params.npz,model.json,labels.png} "
+        "(see trainer/skills.py).",
+    )
+    hsmm.add_argument("--data", default="data", help="folder with <dataset>.parquet (default: data/)")
+    hsmm.add_argument("--out", default=None, help="output folder (default: the --data folder)")
+    hsmm.add_argument("--datasets", nargs="+", default=["expert", "novice"],
+                      choices=["expert", "novice", "progressive", "uneven"],
+                      help="datasets to label; the HSMM learns on expert only (default: expert novice)")
+    hsmm.add_argument("--features", nargs="+", default=None, metavar="COLUMN",
+                      help="[x, u] columns the HSMM sees (default: all but pn pe pd yaw)")
+    hsmm.add_argument("--stride", type=int, default=5,
+                      help="frames pooled (block mean) into one HSMM observation (default: 5, i.e. 10 Hz)")
+    hsmm.add_argument("--seed", type=int, default=0, help="seed of the Gibbs sampler (default: 0)")
+    hsmm.add_argument("--max-states", type=int, default=20, help="weak-limit number of states (default: 20)")
+    hsmm.add_argument("--trunc", type=int, default=100,
+                      help="longest segment, in observations (default: 100, i.e. 10 s at stride 5)")
+    hsmm.add_argument("--dur-prior", nargs=2, type=float, default=[30.0, 1.0], metavar=("ALPHA0", "BETA0"),
+                      help="Gamma(shape, rate) prior of the Poisson duration rates (default: 30 1)")
+    hsmm.add_argument("--select", nargs="*", default=None, metavar="ALPHA0,BETA0",
+                      help="constrained model selection of the duration prior: fit each candidate and keep "
+                      "the most accurate on the expert runs among those naming all five sub-skills; "
+                      "without values, the grid 10,1 30,1 60,2 2,0.06")
+    hsmm.add_argument("--max-sweeps", type=int, default=300, help="Gibbs sweeps at most (default: 300)")
+    hsmm.add_argument("--min-sweeps", type=int, default=30, help="Gibbs sweeps at least (default: 30)")
+    hsmm.add_argument("--tol", type=float, default=2e-3,
+                      help="convergence: change of the mean log-likelihood between the last two windows of "
+                      "10 sweeps, nats per observation (default: 0.002)")
+    hsmm.add_argument("--trace-every", type=int, default=10,
+                      help="print the convergence trace every N sweeps (default: 10; 0: never)")
+    hsmm.add_argument("--no-figure", action="store_true", help="do not draw <out>/hsmm/labels.png")
+    hsmm.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+    hsmm.set_defaults(func=_train_hsmm)
+
+
+def _train_hsmm(args) -> int:
+    import dataclasses
+    from pathlib import Path
+
+    from trainer.skills import DEFAULT_HSMM, SELECTION_GRID, LabelConfig, label_datasets
+
+    try:
+        select = () if args.select is None else tuple(
+            tuple(float(v) for v in c.split(",")) for c in args.select) or SELECTION_GRID
+        if any(len(c) != 2 for c in select):
+            raise ValueError("--select candidates are ALPHA0,BETA0 pairs")
+        hsmm = dataclasses.replace(
+            DEFAULT_HSMM, max_states=args.max_states, trunc=args.trunc, dur_alpha0=args.dur_prior[0],
+            dur_beta0=args.dur_prior[1], max_sweeps=args.max_sweeps, min_sweeps=args.min_sweeps, tol=args.tol)
+        extra = {"features": tuple(args.features)} if args.features else {}
+        config = LabelConfig(
+            data=Path(args.data), out=Path(args.out) if args.out else None, datasets=tuple(args.datasets),
+            stride=args.stride, seed=args.seed, hsmm=hsmm, select=select, progress=not args.no_progress,
+            trace_every=args.trace_every, figure=not args.no_figure, **extra)
+        label_datasets(config)
+    except (ValueError, FileNotFoundError) as error:
+        print(f"copilot train hsmm: error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+@command
 def _cmd_pilot(sub) -> None:
     parser = sub.add_parser(
         "pilot",

@@ -159,14 +159,10 @@ def check_sequences(sequences: Sequence[np.ndarray]) -> list[np.ndarray]:
 
 def emission_loglik(X: np.ndarray, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
     """(T, N) Gaussian log-densities of every frame under every state."""
-    T, D = X.shape
     chol = np.linalg.cholesky(covs)
-    out = np.empty((T, means.shape[0]))
-    for i, L in enumerate(chol):
-        whiten = np.linalg.inv(L).T
-        r = X @ whiten - means[i] @ whiten
-        out[:, i] = -0.5 * np.einsum("td,td->t", r, r) - np.log(np.diag(L)).sum()
-    return out - 0.5 * D * np.log(2 * np.pi)
+    whiten = np.ascontiguousarray(np.linalg.inv(chol))
+    log_norm = np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1) + 0.5 * X.shape[1] * np.log(2 * np.pi)
+    return messages.gaussian_loglik(X, np.ascontiguousarray(means), whiten, log_norm)
 
 
 def duration_tables(rates: np.ndarray, trunc: int) -> tuple[np.ndarray, np.ndarray]:

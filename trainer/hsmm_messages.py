@@ -1,4 +1,5 @@
-"""Numba kernels of the explicit-duration HSMM: backward messages, state sampling, Viterbi.
+"""Numba kernels of the explicit-duration HSMM: emission densities, backward messages,
+state sampling, Viterbi.
 
 Pure array code, no model objects; ``trainer.hsmm`` builds the tables and calls these.
 Conventions for one sequence of ``T`` frames, ``N`` states and durations ``1..K``
@@ -36,6 +37,25 @@ from numba import njit, prange
 _TINY = 1e-300
 _HUGE = 1e300
 _NEGLIGIBLE = -40.0
+
+
+@njit(parallel=True, cache=True)
+def gaussian_loglik(X, means, whiten, log_norm):
+    """(T, N) Gaussian log-densities: ``whiten[i]`` = L_i^-1 (lower) of covariance i = L_i L_i^T,
+    ``log_norm[i]`` = log det L_i + D/2 log 2 pi."""
+    T, D = X.shape
+    N = means.shape[0]
+    out = np.empty((T, N))
+    for t in prange(T):
+        for i in range(N):
+            q = 0.0
+            for a in range(D):
+                r = 0.0
+                for c in range(a + 1):
+                    r += whiten[i, a, c] * (X[t, c] - means[i, c])
+                q += r * r
+            out[t, i] = -0.5 * q - log_norm[i]
+    return out
 
 
 @njit(cache=True)

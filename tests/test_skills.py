@@ -1,0 +1,86 @@
+"""The labelling pipeline on small real datasets (the simulator flies the synthetic pilots)."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from copilot.cli import main as cli_main
+from sim.tasks import SUBSKILLS
+from trainer.datasets import GenerateConfig, generate, load_runs
+from trainer.hsmm import HSMMParams
+from trainer.skills import (
+    DEFAULT_HSMM,
+    LabelConfig,
+    learn,
+    load_labels,
+    name_states,
+    pool,
+    unpool,
+)
+
+TINY_HSMM = dataclasses.replace(DEFAULT_HSMM, max_states=10, min_sweeps=8, max_sweeps=8)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    """Expert and novice runs of task A, one per pilot (12 runs, ~50 s each)."""
+    folder = tmp_path_factory.mktemp("data")
+    generate(GenerateConfig(out=folder, datasets=("expert", "novice"), tasks=("A",), runs=1, progress=False))
+    return folder
+
+
+def test_pool_and_unpool_keep_every_frame():
+    X = np.arange(14, dtype=float).reshape(7, 2)
+    pooled = pool(X, 3)
+    np.testing.assert_allclose(pooled, [[2, 3], [8, 9], [12, 13]])
+    np.testing.assert_array_equal(unpool(np.array([4, 5, 6]), 3, 7), [4, 4, 4, 5, 5, 5, 6])
+
+
+def test_states_are_named_by_majority_and_unused_ones_by_the_nearest_mean():
+    states = [np.array([0, 0, 0, 1, 1, 2])]
+    truth = [np.array([2, 2, 4, 4, 4, 0])]
+    means = np.array([[0.0], [5.0], [9.0], [4.8]])
+    np.testing.assert_array_equal(name_states(states, truth, means), [2, 4, 0, 4])
+
+
+def test_learning_never_reads_the_designed_subskills(data):
+    runs = load_runs(data / "expert.parquet")
+    config = LabelConfig(data=data, progress=False, trace_every=0, figure=False)
+    scrambled = [dataclasses.replace(r, designed_subskill=np.zeros_like(r.designed_subskill)) for r in runs]
+    model = learn(runs, config, TINY_HSMM)
+    blind = learn(scrambled, config, TINY_HSMM)
+    np.testing.assert_array_equal(model.params.means, blind.params.means)
+    np.testing.assert_array_equal(model.trace, blind.trace)
+
+
+def test_train_hsmm_command_writes_labels_model_and_figure(data, tmp_path, capsys):
+    out = tmp_path / "out"
+    rc = cli_main(["train", "hsmm", "--data", str(data), "--out", str(out), "--max-states", "10",
+                   "--min-sweeps", "8", "--max-sweeps", "8", "--trace-every", "4", "--no-progress"])
+    assert rc == 0
+    printed = capsys.readouterr().out
+    assert "sweep    8" in printed and "NOT converged after 8 sweeps" in printed
+    assert "expert" in printed and "novice" in printed and "agreement" in printed
+    for name in ("expert", "novice"):
+        labels = load_labels(out / f"{name}.labels.parquet")
+        dataset = pq.read_table(data / f"{name}.parquet", columns=["run", "step"])
+        np.testing.assert_array_equal(labels["run"], dataset["run"].to_numpy())
+        np.testing.assert_array_equal(labels["step"], dataset["step"].to_numpy())
+        assert set(labels["subskill"]) <= set(SUBSKILLS)
+    manifest = json.loads((out / "hsmm" / "model.json").read_text())
+    assert len(manifest["state_subskill"]) == 10
+    assert 0.0 <= manifest["agreement"]["expert"]["overall"] <= 1.0
+    assert HSMMParams.load(out / "hsmm" / "params.npz").num_states == 10
+    assert (out / "hsmm" / "labels.png").stat().st_size > 10_000
+
+
+def test_train_hsmm_refuses_bad_options_with_a_message(data, tmp_path, capsys):
+    assert cli_main(["train", "hsmm", "--data", str(tmp_path)]) == 2
+    assert "not found" in capsys.readouterr().err
+    assert cli_main(["train", "hsmm", "--data", str(data), "--features", "pn", "bogus"]) == 2
+    assert "bogus" in capsys.readouterr().err
+    assert cli_main(["train", "hsmm", "--data", str(data), "--select", "1,2,3"]) == 2
+    assert "ALPHA0,BETA0" in capsys.readouterr().err

@@ -1,0 +1,313 @@
+"""Skill identification: the HSMM labels the demonstrations with named sub-skills (paper II.B, III.B).
+
+``label_datasets`` runs the whole step behind ``copilot train hsmm``:
+
+1. Features: the behaviour columns of ``[x, u]`` (by default all but position and heading,
+   which say where the vehicle is rather than what it is doing), normalised with the expert
+   dataset's mean and standard deviation, then pooled ``stride`` frames to one observation by
+   block mean (50 Hz -> 10 Hz) so segment durations fit a short duration truncation.
+2. Learning: the HSMM is Gibbs-sampled on the expert runs only, until its log-likelihood
+   converges. It never reads the designed sub-skill column.
+3. Labelling: Viterbi with the learned parameters on every run of every dataset (the novice
+   runs included, paper D'_N); each observation's state goes back to its frames.
+4. Interpretation: each latent state is named by majority overlap with the *designed*
+   segments of the expert runs (the state's frames vote; the ground truth serves here and in
+   evaluation only). A state no expert frame takes is named after the nearest named state
+   mean. Several states may share a name (strafes in different directions, say).
+5. Agreement: the share of frames whose named label equals the designed sub-skill, per
+   dataset, task and sub-skill (the issue's target: >= 85% on the experts).
+
+Paper III.B picks the Poisson duration hyperparameters by a constrained model selection on
+labelling accuracy: ``select_duration_prior`` fits every candidate ``(alpha0, beta0)`` of a
+small grid and keeps the most accurate on the expert runs among those whose interpretation
+names all five sub-skills (the constraint: no sub-skill may be left without a state).
+
+Written beside the datasets (or into ``out``): ``<dataset>.labels.parquet`` (columns ``run``,
+``step``, ``hsmm_state``, ``subskill``; rows in the dataset's order), ``hsmm/params.npz``
+(:class:`trainer.hsmm.HSMMParams`), ``hsmm/model.json`` (features, normalisation, stride,
+hyperparameters, state names, convergence trace, agreement) and ``hsmm/labels.png``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from sim.tasks import SUBSKILLS, TASK_NAMES
+from trainer.datasets import FEATURE_COLUMNS, Run, load_runs
+from trainer.hsmm import HSMMConfig, HSMMParams, fit, viterbi
+
+log = logging.getLogger(__name__)
+
+BEHAVIOUR_COLUMNS = tuple(c for c in FEATURE_COLUMNS if c not in ("pn", "pe", "pd", "yaw"))
+"""The default HSMM features: ``[x, u]`` without position and heading."""
+
+DEFAULT_HSMM = HSMMConfig(trunc=100, dur_alpha0=30.0, dur_beta0=1.0)
+"""Paper III.B's model (20 states) on 10 Hz observations: segments up to 10 s, prior mean 3.1 s."""
+
+SELECTION_GRID = ((10.0, 1.0), (30.0, 1.0), (60.0, 2.0), (2.0, 0.06))
+"""Candidate ``(alpha0, beta0)`` Gamma priors of the Poisson rates for ``--select``
+(prior mean durations of 11, 31, 31 and 34 observations, from tight to weak)."""
+
+
+@dataclass(frozen=True)
+class LabelConfig:
+    """What ``copilot train hsmm`` does."""
+
+    data: Path = Path("data")
+    """folder holding ``<dataset>.parquet`` (``copilot data generate``)"""
+    out: Path | None = None
+    """where labels and the model go (default: beside the datasets)"""
+    datasets: tuple[str, ...] = ("expert", "novice")
+    """datasets to label; the HSMM learns on ``expert`` only, which is always labelled"""
+    features: tuple[str, ...] = BEHAVIOUR_COLUMNS
+    """``[x, u]`` columns the HSMM sees"""
+    stride: int = 5
+    """frames pooled into one HSMM observation (block mean)"""
+    seed: int = 0
+    """seed of the Gibbs sampler"""
+    hsmm: HSMMConfig = field(default_factory=lambda: DEFAULT_HSMM)
+    """the model's hyperparameters and the sampler's convergence settings"""
+    select: tuple[tuple[float, float], ...] = ()
+    """candidate ``(alpha0, beta0)`` duration priors for the constrained selection (empty: none)"""
+    progress: bool = True
+    """show progress bars"""
+    trace_every: int = 10
+    """print the convergence trace every this many sweeps (0: never)"""
+    figure: bool = True
+    """save the labels figure"""
+
+    def __post_init__(self):
+        unknown = sorted(set(self.features) - set(FEATURE_COLUMNS))
+        if unknown or not self.features:
+            raise ValueError(f"unknown feature column(s) {unknown}; choose from {FEATURE_COLUMNS}")
+        if self.stride < 1:
+            raise ValueError("stride must be >= 1")
+
+
+@dataclass(frozen=True)
+class Normaliser:
+    """Feature selection and z-scoring with the expert dataset's statistics."""
+
+    columns: tuple[int, ...]
+    mean: np.ndarray
+    std: np.ndarray
+
+    @classmethod
+    def from_runs(cls, runs: Sequence[Run], features: Sequence[str]) -> Normaliser:
+        columns = tuple(FEATURE_COLUMNS.index(f) for f in features)
+        X = np.concatenate([r.features[:, columns] for r in runs]).astype(np.float64)
+        return cls(columns, X.mean(axis=0), np.maximum(X.std(axis=0), 1e-9))
+
+    def __call__(self, run: Run) -> np.ndarray:
+        return (run.features[:, self.columns].astype(np.float64) - self.mean) / self.std
+
+
+def pool(X: np.ndarray, stride: int) -> np.ndarray:
+    """Block means of ``stride`` rows (the last block may be shorter)."""
+    starts = np.arange(0, len(X), stride)
+    return np.add.reduceat(X, starts, axis=0) / np.diff(np.append(starts, len(X)))[:, None]
+
+
+def unpool(z: np.ndarray, stride: int, length: int) -> np.ndarray:
+    """Per-frame labels of pooled observations."""
+    return np.repeat(z, stride)[:length]
+
+
+def name_states(states: Sequence[np.ndarray], truth: Sequence[np.ndarray], means: np.ndarray) -> np.ndarray:
+    """(N,) sub-skill index of every latent state: majority vote of its expert frames.
+
+    States that no expert frame takes get the name of the nearest named state mean.
+    """
+    N = means.shape[0]
+    votes = np.zeros((N, len(SUBSKILLS)))
+    np.add.at(votes, (np.concatenate(states), np.concatenate(truth)), 1)
+    names = votes.argmax(axis=1)
+    named = votes.sum(axis=1) > 0
+    if not named.any():
+        raise ValueError("no expert frames to name the states by")
+    for i in np.flatnonzero(~named):
+        nearest = np.flatnonzero(named)[np.argmin(((means[named] - means[i]) ** 2).sum(axis=1))]
+        names[i] = names[nearest]
+    return names
+
+
+@dataclass(frozen=True)
+class Agreement:
+    """Frame-level agreement of named labels with the designed sub-skills."""
+
+    overall: float
+    by_task: dict[str, float]
+    by_subskill: dict[str, float]
+    """recall: the share of each designed sub-skill's frames labelled with it"""
+
+    @classmethod
+    def of(cls, runs: Sequence[Run], labels: Sequence[np.ndarray]) -> Agreement:
+        truth = np.concatenate([r.designed_subskill for r in runs])
+        hits = np.concatenate(labels) == truth
+        tasks = np.concatenate([np.full(len(r.time), r.task) for r in runs])
+        return cls(
+            float(hits.mean()),
+            {t: float(hits[tasks == t].mean()) for t in TASK_NAMES if (tasks == t).any()},
+            {s: float(hits[truth == k].mean()) for k, s in enumerate(SUBSKILLS) if (truth == k).any()},
+        )
+
+    def row(self, name: str) -> str:
+        tasks = "  ".join(f"{t} {100 * a:5.1f}%" for t, a in self.by_task.items())
+        skills = "  ".join(f"{s} {100 * a:5.1f}%" for s, a in self.by_subskill.items())
+        return f"{name:<12} {100 * self.overall:5.1f}%   tasks: {tasks}   recall: {skills}"
+
+
+@dataclass(frozen=True)
+class SkillModel:
+    """A fitted HSMM with everything needed to label new runs."""
+
+    params: HSMMParams
+    normaliser: Normaliser
+    stride: int
+    names: np.ndarray
+    """(N,) sub-skill index of each latent state"""
+    trace: np.ndarray
+    converged: bool
+    hsmm: HSMMConfig
+
+    def states(self, runs: Sequence[Run]) -> list[np.ndarray]:
+        """Per-frame Viterbi state of every run."""
+        pooled = viterbi(self.params, [pool(self.normaliser(r), self.stride) for r in runs])
+        return [unpool(z, self.stride, len(r.time)) for z, r in zip(pooled, runs)]
+
+    def label(self, runs: Sequence[Run]) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """``(states, sub-skill indices)`` per frame of every run."""
+        states = self.states(runs)
+        return states, [self.names[z] for z in states]
+
+
+def learn(expert: Sequence[Run], config: LabelConfig, hsmm: HSMMConfig) -> SkillModel:
+    """Fit the HSMM on the expert runs (features only), then name its states."""
+    normaliser = Normaliser.from_runs(expert, config.features)
+    sequences = [pool(normaliser(r), config.stride) for r in expert]
+    frames = sum(len(s) for s in sequences)
+    started = time.perf_counter()
+
+    def report(sweep, loglik, sampler):
+        if config.trace_every and (sweep + 1) % config.trace_every == 0:
+            print(f"  sweep {sweep + 1:4d}   log-likelihood/obs {loglik / frames:9.4f}   "
+                  f"states used {len(np.unique(sampler.states)):2d}   {time.perf_counter() - started:6.1f} s",
+                  flush=True)
+
+    print(f"HSMM on {len(sequences)} expert runs, {frames} observations of {len(config.features)} "
+          f"features (stride {config.stride}); duration prior Gamma({hsmm.dur_alpha0:g}, {hsmm.dur_beta0:g})")
+    result = fit(sequences, hsmm, np.random.default_rng(config.seed), config.progress, report)
+    status = "converged" if result.converged else "NOT converged"
+    print(f"  {status} after {len(result.trace)} sweeps "
+          f"(window {hsmm.window}, tol {hsmm.tol:g} nats/obs) in {time.perf_counter() - started:.1f} s")
+    model = SkillModel(result.params, normaliser, config.stride, np.zeros(hsmm.max_states, dtype=np.int64),
+                       result.trace, result.converged, hsmm)
+    states = model.states(expert)
+    names = name_states(states, [r.designed_subskill for r in expert], result.params.means)
+    return dataclasses.replace(model, names=names)
+
+
+def select_duration_prior(expert: Sequence[Run], config: LabelConfig) -> SkillModel:
+    """Constrained model selection (paper III.B) over ``config.select``; returns the chosen fit."""
+    best, best_score = None, -1.0
+    for alpha0, beta0 in config.select:
+        hsmm = dataclasses.replace(config.hsmm, dur_alpha0=alpha0, dur_beta0=beta0)
+        model = learn(expert, config, hsmm)
+        _, labels = model.label(expert)
+        accuracy = Agreement.of(expert, labels).overall
+        used = np.unique(np.concatenate(model.states(expert)))
+        named = set(model.names[used].tolist())
+        feasible = len(named) == len(SUBSKILLS)
+        print(f"  candidate Gamma({alpha0:g}, {beta0:g}): expert agreement {100 * accuracy:.1f}%, "
+              f"names {len(named)}/{len(SUBSKILLS)} sub-skills{'' if feasible else ' (infeasible)'}")
+        if feasible and accuracy > best_score:
+            best, best_score = model, accuracy
+    if best is None:
+        raise ValueError("no candidate duration prior names all five sub-skills")
+    print(f"selected Gamma({best.hsmm.dur_alpha0:g}, {best.hsmm.dur_beta0:g}) "
+          f"(expert agreement {100 * best_score:.1f}%)")
+    return best
+
+
+def write_labels(path: Path, runs: Sequence[Run], states: Sequence[np.ndarray],
+                 labels: Sequence[np.ndarray]) -> None:
+    """``run, step, hsmm_state, subskill`` per frame, in the dataset's row order."""
+    names = pa.array(np.asarray(SUBSKILLS)[np.concatenate(labels)]).dictionary_encode()
+    table = pa.table({
+        "run": pa.array(np.concatenate([np.full(len(r.time), r.run, dtype=np.int32) for r in runs])),
+        "step": pa.array(np.concatenate([np.arange(len(r.time), dtype=np.int32) for r in runs])),
+        "hsmm_state": pa.array(np.concatenate(states).astype(np.int16)),
+        "subskill": names,
+    })
+    pq.write_table(table, path)
+
+
+def load_labels(path: str | Path) -> dict[str, np.ndarray]:
+    """A ``<dataset>.labels.parquet`` file as numpy columns (``subskill`` as str)."""
+    table = pq.read_table(path)
+    data = {name: table[name].to_numpy() for name in ("run", "step", "hsmm_state")}
+    data["subskill"] = np.asarray(table["subskill"].cast(pa.string()).to_numpy(), dtype=str)
+    return data
+
+
+def save_model(folder: Path, model: SkillModel, config: LabelConfig, agreement: dict[str, Agreement]) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    model.params.save(folder / "params.npz")
+    manifest = {
+        "features": list(config.features),
+        "mean": model.normaliser.mean.tolist(),
+        "std": model.normaliser.std.tolist(),
+        "stride": model.stride,
+        "seed": config.seed,
+        "hsmm": dataclasses.asdict(model.hsmm),
+        "state_subskill": [SUBSKILLS[k] for k in model.names],
+        "converged": model.converged,
+        "trace": model.trace.tolist(),
+        "agreement": {name: dataclasses.asdict(a) for name, a in agreement.items()},
+    }
+    (folder / "model.json").write_text(json.dumps(manifest, indent=1))
+
+
+def label_datasets(config: LabelConfig) -> dict[str, Agreement]:
+    """Learn on the expert runs, label every dataset, write the outputs; returns the agreements."""
+    out = config.out or config.data
+    out.mkdir(parents=True, exist_ok=True)
+    datasets = ("expert",) + tuple(d for d in config.datasets if d != "expert")
+    paths = {name: config.data / f"{name}.parquet" for name in datasets}
+    missing = [str(p) for p in paths.values() if not p.is_file()]
+    if missing:
+        raise FileNotFoundError(f"dataset file(s) not found: {', '.join(missing)} (run `copilot data generate`)")
+    expert = load_runs(paths["expert"])
+    model = select_duration_prior(expert, config) if config.select else learn(expert, config, config.hsmm)
+    print("state -> sub-skill: " + ", ".join(
+        f"{i}:{SUBSKILLS[k]}" for i, k in enumerate(model.names)
+        if i in set(np.concatenate(model.states(expert)).tolist())))
+    agreement, expert_labels = {}, []
+    for name in datasets:
+        runs = expert if name == "expert" else load_runs(paths[name])
+        states, labels = model.label(runs)
+        write_labels(out / f"{name}.labels.parquet", runs, states, labels)
+        agreement[name] = Agreement.of(runs, labels)
+        expert_labels = labels if name == "expert" else expert_labels
+    print("frame-level agreement of named labels with the designed sub-skills:")
+    for name, a in agreement.items():
+        print("  " + a.row(name))
+    save_model(out / "hsmm", model, config, agreement)
+    if config.figure:
+        from trainer.skills_figure import plot_labels
+
+        examples = [next((r, z) for r, z in zip(expert, expert_labels) if r.task == task)
+                    for task in TASK_NAMES if any(r.task == task for r in expert)]
+        figure = plot_labels(out / "hsmm" / "labels.png", examples)
+        print(f"figure: {figure}")
+    return agreement
