@@ -128,7 +128,7 @@ class PilotSession:
         self._mav = mavlink.MAVLink(None)  # builds messages; the runner packs them
         self._attitude: tuple[int, np.ndarray] | None = None
         self._position: tuple[int, np.ndarray] | None = None
-        self._state: np.ndarray | None = None  # the latest full sample, NED relative to the start
+        self._state: np.ndarray | None = None  # the latest full sample (12,), the vehicle's local NED
         self._state_ms = -1  # time_boot_ms of the last sample used
         self._fresh = False
         self._last_sample_at: float | None = None
@@ -182,9 +182,10 @@ class PilotSession:
         if not np.isfinite(state).all():
             return
         if self._state_ms >= 0 and self.phase in (Phase.TAKEOFF, Phase.TASK):
-            self._tick += max(1, round((ms - self._state_ms) / TICK_MS)) - 1  # ticks lost in transit
+            lost = max(0, round((ms - self._state_ms) / TICK_MS) - 1)  # ticks whose telemetry never came
+            self._tick += lost
             if self.phase is Phase.TASK:
-                self.report.skipped += max(0, round((ms - self._state_ms) / TICK_MS) - 1)
+                self.report.skipped += lost
         self._state, self._state_ms, self._fresh = state, ms, True
         self._last_sample_at = now
 

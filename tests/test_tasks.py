@@ -5,7 +5,7 @@ import pytest
 
 from copilot.cli import main
 from sim.dynamics import DT
-from sim.tasks import SUBSKILLS, TAKEOFF_ALTITUDE, TASK_NAMES, _Builder, all_tasks, get_task
+from sim.tasks import SUBSKILLS, TAKEOFF_ALTITUDE, TASK_NAMES, _Builder, all_tasks, get_task, takeoff
 
 TASKS = {task.name: task for task in all_tasks()}
 
@@ -106,3 +106,10 @@ def test_plot_tasks_writes_a_figure(tmp_path):
     out = tmp_path / "fig" / "tasks.png"
     assert main(["data", "plot-tasks", "--out", str(out)]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
+
+
+def test_takeoff_climbs_from_the_ground_to_where_the_tasks_start():
+    climb = takeoff()
+    assert np.allclose(climb.position[0], 0.0) and np.allclose(climb.position[-1], get_task("C").position[0])
+    assert np.allclose(climb.velocity[[0, -1]], 0.0)
+    assert [s.subskill for s in climb.segments] == ["hover", "ascend_descend", "hover"]

@@ -78,6 +78,7 @@ __all__ = [
     "GenerateConfig",
     "Run",
     "RunError",
+    "RunIds",
     "generate",
     "fly",
     "load_dataset",
@@ -178,27 +179,32 @@ def _columns(flight: Flight, first_run: int) -> dict[str, np.ndarray | pa.Array]
     task, n = flight.task, len(flight.profiles)
     ticks = len(task)
 
-    def strings(values: Sequence[str], per_run: bool = True) -> pa.DictionaryArray:
+    def per_run(values):  # one value per run -> every row
+        return np.repeat(values, ticks)
+
+    def per_tick(values):  # one value per tick -> every row
+        return np.tile(values, (n,) + (1,) * (np.ndim(values) - 1))
+
+    def strings(values: Sequence[str], expand) -> pa.DictionaryArray:
         names, codes = np.unique(np.asarray(values), return_inverse=True)
-        codes = np.repeat(codes, ticks) if per_run else np.tile(codes, n)
-        return pa.DictionaryArray.from_arrays(codes.astype(np.int32), pa.array(names.tolist()))
+        return pa.DictionaryArray.from_arrays(expand(codes).astype(np.int32), pa.array(names.tolist()))
 
     wrapped_ref_yaw = (task.yaw + np.pi) % (2 * np.pi) - np.pi
     reference = np.column_stack([task.position, task.velocity, wrapped_ref_yaw])
     columns = {
-        "run": np.repeat(np.arange(first_run, first_run + n), ticks),
-        "pilot": strings([p.name for p in flight.profiles]),
-        "group": strings([p.group for p in flight.profiles]),
-        "level": np.repeat([p.level for p in flight.profiles], ticks),
-        "task": strings([task.name] * n),
-        "repeat": np.repeat(flight.repeats, ticks),
-        "step": np.tile(np.arange(ticks), n),
-        "time": np.tile(task.time, n),
-        TRUTH_COLUMN: strings([SUBSKILLS[i] for i in task.subskill], per_run=False),
+        "run": per_run(np.arange(first_run, first_run + n)),
+        "pilot": strings([p.name for p in flight.profiles], per_run),
+        "group": strings([p.group for p in flight.profiles], per_run),
+        "level": per_run([p.level for p in flight.profiles]),
+        "task": strings([task.name] * n, per_run),
+        "repeat": per_run(flight.repeats),
+        "step": per_tick(np.arange(ticks)),
+        "time": per_tick(task.time),
+        TRUTH_COLUMN: strings([SUBSKILLS[i] for i in task.subskill], per_tick),
     }
     columns.update(zip(STATE_COLUMNS, flight.states.reshape(-1, 12).T))
     columns.update(zip(CONTROL_COLUMNS, flight.controls.reshape(-1, 4).T))
-    columns.update(zip(REFERENCE_COLUMNS, np.tile(reference, (n, 1)).T))
+    columns.update(zip(REFERENCE_COLUMNS, per_tick(reference).T))
     return columns
 
 
@@ -273,14 +279,20 @@ def load_dataset(path: str | Path, columns: Iterable[str] | None = None) -> dict
 
 
 @dataclass(frozen=True)
-class Run:
-    """One demonstration, as arrays over its ticks."""
+class RunIds:
+    """Which demonstration: the id columns of its rows."""
 
     run: int
     pilot: str
     group: str
     level: int
     task: str
+
+
+@dataclass(frozen=True)
+class Run(RunIds):
+    """One demonstration, as arrays over its ticks."""
+
     repeat: int
     time: np.ndarray  # (T,) s
     state: np.ndarray  # (T, 12) STATE_COLUMNS
@@ -327,14 +339,9 @@ def load_runs(path: str | Path) -> list[Run]:
 
 
 @dataclass(frozen=True)
-class RunError:
+class RunError(RunIds):
     """How far one run strayed from its reference: position RMSE, m, overall and per sub-skill."""
 
-    run: int
-    pilot: str
-    group: str
-    level: int
-    task: str
     rmse: float
     rmse_by_subskill: dict[str, float]  # only the sub-skills the task contains
     min_altitude: float  # m, lowest point of the run (0 would be the ground)
