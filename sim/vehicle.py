@@ -51,6 +51,7 @@ from typing import Hashable
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from copilot.assist.thrust_map import attitude_from_accel  # shared math (design.md allows it)
 from sim.dynamics import DT, MultirotorParams, hover_state, is_landed, step
 
 __all__ = [
@@ -217,21 +218,6 @@ def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
-def _attitude_for_accel(accel: np.ndarray, yaw: float, params: MultirotorParams) -> tuple[float, float, float]:
-    """Roll, pitch (rad) and thrust (N) that give the NED acceleration ``accel`` (eq. 24 inverted).
-
-    The dynamics clamp tilt and thrust, so no saturation is needed here.
-    """
-    t_n, t_e, t_d = params.mass * (np.array([0.0, 0.0, params.gravity]) - accel)
-    t_fwd = math.cos(yaw) * t_n + math.sin(yaw) * t_e
-    t_right = -math.sin(yaw) * t_n + math.cos(yaw) * t_e
-    t_d = max(t_d, 0.0)
-    thrust = math.sqrt(t_fwd**2 + t_right**2 + t_d**2)
-    if thrust < 1e-9:
-        return 0.0, 0.0, 0.0
-    return math.asin(max(-1.0, min(1.0, -t_right / thrust))), math.atan2(t_fwd, t_d), thrust
-
-
 class Vehicle:
     """One simulated PX4 multirotor; see the module docstring for what it speaks.
 
@@ -388,8 +374,8 @@ class Vehicle:
         else:
             climb = self._param("MPC_TKO_SPEED")
             v_ref[2] = np.clip(v_ref[2], -climb, climb)
-        roll, pitch, thrust = _attitude_for_accel(VEL_GAIN * (v_ref - self.x[3:6]), yaw, self.params)
-        return np.array([roll, pitch, YAW_GAIN * _wrap(self._target_yaw - yaw), thrust])
+        roll, pitch, thrust = attitude_from_accel(VEL_GAIN * (v_ref - self.x[3:6]), yaw, self.params)
+        return np.array([roll[0], pitch[0], YAW_GAIN * _wrap(self._target_yaw - yaw), thrust[0]])
 
     def _update_landing(self) -> None:
         if not self.landed:
