@@ -38,13 +38,20 @@ def _cmd_data(sub) -> None:
     )
     generate.add_argument("--tasks", nargs="+", default=["A", "B", "C"], choices=["A", "B", "C"],
                           help="which tasks each pilot flies (default: A B C)")
-    generate.add_argument("--runs", type=int, default=None,
+    generate.add_argument("--runs", type=_count, default=None,
                           help="runs per pilot per task for every dataset (default: the paper's, 10; uneven 6)")
     generate.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     generate.set_defaults(func=_data_generate)
     plot = actions.add_parser("plot-tasks", help="draw tasks A-C in 3D, coloured by designed sub-skill (paper Fig. 2)")
     plot.add_argument("--out", default="data/tasks.png", help="image file to write (default: data/tasks.png)")
     plot.set_defaults(func=_data_plot_tasks)
+
+
+def _count(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {text}")
+    return value
 
 
 def _data_generate(args) -> int:
@@ -157,7 +164,7 @@ def _cmd_pilot(sub) -> None:
     parser.add_argument("--profile", type=_pilot_profile, default="novice-2",
                         help="pilot profile: expert-1..6, novice-1..6, progressive-1..10, uneven-1..3 (default: novice-2)")
     parser.add_argument("--task", choices=["A", "B", "C"], default="C", help="task to fly (default: C)")
-    parser.add_argument("--connect", type=_link, default="udpout:127.0.0.1:14540",
+    parser.add_argument("--connect", type=_udp_link, default="udpout:127.0.0.1:14540",
                         help="udpout:HOST:PORT (send to a listening proxy or sim) or udpin:HOST:PORT (listen for "
                         "a vehicle that sends to us) (default: udpout:127.0.0.1:14540)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the pilot's noise (default: 0)")
@@ -168,6 +175,12 @@ def _cmd_pilot(sub) -> None:
     parser.add_argument("--timeout", type=_positive, default=None,
                         help="give the flight up after this many wall seconds (default: never)")
     parser.set_defaults(func=_pilot)
+
+
+def _udp_link(text: str) -> str:
+    if not text.startswith(("udpin:", "udpout:")):
+        raise argparse.ArgumentTypeError(f"a pilot connects with udpin:HOST:PORT or udpout:HOST:PORT, not {text!r}")
+    return _link(text)
 
 
 def _pilot_profile(text: str):
