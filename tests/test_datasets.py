@@ -39,6 +39,7 @@ def small(tmp_path_factory):
 def test_every_dataset_has_the_documented_columns(small):
     out, results = small
     assert set(results) == {"expert", "novice", "progressive", "uneven"}
+    assert sorted(p.name for p in out.iterdir()) == sorted(f"{name}.parquet" for name in results)
     for name, (path, errors) in results.items():
         assert path == out / f"{name}.parquet"
         schema = pq.read_schema(path)

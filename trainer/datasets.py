@@ -14,8 +14,9 @@ progressive ``progressive-1..10``, level 1..10 (10)        evaluation, paper Fig
 uneven      ``uneven-1..3`` (6)                            evaluation, paper Table 2
 =========== ============================================= ==========================
 
-File format: one Parquet file per dataset, ``<out>/<dataset>.parquet``, one row per run and
-tick (50 Hz), sorted by ``run`` then ``step``. pandas (``pd.read_parquet``), polars and
+File format: one Parquet file per dataset, ``<out>/<dataset>.parquet`` (written as
+``.parquet.partial`` and renamed when complete, so a file that exists is whole), one row per
+run and tick (50 Hz), sorted by ``run`` then ``step``. pandas (``pd.read_parquet``), polars and
 pyarrow open it as is. Columns:
 
 ======================= ========== ================================================
@@ -247,7 +248,8 @@ def generate(config: GenerateConfig) -> dict[str, tuple[Path, list[RunError]]]:
             schema = _schema(metadata)
             path = config.out / f"{name}.parquet"
             errors: list[RunError] = []
-            with pq.ParquetWriter(path, schema, compression="zstd") as writer:
+            partial = path.with_suffix(".parquet.partial")  # renamed once complete: never a torn file
+            with pq.ParquetWriter(partial, schema, compression="zstd") as writer:
                 for task in tasks:
                     progress.set_postfix_str(f"{name} {task.name}")
                     rng = np.random.default_rng([config.seed, DATASETS.index(name), TASK_NAMES.index(task.name)])
@@ -255,6 +257,7 @@ def generate(config: GenerateConfig) -> dict[str, tuple[Path, list[RunError]]]:
                     columns = _columns(flight, first_run=len(errors))
                     errors += tracking_errors(columns)
                     writer.write_table(_to_table(columns, schema))
+            partial.replace(path)
             log.info("wrote %s: %d runs", path, len(errors))
             results[name] = (path, errors)
     return results
