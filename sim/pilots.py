@@ -4,9 +4,9 @@ A pilot is
 
 * a nominal tracker: PD on position and velocity towards the task reference plus the
   reference acceleration as feed-forward (read slightly ahead, since the pilot knows the
-  plan and the attitude takes a moment to respond) gives a desired NED acceleration, which the thrust
-  map's inverse U^-1 turns into roll, pitch and thrust; a P controller on heading plus the
-  reference yaw rate gives the yaw-rate command;
+  plan and the attitude takes a moment to respond) gives a desired NED acceleration, which
+  the thrust map's inverse U^-1 turns into roll, pitch and thrust; a P controller on
+  heading plus the reference yaw rate gives the yaw-rate command;
 * additive Gaussian noise on the four control inputs. It is band-limited (an
   Ornstein-Uhlenbeck process with correlation time ``NOISE_TAU``), like the slow wander of a
   hand on a stick; white noise at 50 Hz would be averaged away by the vehicle;
