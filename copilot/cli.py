@@ -70,6 +70,10 @@ def _data_generate(args) -> int:
     for name, (path, errors) in results.items():
         print(f"\n{name}: {len(errors)} runs -> {path}   position RMSE, m, mean (std) over runs")
         print(format_errors(errors, by="group" if name in ("expert", "novice") else "pilot"))
+    if "expert" in results and "novice" in results:
+        mean = {name: sum(e.rmse for e in results[name][1]) / len(results[name][1]) for name in ("expert", "novice")}
+        print(f"\nnovice / expert position RMSE: {mean['novice']:.3f} / {mean['expert']:.3f} m "
+              f"= {mean['novice'] / mean['expert']:.1f}x")
     print(f"\ngenerated {sum(len(e) for _, e in results.values())} runs in {elapsed:.1f} s")
     return 0
 
