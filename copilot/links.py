@@ -14,8 +14,10 @@ peer)``, and ``send(data)`` is the one place bytes leave. The MAVLink logic live
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import itertools
 import logging
+import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -28,6 +30,8 @@ log = logging.getLogger(__name__)
 
 _KINDS = {"udpin": "udpin", "udp": "udpin", "udpout": "udpout", "tcpin": "tcpin", "tcp": "tcp"}
 _MAX_TCP_BUFFER = 1 << 20  # bytes queued for a slow TCP client before its frames are dropped
+_READ_BATCH = 64  # datagrams read per loop wake-up before other callbacks get a turn
+_UDP_RECEIVE_BUFFER = 1 << 21  # bytes; ~100 ms of frames at 20,000 frames/s (capped by net.core.rmem_max)
 
 
 @dataclass(frozen=True)
@@ -89,28 +93,48 @@ class Link:
         raise NotImplementedError
 
 
-class _Datagrams(asyncio.DatagramProtocol):
-    def __init__(self, link: _UdpLink):
-        self.link = link
-
-    def datagram_received(self, data: bytes, addr) -> None:
-        self.link._received(data, addr)
-
-    def error_received(self, exc: Exception) -> None:
-        # ICMP port unreachable on udpout before the other side listens: normal, not fatal.
-        log.debug("%s: %s", self.link.name, exc)
-
-
 class _UdpLink(Link):
-    _transport: asyncio.DatagramTransport | None = None
+    """A non-blocking UDP socket on the event loop's reader callbacks.
+
+    asyncio's datagram transport wakes the loop once per datagram; at tens of thousands of
+    frames/s that wake-up is most of the cost, so the reader here drains every datagram
+    already queued (up to ``_READ_BATCH``) per wake-up, and sends straight on the socket.
+    """
+
+    _sock: socket.socket | None = None
+
+    def _open_socket(self) -> socket.socket:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.setblocking(False)
+        with contextlib.suppress(OSError):  # rides out a scheduling hiccup at high rates
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, _UDP_RECEIVE_BUFFER)
+        return sock
+
+    def _start_reading(self, sock: socket.socket) -> None:
+        self._sock = sock
+        self._loop = asyncio.get_running_loop()
+        self._loop.add_reader(sock.fileno(), self._read_ready)
+
+    def _read_ready(self) -> None:
+        recvfrom = self._sock.recvfrom
+        for _ in range(_READ_BATCH):
+            try:
+                data, addr = recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:  # ICMP port unreachable before the other side listens
+                log.debug("%s: %s", self.name, exc)
+                return
+            self._received(data, addr)
 
     @property
     def address(self) -> tuple[str, int]:
-        return self._transport.get_extra_info("sockname")[:2]
+        return self._sock.getsockname()[:2]
 
     def close(self) -> None:
-        if self._transport is not None:
-            self._transport.close()
+        if self._sock is not None and self._sock.fileno() >= 0:
+            self._loop.remove_reader(self._sock.fileno())
+            self._sock.close()
 
 
 class UdpInLink(_UdpLink):
@@ -122,10 +146,9 @@ class UdpInLink(_UdpLink):
         self.peers: dict[tuple, float] = {}  # address -> time.monotonic() of its last datagram
 
     async def open(self) -> None:
-        loop = asyncio.get_running_loop()
-        self._transport, _ = await loop.create_datagram_endpoint(
-            lambda: _Datagrams(self), local_addr=(self.endpoint.host, self.endpoint.port)
-        )
+        sock = self._open_socket()
+        sock.bind((self.endpoint.host, self.endpoint.port))
+        self._start_reading(sock)
 
     def _received(self, data: bytes, addr) -> None:
         if addr not in self.peers:
@@ -134,9 +157,14 @@ class UdpInLink(_UdpLink):
         self._on_receive(self, data, addr)
 
     def send(self, data: bytes) -> int:
+        reached = 0
         for addr in self.peers:
-            self._transport.sendto(data, addr)
-        return len(self.peers)
+            try:
+                self._sock.sendto(data, addr)
+                reached += 1
+            except OSError as exc:  # a full send buffer or an unreachable peer: a counted drop
+                log.debug("%s: %s", self.name, exc)
+        return reached
 
     def expire(self, now: float) -> list:
         gone = [addr for addr, seen in self.peers.items() if now - seen > self.peer_timeout]
@@ -147,19 +175,22 @@ class UdpInLink(_UdpLink):
 
 
 class UdpOutLink(_UdpLink):
-    """A UDP client bound to one remote address."""
+    """A UDP client connected to one remote address (it hears only that address's replies)."""
 
     async def open(self) -> None:
-        loop = asyncio.get_running_loop()
-        self._transport, _ = await loop.create_datagram_endpoint(
-            lambda: _Datagrams(self), remote_addr=(self.endpoint.host, self.endpoint.port)
-        )
+        sock = self._open_socket()
+        sock.connect((self.endpoint.host, self.endpoint.port))
+        self._start_reading(sock)
 
     def _received(self, data: bytes, addr) -> None:
         self._on_receive(self, data, addr)
 
     def send(self, data: bytes) -> int:
-        self._transport.sendto(data)
+        try:
+            self._sock.send(data)
+        except OSError as exc:
+            log.debug("%s: %s", self.name, exc)
+            return 0
         return 1
 
 

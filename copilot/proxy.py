@@ -23,6 +23,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
@@ -44,6 +45,10 @@ DEFAULT_MAX_THRUST = 2.0 * 1.5 * 9.81  # N, the built-in simulator's default veh
 
 
 class Assist(Protocol):
+    inline: bool
+    """True: ``command`` is cheap and never blocks, so it runs on the event loop (no thread
+    hop); False: it runs in the worker thread, under the time budget."""
+
     def command(self, tick: Tick) -> np.ndarray | None:
         """The command u (4,) to send for ``tick``, or ``None`` to leave the pilot's (send nothing on a timer tick)."""
 
@@ -51,30 +56,66 @@ class Assist(Protocol):
 class PassThroughAssist:
     """No co-pilot: the pilot's commands go through as they are, the timer sends nothing."""
 
+    inline = True
+
     def command(self, tick: Tick) -> None:
         return None
 
 
+Answer = Callable[[Tick, "np.ndarray | None", "str | None"], None]
+
+
 class AssistRunner:
-    """Calls a synchronous assist in one worker thread and answers within ``budget_s`` whatever it does."""
+    """Asks the assist about each tick and answers ``done(tick, u, fallback)`` within ``budget_s``.
+
+    A threaded assist runs in one worker thread; a timer on the loop answers "late" when the
+    budget runs out, and a tick that finds the worker still busy is answered "busy" at once.
+    Whatever the assist raises becomes the fallback "raised: ...". ``done`` runs on the loop.
+    """
 
     def __init__(self, assist: Assist, budget_s: float):
         self.assist = assist
         self.budget_s = budget_s
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="assist")
-        self._running = None  # the concurrent future of the call in progress
+        self._busy = False  # the worker is still inside assist.command (maybe a late one)
 
-    async def answer(self, tick: Tick) -> tuple[np.ndarray | None, str | None]:
-        """(command, None) or (None, fallback reason)."""
-        if self._running is not None and not self._running.done():
-            return None, "busy"
-        self._running = self._executor.submit(self.assist.command, tick)
+    def _call(self, tick: Tick) -> tuple[np.ndarray | None, str | None]:
         try:
-            return await asyncio.wait_for(asyncio.wrap_future(self._running), self.budget_s), None
-        except TimeoutError:
-            return None, "late"
+            return self.assist.command(tick), None
         except Exception as exc:  # the assist's own failure, recorded as data
             return None, f"raised: {type(exc).__name__}: {exc}"
+
+    def submit(self, tick: Tick, done: Answer) -> None:
+        if getattr(self.assist, "inline", False):
+            start = time.perf_counter()
+            u, fallback = self._call(tick)
+            if fallback is None and time.perf_counter() - start > self.budget_s:
+                u, fallback = None, "late"
+            done(tick, u, fallback)
+            return
+        if self._busy:
+            done(tick, None, "busy")
+            return
+        loop = asyncio.get_running_loop()
+        answered = False
+
+        def answer(u, fallback) -> None:
+            nonlocal answered
+            if not answered:
+                answered = True
+                deadline.cancel()
+                done(tick, u, fallback)
+
+        def work() -> None:
+            try:
+                result = self._call(tick)
+            finally:
+                self._busy = False
+            loop.call_soon_threadsafe(answer, *result)
+
+        deadline = loop.call_later(self.budget_s, answer, None, "late")
+        self._busy = True
+        self._executor.submit(work)
 
     def close(self) -> None:
         self._executor.shutdown(wait=False, cancel_futures=True)
@@ -123,7 +164,6 @@ class Proxy:
             record=self._record if self.tlog else None,
         )
         self._urls = dict(zip(pilot_names, config.pilots)) | {"vehicle": config.vehicle}
-        self._tasks: set[asyncio.Task] = set()
 
     def _record(self, raw: bytes) -> None:
         self.tlog.write(raw, time.time())
@@ -147,12 +187,9 @@ class Proxy:
                 if not self.links[item.endpoint].send(item.data):
                     self.core.send_failed(item.endpoint)
             else:
-                task = asyncio.create_task(self._answer(item))
-                self._tasks.add(task)
-                task.add_done_callback(self._tasks.discard)
+                self.runner.submit(item, self._answered)
 
-    async def _answer(self, tick: Tick) -> None:
-        u, fallback = await self.runner.answer(tick)
+    def _answered(self, tick: Tick, u, fallback: str | None) -> None:
         if fallback is not None:
             log.debug("assist fell back on %s tick: %s", tick.trigger, fallback)
         self._dispatch(self.core.finish(tick, u, time.monotonic(), fallback))
@@ -195,8 +232,6 @@ class Proxy:
             log.info("assist fallbacks: %s", dict(self.core.fallback_counts))
 
     def close(self) -> None:
-        for task in self._tasks:
-            task.cancel()
         for link in self.links.values():
             link.close()
         self.runner.close()

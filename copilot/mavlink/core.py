@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from collections import Counter, deque
 from dataclasses import dataclass, fields
+from typing import NamedTuple
 
 import numpy as np
 
@@ -29,13 +30,12 @@ from .dialect import CRC_EXTRA
 from .framing import Frame, FrameDropped, FrameParser, with_crc
 from .routing import Router
 from .signing import check_key, resign
-from .state import StateEstimate
+from .state import STATE_MSGIDS, StateEstimate
 
 __all__ = ["ProxyCore", "Transmit", "Tick", "Fallback", "EndpointCounters"]
 
 
-@dataclass(frozen=True, slots=True)
-class Transmit:
+class Transmit(NamedTuple):  # a tuple: made for every frame forwarded, so it must be cheap
     endpoint: str
     data: bytes
 
@@ -130,7 +130,7 @@ class ProxyCore:
             counters.frames_in += 1
             if self._record is not None:
                 self._record(item.raw)
-            if from_vehicle:
+            if from_vehicle and item.msgid in STATE_MSGIDS:
                 self.state.update(item, now)
             destinations = self.router.destinations(endpoint, item)
             if not destinations:

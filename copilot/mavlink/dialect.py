@@ -12,6 +12,7 @@ Offsets hold for MAVLink 2 payloads whose trailing zero bytes were truncated on 
 
 from __future__ import annotations
 
+import functools
 import re
 import struct
 from dataclasses import dataclass
@@ -20,7 +21,7 @@ from pymavlink.dialects.v20 import all as _dialect
 
 from .errors import UnknownMessageError
 
-__all__ = ["MessageSpec", "FieldSpec", "spec", "CRC_EXTRA", "TARGET_OFFSETS", "read_fields", "msgid_of"]
+__all__ = ["MessageSpec", "FieldSpec", "spec", "CRC_EXTRA", "TARGET_OFFSETS", "read_fields", "field_reader", "msgid_of"]
 
 _TOKEN = re.compile(r"(\d*)([a-zA-Z?])")
 
@@ -79,13 +80,31 @@ def msgid_of(name: str) -> int:
         raise UnknownMessageError(f"no message named {name!r}") from None
 
 
-def read_fields(msgid: int, payload: bytes, names: tuple[str, ...]) -> tuple:
-    """Unpack the named fields of a payload (zero-padded if truncated); arrays come back flat."""
+@functools.cache
+def field_reader(msgid: int, names: tuple[str, ...]):
+    """A fast reader of the named fields (in wire order) of a payload; arrays come back flat.
+
+    One precompiled struct with pad bytes between the fields; a truncated MAVLink 2 payload
+    is zero-padded back to full length first.
+    """
     s = spec(msgid)
-    if len(payload) < s.length:
-        payload = payload + bytes(s.length - len(payload))
-    values: list = []
+    fmt, pos = "<", 0
     for name in names:
         f = s.fields[name]
-        values.extend(struct.unpack_from("<" + f.fmt, payload, f.offset))
-    return tuple(values)
+        if f.offset < pos:
+            raise ValueError(f"fields of {s.name} must be named in wire order; {name!r} comes earlier")
+        fmt += f"{f.offset - pos}x{f.fmt}"
+        pos = f.offset + struct.calcsize("<" + f.fmt)
+    packer, full = struct.Struct(fmt), s.length
+
+    def read(payload: bytes) -> tuple:
+        if len(payload) < full:
+            payload = payload.ljust(full, b"\0")
+        return packer.unpack_from(payload)
+
+    return read
+
+
+def read_fields(msgid: int, payload: bytes, names: tuple[str, ...]) -> tuple:
+    """Unpack the named fields (in wire order) of a payload (zero-padded if truncated)."""
+    return field_reader(msgid, tuple(names))(payload)

@@ -46,6 +46,7 @@ HEADER_V2 = 10
 IFLAG_SIGNED = 0x01  # the only incompatibility flag MAVLink 2 defines
 SIGNATURE_LEN = 13  # link id (1) + timestamp (6) + truncated SHA-256 (6)
 _MAX_PENDING = 2 * (HEADER_V2 + 255 + 2 + SIGNATURE_LEN)  # stream bytes kept while waiting
+_EXTRA = {msgid: bytes((extra,)) for msgid, extra in CRC_EXTRA.items()}  # ready to feed the CRC
 
 
 class Frame:
@@ -128,9 +129,9 @@ def _candidate(data: bytes, i: int):
     return HEADER_V1 + plen + 2, HEADER_V1, plen, data[i + 5], False
 
 
-def _crc_ok(data: bytes, i: int, header_len: int, payload_len: int, crc_extra: int) -> bool:
+def _crc_ok(data: bytes, i: int, header_len: int, payload_len: int, extra: bytes) -> bool:
     end = i + header_len + payload_len
-    crc = mcrf4xx(bytes((crc_extra,)), mcrf4xx(data[i + 1 : end], 0xFFFF))
+    crc = mcrf4xx(extra, mcrf4xx(data[i + 1 : end], 0xFFFF))
     return data[end] == crc & 0xFF and data[end + 1] == crc >> 8
 
 
@@ -148,7 +149,7 @@ def _followed_by_frame(data: bytes, j: int, datagram: bool) -> bool | None:
         if head is None or j + head[0] > len(data):
             return False if datagram else None
         flen, hl, plen, msgid, _ = head
-        extra = CRC_EXTRA.get(msgid)
+        extra = _EXTRA.get(msgid)
         if extra is not None:
             return _crc_ok(data, j, hl, plen, extra)
         j += flen
@@ -160,7 +161,7 @@ def _checked_frame_after(data: bytes, j: int) -> bool:
     while (j := _next_magic(data, j)) < len(data):
         head = _candidate(data, j)
         if head is not None and head != "bad_flags" and j + head[0] <= len(data):
-            extra = CRC_EXTRA.get(head[3])
+            extra = _EXTRA.get(head[3])
             if extra is not None and _crc_ok(data, j, head[1], head[2], extra):
                 return True
         j += 1
@@ -183,6 +184,12 @@ class FrameParser:
         self.errors = 0  # bad-CRC and bad-flag candidates
 
     def feed(self, data: bytes) -> list[Frame | FrameDropped]:
+        if not self._pending and len(data) > HEADER_V2 and data[0] == MAGIC_V2 and data[2] <= IFLAG_SIGNED:
+            frame = _single_v2(data)  # the common case, one whole MAVLink 2 frame: no scanning
+            if frame is not None:
+                self.frames += 1
+                self._synced = True
+                return [frame]
         if self._pending:
             data = self._pending + data
             self._pending = b""
@@ -213,7 +220,7 @@ class FrameParser:
                 i += 1
                 continue
             flen, hl, plen, msgid, signed = head
-            extra = CRC_EXTRA.get(msgid)
+            extra = _EXTRA.get(msgid)
             if extra is None:
                 ok = skipped == 0 and self._synced and _followed_by_frame(data, i + flen, self.datagram)
                 if ok is None:
@@ -250,6 +257,23 @@ class FrameParser:
         return out
 
 
+def _single_v2(data: bytes) -> Frame | None:
+    """``data`` as one checked MAVLink 2 frame, or ``None`` if it is anything else."""
+    plen = data[1]
+    signed = data[2] == IFLAG_SIGNED
+    if len(data) != HEADER_V2 + plen + 2 + (SIGNATURE_LEN if signed else 0):
+        return None
+    msgid = data[7] | data[8] << 8 | data[9] << 16
+    extra = _EXTRA.get(msgid)
+    if extra is None:
+        return None
+    end = HEADER_V2 + plen
+    crc = mcrf4xx(extra, mcrf4xx(data[1:end], 0xFFFF))
+    if data[end] != crc & 0xFF or data[end + 1] != crc >> 8:
+        return None
+    return Frame(data, 2, msgid, data[5], data[6], data[4], HEADER_V2, plen, signed, True)
+
+
 def _frame(raw: bytes, data: bytes, i: int, head: tuple, checked: bool) -> Frame:
     flen, hl, plen, msgid, signed = head
     o = i + (2 if hl == HEADER_V2 else 0)  # v2 has the two flag bytes before seq/sys/comp
@@ -284,7 +308,7 @@ def parse_frame(raw: bytes) -> Frame:
     flen, hl, plen, msgid, _ = head
     if flen != len(raw):
         raise FrameError(f"header says {flen} bytes, got {len(raw)}")
-    extra = CRC_EXTRA.get(msgid)
+    extra = _EXTRA.get(msgid)
     if extra is not None and not _crc_ok(raw, 0, hl, plen, extra):
         raise CrcError(f"checksum mismatch for message id {msgid}")
     return _frame(raw, raw, 0, head, extra is not None)

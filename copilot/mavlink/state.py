@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .dialect import msgid_of, read_fields
+from .dialect import field_reader, msgid_of
 from .framing import Frame
 
 __all__ = ["StateEstimate", "STATE_MSGIDS"]
@@ -20,9 +20,9 @@ LOCAL_POSITION_NED = msgid_of("LOCAL_POSITION_NED")
 ATTITUDE = msgid_of("ATTITUDE")
 STATE_MSGIDS = frozenset((LOCAL_POSITION_NED, ATTITUDE))
 
-_FIELDS = {
-    LOCAL_POSITION_NED: (slice(0, 6), ("x", "y", "z", "vx", "vy", "vz")),
-    ATTITUDE: (slice(6, 12), ("roll", "pitch", "yaw", "rollspeed", "pitchspeed", "yawspeed")),
+_READERS = {  # msgid -> (where in x, reader of those fields)
+    LOCAL_POSITION_NED: (slice(0, 6), field_reader(LOCAL_POSITION_NED, ("x", "y", "z", "vx", "vy", "vz"))),
+    ATTITUDE: (slice(6, 12), field_reader(ATTITUDE, ("roll", "pitch", "yaw", "rollspeed", "pitchspeed", "yawspeed"))),
 }
 
 
@@ -31,22 +31,22 @@ class StateEstimate:
 
     def __init__(self, sysid: int = 1):
         self.sysid = sysid
-        self._x = np.zeros(12)
+        self._x = [0.0] * 12  # a list: slice assignment from a tuple is cheaper than numpy's
         self._seen: dict[int, float] = {}
 
     def update(self, frame: Frame, now: float) -> bool:
         """Fold one telemetry frame in; returns whether it was one of ours."""
         if frame.msgid not in STATE_MSGIDS or frame.sysid != self.sysid:
             return False
-        where, names = _FIELDS[frame.msgid]
-        self._x[where] = read_fields(frame.msgid, frame.payload, names)
+        where, read = _READERS[frame.msgid]
+        self._x[where] = read(frame.payload)
         self._seen[frame.msgid] = now
         return True
 
     @property
     def x(self) -> np.ndarray | None:
         """A copy of x_k, or ``None`` before position and attitude have both arrived."""
-        return self._x.copy() if len(self._seen) == len(STATE_MSGIDS) else None
+        return np.array(self._x) if len(self._seen) == len(STATE_MSGIDS) else None
 
     def age(self, now: float) -> float:
         """Seconds since the older of the two parts was updated (inf before both exist)."""
