@@ -15,8 +15,8 @@ slow_stop      a long, gentle deceleration from forward motion to hover
 
 Speeds follow smooth trapezoids: minimum-jerk ramps (``10s^3 - 15s^4 + 6s^5``) into and out
 of a constant-rate plateau, so position, velocity and acceleration are continuous and a real
-vehicle can follow. Slow stop is one minimum-jerk ramp from the cruise speed down to zero, so
-a strafe that ends in a slow stop leaves at its cruise speed.
+vehicle can follow. A slow stop decelerates steadily (its deceleration eased in and out) from
+the cruise speed to zero, so a strafe that ends in a slow stop leaves at its cruise speed.
 
 Every task starts at rest at the takeoff point: ``TAKEOFF_ALTITUDE`` metres above the origin
 (NED ``(0, 0, -3)``), heading north. Nothing in a task goes lower, so noisy novices keep clear
@@ -54,6 +54,7 @@ HOVER, TURN, STRAFE, ASCEND_DESCEND, SLOW_STOP = range(len(SUBSKILLS))
 TASK_NAMES = ("A", "B", "C")
 TAKEOFF_ALTITUDE = 3.0  # m above the origin where every task starts, at rest, heading north
 RAMP = 1.2  # s, minimum-jerk ramp into and out of a constant-rate plateau
+STOP_RAMP = 0.6  # s, ramp into and out of a slow stop's constant deceleration
 
 
 @dataclass(frozen=True)
@@ -114,36 +115,36 @@ def _smoothstep(s: np.ndarray):
     )
 
 
-def _plateau(t: np.ndarray, duration: float, ramp_in: bool, ramp_out: bool):
+def _plateau(t: np.ndarray, duration: float, ramp_in: bool, ramp_out: bool, ramp: float = RAMP):
     """Unit-rate trapezoid on local time ``t``: path length, rate and its derivative.
 
-    The rate rises from 0 to 1 over ``RAMP`` seconds (if ``ramp_in``), holds, and falls back
-    to 0 over the last ``RAMP`` seconds (if ``ramp_out``). Scale by the cruise rate.
+    The rate rises from 0 to 1 over ``ramp`` seconds (if ``ramp_in``), holds, and falls back
+    to 0 over the last ``ramp`` seconds (if ``ramp_out``). Scale by the cruise rate.
     """
     rate, drate, length = np.ones_like(t), np.zeros_like(t), t.copy()
     if ramp_in:
-        s = np.clip(t / RAMP, 0.0, 1.0)
+        s = np.clip(t / ramp, 0.0, 1.0)
         b, db, _ = _smoothstep(s)
-        inside = t < RAMP
-        rate[inside], drate[inside] = b[inside], db[inside] / RAMP
-        # Length of a ramp in: integral of the smoothstep, s^4 (2.5 - 3 s + s^2) per RAMP.
-        length = np.where(inside, RAMP * s**4 * (2.5 - 3 * s + s**2), t - RAMP / 2)
+        inside = t < ramp
+        rate[inside], drate[inside] = b[inside], db[inside] / ramp
+        # Length of a ramp in: integral of the smoothstep, s^4 (2.5 - 3 s + s^2) per ramp.
+        length = np.where(inside, ramp * s**4 * (2.5 - 3 * s + s**2), t - ramp / 2)
     if ramp_out:
         tail = duration - t
-        s = np.clip(tail / RAMP, 0.0, 1.0)
+        s = np.clip(tail / ramp, 0.0, 1.0)
         b, db, _ = _smoothstep(s)
-        inside = tail < RAMP
-        rate[inside], drate[inside] = b[inside], -db[inside] / RAMP
-        full = duration - (RAMP / 2 if ramp_in else 0.0) - RAMP / 2
-        length = np.where(inside, full - RAMP * s**4 * (2.5 - 3 * s + s**2), length)
+        inside = tail < ramp
+        rate[inside], drate[inside] = b[inside], -db[inside] / ramp
+        full = duration - (ramp / 2 if ramp_in else 0.0) - ramp / 2
+        length = np.where(inside, full - ramp * s**4 * (2.5 - 3 * s + s**2), length)
     return length, rate, drate
 
 
-def _plateau_length(duration: float, ramp_in: bool, ramp_out: bool) -> float:
+def _plateau_length(duration: float, ramp_in: bool, ramp_out: bool, ramp: float = RAMP) -> float:
     """Path length of a unit-rate trapezoid, s (cruise rate = distance / this)."""
-    if duration < RAMP * (ramp_in + ramp_out):
-        raise ValueError(f"a {duration} s segment is too short for its {RAMP} s ramps")
-    return duration - RAMP / 2 * (ramp_in + ramp_out)
+    if duration < ramp * (ramp_in + ramp_out):
+        raise ValueError(f"a {duration} s segment is too short for its {ramp} s ramps")
+    return duration - ramp / 2 * (ramp_in + ramp_out)
 
 
 class _Builder:
@@ -254,25 +255,26 @@ class _Builder:
         return self
 
     def slow_stop(self, duration: float) -> _Builder:
-        """Decelerate gently from the current velocity to hover along a straight line."""
+        """Decelerate gently and steadily from the current velocity to hover along a straight line."""
         speed = float(np.linalg.norm(self.vel))
         if speed < 1e-9:
             raise ValueError("slow stop needs forward motion to stop from; use strafe(..., stop=False)")
-        t = self._local_time(duration)
+        n = self._local_time(duration).size
+        t = np.arange(n + 1) * DT  # one more tick: the end pose
         direction = self.vel / speed
-        b, db, _ = _smoothstep(t / duration)
-        s = t / duration
-        length = speed * duration * (s - s**4 * (2.5 - 3 * s + s**2))
-        rate = speed * (1 - b)
-        drate = -speed * db / duration
+        # The deceleration is itself a smooth trapezoid: eased in and out, constant in between.
+        length, rate, drate = _plateau(t, duration, True, True, STOP_RAMP)
+        decel = speed / _plateau_length(duration, True, True, STOP_RAMP)
+        velocity = speed - decel * length
+        travelled = np.concatenate([[0.0], np.cumsum((velocity[1:] + velocity[:-1]) * (DT / 2))])
         self._add(
             SLOW_STOP,
-            self.pos + np.outer(length, direction),
-            np.outer(rate, direction),
-            np.outer(drate, direction),
-            np.full(t.size, self.yaw),
-            np.zeros(t.size),
-            self.pos + 0.5 * speed * duration * direction,
+            self.pos + np.outer(travelled[:n], direction),
+            np.outer(velocity[:n], direction),
+            np.outer(-decel * rate[:n], direction),
+            np.full(n, self.yaw),
+            np.zeros(n),
+            self.pos + travelled[n] * direction,
             np.zeros(3),
             self.yaw,
         )
