@@ -7,7 +7,9 @@ eq. (14), ``zeta_{j+1} = A zeta_j + B U_j`` with ``A = [[I, dt I], [0, I]]``, ``
     sum_{j=1..N} (p_j - mu_{k+j})^T Sigma_{k+j}^-1 (p_j - mu_{k+j})  +  rho sum_j |U_j|^2
 
 subject to the box ``lower <= U_j <= upper`` (the ``A^u U <= b^u`` of eq. 13). Only
-``U_0`` is applied, mapped to attitude and thrust by U^-1 (eq. 21, ``thrust_map``).
+``U_0`` is applied, mapped to attitude and thrust by U^-1 (eq. 21, ``thrust_map``). With
+this B an acceleration first moves the position two steps later, so the last planned
+``U_{N-1}`` (which moves no position in the horizon) always comes out zero.
 
 Form: sparse, not condensed. The states are decision variables and the dynamics equality
 constraints (OSQP's "sparse" MPC form), so the Hessian is block diagonal: per step the 3x3
@@ -19,11 +21,13 @@ the condensed form has a dense 120 x 120 ``H = 2 (S^u^T Q S^u + R~)`` to rebuild
 ``bench/mpc.py`` measures both (``prediction_matrices`` builds eqs. 15-16 for that and for
 the tests' independent solve); the sparse one is faster, as the issue found.
 
-Numerics. Positions are solved relative to the current position (the dynamics are
-translation invariant), so the QP's numbers stay small wherever the vehicle is. The
-solver is set up once; a tick writes the new precisions (``Px``), linear cost (``q``) and
-initial-state rows (``l = u``) into preallocated arrays, updates OSQP, and warm starts it
-from the previous plan shifted by one step (its duals too).
+Numerics. Positions are measured from the vehicle's current position (the dynamics are
+translation invariant), so the QP's numbers stay small wherever the vehicle is, and the
+state variables are offsets ``d_j = zeta_j - A^j zeta_0`` from the coasting trajectory, so
+the dynamics rows (``d_{j+1} = A d_j + B U_j``, ``d_0 = 0``) and the bounds never change:
+the current state enters only the linear cost. The solver is set up once; a tick writes the
+window's precisions (``Px``) and the linear cost (``q``) into preallocated arrays, updates
+OSQP with them, and warm starts it from the previous plan shifted by one step (duals too).
 
 The acceleration box is what U^-1 can realise exactly, so the planned ``U_0`` is also the
 acceleration the command asks for (``accel_bounds``):
@@ -65,7 +69,16 @@ import scipy.sparse as sp
 
 from copilot.assist.thrust_map import VehicleLimits, attitude_from_accel
 
-__all__ = ["Mpc", "MpcConfig", "MpcResult", "accel_bounds", "double_integrator", "prediction_matrices", "regularised_precision"]
+__all__ = [
+    "Mpc",
+    "MpcConfig",
+    "MpcResult",
+    "accel_bounds",
+    "double_integrator",
+    "prediction_matrices",
+    "regularised_precision",
+    "solver_settings",
+]
 
 # Upper triangle of a 3x3 block in CSC (column-major) order: (0,0), (0,1), (1,1), (0,2), (1,2), (2,2).
 _TRIU_ROWS = np.array([0, 0, 1, 0, 1, 2])
@@ -93,10 +106,10 @@ class MpcConfig:
     """1/s, proportional gain of the heading controller."""
     max_yaw_rate: float = math.radians(90.0)
     """rad/s, limit on the commanded yaw rate."""
-    eps_abs: float = 1e-3
-    """OSQP absolute tolerance (the QP is solved relative to the current position, in m and m/s^2)."""
-    eps_rel: float = 1e-3
-    """OSQP relative tolerance."""
+    eps_abs: float = 1e-4
+    """OSQP absolute tolerance (m, m/s, m/s^2: the QP is solved relative to the current position)."""
+    eps_rel: float = 1e-4
+    """OSQP relative tolerance. At 1e-3 U_0 was off by up to 0.4 m/s^2 in strafe ramps; at 1e-4, 0.01."""
     max_iter: int = 4000
     """OSQP iteration limit; reaching it is a failure (safe command)."""
     time_limit: float = 0.010
@@ -175,6 +188,31 @@ def accel_bounds(vehicle: VehicleLimits, min_thrust_fraction: float) -> tuple[np
     return lower, upper
 
 
+def solver_settings(config: MpcConfig) -> dict:
+    """OSQP settings of the assist (``bench/mpc.py`` gives the condensed form the same ones)."""
+    return dict(
+        verbose=False,
+        eps_abs=config.eps_abs,
+        eps_rel=config.eps_rel,
+        max_iter=config.max_iter,
+        time_limit=config.time_limit,
+        warm_starting=True,
+        polishing=False,
+        # Convergence is checked every 5 iterations (not 25): a warm-started tick needs 10-35.
+        check_termination=5,
+        # Ruiz passes: OSQP reruns them on every Px update (~15 us each); 2 converge as fast as 10.
+        scaling=2,
+        # Adapt ADMM's rho on a 2x (not 5x) mismatch: halves the p99 iteration count here.
+        adaptive_rho_tolerance=2.0,
+    )
+
+
+def _shift_blocks(source: np.ndarray, target: np.ndarray, width: int) -> None:
+    """target = source moved one block of ``width`` earlier, its last block repeated."""
+    target[:-width] = source[width:]
+    target[-width:] = source[-width:]
+
+
 def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -196,44 +234,31 @@ class Mpc:
         n = config.horizon
         self._a, self._b = double_integrator(config.dt)
         self._steps = np.arange(1, n + 1)
-        self._n_states = 6 * n
+        self._free_response = prediction_matrices(n, config.dt)[0]  # S^x: the states if U = 0
         self.set_reference(mean, cov, yaw)
 
-        # Decision vector [zeta_1 .. zeta_N, U_0 .. U_{N-1}]; P is block diagonal, upper triangle.
+        # Decision vector [d_1 .. d_N, U_0 .. U_{N-1}]: d_j = zeta_j - S^x_j zeta_0 is what the plan
+        # adds to the coasting state, so the dynamics rows d_{j+1} - A d_j - B U_j = 0 never
+        # change; the state enters only through q. P is block diagonal, stored as its upper triangle.
         self._px = np.empty(6 * n + 3 * n)
         self._px_tracking = self._px[: 6 * n].reshape(n, 6)
         self._px[6 * n :] = 2.0 * config.rho
         self._q = np.zeros(9 * n)
         self._q_position = self._q[: 6 * n].reshape(n, 6)[:, :3]
-        # Constraint rows: dynamics (6N, right side A zeta_0 in the first 6), then the box on U.
-        self._l = np.concatenate([np.zeros(6 * n), np.tile(self.lower, n)])
-        self._u = np.concatenate([np.zeros(6 * n), np.tile(self.upper, n)])
-        # Warm-start buffers, laid out like the decision vector and the constraint rows.
+        # Warm-start buffers, laid out like the decision vector (the duals' rows: 6N dynamics,
+        # then 3N box, are laid out the same way).
         self._guess_x, self._guess_y = np.zeros(9 * n), np.zeros(9 * n)
         self._guess_states = self._guess_x[: 6 * n].reshape(n, 6)
-        self._guess_inputs = self._guess_x[6 * n :].reshape(n, 3)
-        self._guess_dyn = self._guess_y[: 6 * n].reshape(n, 6)
-        self._guess_box = self._guess_y[6 * n :].reshape(n, 3)
         self._guess_origin = np.zeros(3)
         self._solver = osqp.OSQP()
-        self._fill_tracking_cost(self._window(0), np.zeros(3))
+        self._px_tracking[:] = self._precision_triu[self._window(0)]
         self._solver.setup(
             self._hessian_pattern(),
             self._q,
             self._constraint_matrix(),
-            self._l,
-            self._u,
-            verbose=False,
-            eps_abs=config.eps_abs,
-            eps_rel=config.eps_rel,
-            max_iter=config.max_iter,
-            time_limit=config.time_limit,
-            warm_starting=True,
-            polishing=False,
-            # Convergence is checked every 5 iterations (not 25): a warm-started tick needs 10-20.
-            check_termination=5,
-            # Ruiz passes: OSQP reruns them on every Px update (~15 us each); 2 converge as fast as 10.
-            scaling=2,
+            np.concatenate([np.zeros(6 * n), np.tile(self.lower, n)]),
+            np.concatenate([np.zeros(6 * n), np.tile(self.upper, n)]),
+            **solver_settings(config),
         )
         self.reset()
 
@@ -260,12 +285,11 @@ class Mpc:
         self.mean = mean
         self.yaw = yaw
         self.precision = precision
-        self._precision_mean = np.einsum("tij,tj->ti", precision, mean)
         self._precision_triu = 2.0 * precision[:, _TRIU_ROWS, _TRIU_COLS]
         self.reset()
 
     def reset(self) -> None:
-        """Forget the warm start (the next solve starts from a coasting guess)."""
+        """Forget the warm start: the next solve starts from coasting (d = 0, U = 0, zero duals)."""
         self._have_guess = False
 
     def _hessian_pattern(self) -> sp.csc_matrix:
@@ -301,34 +325,19 @@ class Mpc:
         idx = self._window(k)
         return self.mean[idx], self.precision[idx]
 
-    def _fill_tracking_cost(self, idx: slice | np.ndarray, origin: np.ndarray) -> None:
-        """Px and q of the position terms, positions measured from ``origin``."""
-        self._px_tracking[:] = self._precision_triu[idx]
-        # q = -2 Sigma^-1 (mu - origin)
-        window = self.precision[idx]
-        self._q_position[:] = 2.0 * (window.reshape(-1, 3).dot(origin).reshape(-1, 3) - self._precision_mean[idx])
+    def _keep_shifted(self, x: np.ndarray, y: np.ndarray, free: np.ndarray, origin: np.ndarray) -> None:
+        """Next tick's warm start: this plan and its duals one step on, the last step repeated.
 
-    def _coast_guess(self, zeta0: np.ndarray) -> None:
-        """Cold-start guess: zero acceleration from ``zeta0``, zero duals."""
-        zeta = zeta0
-        for j in range(self.config.horizon):
-            zeta = self._a @ zeta
-            self._guess_states[j] = zeta
-        self._guess_x[self._n_states :] = 0.0
-        self._guess_y[:] = 0.0
-
-    def _keep_shifted(self, x: np.ndarray, y: np.ndarray, origin: np.ndarray) -> None:
-        """Next tick's warm start: this plan and its duals shifted one step, the last repeated."""
-        n, dt = self.config.horizon, self.config.dt
-        states, inputs = x[: 6 * n].reshape(n, 6), x[6 * n :].reshape(n, 3)
+        The guess keeps the predicted states themselves (measured from ``origin``); the next
+        tick turns them back into offsets from its own coasting states.
+        """
+        n = self.config.horizon
+        states = x[: 6 * n].reshape(n, 6) + free
         self._guess_states[:-1] = states[1:]
-        self._guess_states[-1, :3] = states[-1, :3] + dt * states[-1, 3:]
-        self._guess_states[-1, 3:] = states[-1, 3:] + dt * inputs[-1]
-        self._guess_inputs[:-1] = inputs[1:]
-        self._guess_inputs[-1] = inputs[-1]
-        for dual, guess in ((y[: 6 * n].reshape(n, 6), self._guess_dyn), (y[6 * n :].reshape(n, 3), self._guess_box)):
-            guess[:-1] = dual[1:]
-            guess[-1] = dual[-1]
+        self._guess_states[-1] = self._a @ states[-1] + self._b @ x[-3:]
+        _shift_blocks(x[6 * n :], self._guess_x[6 * n :], 3)
+        _shift_blocks(y[: 6 * n], self._guess_y[: 6 * n], 6)
+        _shift_blocks(y[6 * n :], self._guess_y[6 * n :], 3)
         self._guess_origin[:] = origin
         self._have_guess = True
 
@@ -354,22 +363,27 @@ class Mpc:
     def _solve(self, state: np.ndarray, k: int, start: float) -> MpcResult:
         n = self.config.horizon
         origin = state[:3].copy()
-        zeta0 = np.concatenate([np.zeros(3), state[3:6]])
-        self._fill_tracking_cost(self._window(k), origin)
-        self._l[:6] = self._u[:6] = self._a @ zeta0
-        self._solver.update(q=self._q, l=self._l, u=self._u, Px=self._px)
+        zeta0 = np.concatenate([np.zeros(3), state[3:6]])  # positions measured from the vehicle
+        free = (self._free_response @ zeta0).reshape(n, 6)
+        idx = self._window(k)
+        self._px_tracking[:] = self._precision_triu[idx]
+        # q = -2 Sigma_j^-1 (mu_j - p_free_j): the error the plan must remove from coasting.
+        target = self.mean[idx] - origin - free[:, :3]
+        self._q_position[:] = -2.0 * np.matmul(self.precision[idx], target[:, :, None])[:, :, 0]
+        self._solver.update(q=self._q, Px=self._px)
         if self._have_guess:
-            # The guess's positions were measured from the last origin.
             self._guess_states[:, :3] += self._guess_origin - origin
+            self._guess_states -= free
         else:
-            self._coast_guess(zeta0)
+            self._guess_x[:] = 0.0
+            self._guess_y[:] = 0.0
         self._solver.warm_start(x=self._guess_x, y=self._guess_y)
         result = self._solver.solve(raise_error=False)
         status = result.info.status
         if status not in _ACCEPTED or not np.isfinite(result.x).all():
             self.reset()
             return self._fallback(status, start, iterations=result.info.iter)
-        self._keep_shifted(result.x, result.y, origin)
+        self._keep_shifted(result.x, result.y, free, origin)
         # OSQP meets the box only to its tolerance; the box is what U^-1 realises exactly.
         plan = np.minimum(np.maximum(result.x[6 * n :].reshape(n, 3), self.lower), self.upper)
         accel = plan[0]
@@ -392,7 +406,7 @@ class Mpc:
         here, ahead = self.yaw[min(k, last)], self.yaw[min(k + 1, last)]
         feed_forward = _wrap(ahead - here) / self.config.dt
         rate = feed_forward + self.config.yaw_gain * _wrap(here - yaw)
-        return float(np.clip(rate, -self.config.max_yaw_rate, self.config.max_yaw_rate))
+        return max(-self.config.max_yaw_rate, min(self.config.max_yaw_rate, float(rate)))
 
     def _fallback(self, status: str, start: float, iterations: int = 0) -> MpcResult:
         """The safe command: level attitude, zero yaw rate, hover thrust."""
