@@ -10,6 +10,7 @@ Also times labelling the paper-size expert dataset when ``data/`` holds it.
     .venv/bin/python bench/hsmm.py
 """
 
+import tempfile
 import time
 from pathlib import Path
 
@@ -48,16 +49,20 @@ def gibbs_seconds_per_sweep(seed: int = 0) -> tuple[float, float, int]:
     return per_sweep, adjusted_rand_index(truth, sampler.states), int(sampler.fell_back.sum())
 
 
-def time_expert_labelling() -> None:
-    try:
-        from trainer.skills import label_expert_dataset_timed
-    except ImportError:
-        print("expert dataset labelling: trainer.skills not available yet")
+def time_expert_labelling(data: Path = Path("data")) -> None:
+    """Learn on and label data/expert.parquet as ``copilot train hsmm`` does (outputs to a temp dir)."""
+    if not (data / "expert.parquet").is_file():
+        print(f"expert dataset labelling: no {data}/expert.parquet (run `copilot data generate`)")
         return
-    if not Path("data").is_dir():
-        print("expert dataset labelling: no data/ (run `copilot data generate` first)")
-        return
-    label_expert_dataset_timed(Path("data"))
+    from trainer.skills import LabelConfig, label_datasets
+
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        agreement = label_datasets(LabelConfig(data=data, out=Path(out), datasets=("expert",),
+                                               progress=False, trace_every=0, figure=False))
+        elapsed = time.perf_counter() - start
+    print(f"expert dataset: learnt and labelled in {elapsed:.1f} s, "
+          f"agreement with the designed segments {100 * agreement['expert'].overall:.1f}% (target >= 85%)")
 
 
 def main() -> None:

@@ -15,6 +15,7 @@ from trainer.hsmm import (
     duration_tables,
     emission_loglik,
     fit,
+    log_likelihood,
     log_tables,
     sample,
     viterbi,
@@ -195,6 +196,7 @@ def test_underflowing_sequence_falls_back_to_log_space():
     assert seq_loglik[0] == pytest.approx(backward_messages(params, X, scaled=False)[2])
     assert seq_loglik[1] == pytest.approx(backward_messages(params, ok, scaled=True)[2])
     assert np.isfinite(seq_loglik[0])
+    np.testing.assert_allclose(log_likelihood(params, [X, ok]), seq_loglik)
 
 
 def true_model():

@@ -56,6 +56,13 @@ def test_learning_never_reads_the_designed_subskills(data):
     np.testing.assert_array_equal(model.trace, blind.trace)
 
 
+def test_novice_runs_get_a_wider_emission_noise_than_experts(data):
+    expert, novice = load_runs(data / "expert.parquet"), load_runs(data / "novice.parquet")
+    model = learn(expert, LabelConfig(data=data, progress=False, trace_every=0, figure=False), TINY_HSMM)
+    assert model.fit_noise_scale(expert) <= 1.5
+    assert model.fit_noise_scale(novice) >= 3.0
+
+
 def test_train_hsmm_command_writes_labels_model_and_figure(data, tmp_path, capsys):
     out = tmp_path / "out"
     rc = cli_main(["train", "hsmm", "--data", str(data), "--out", str(out), "--max-states", "10",
@@ -73,6 +80,7 @@ def test_train_hsmm_command_writes_labels_model_and_figure(data, tmp_path, capsy
     manifest = json.loads((out / "hsmm" / "model.json").read_text())
     assert len(manifest["state_subskill"]) == 10
     assert 0.0 <= manifest["agreement"]["expert"]["overall"] <= 1.0
+    assert manifest["noise_scale"]["expert"] == 1.0 and manifest["noise_scale"]["novice"] > 1.0
     assert HSMMParams.load(out / "hsmm" / "params.npz").num_states == 10
     assert (out / "hsmm" / "labels.png").stat().st_size > 10_000
 

@@ -222,17 +222,15 @@ class GibbsSampler:
 
     def __init__(self, sequences: Sequence[np.ndarray], config: HSMMConfig,
                  rng: np.random.Generator):
-        seqs = check_sequences(sequences)
         self.config = config
         self.rng = rng
-        self.X = np.concatenate(seqs)
-        self.bounds = np.cumsum([0] + [len(s) for s in seqs]).astype(np.int64)
+        self.X, self.bounds = _concatenated(sequences)
         self.dim = self.X.shape[1]
         self.nu0 = config.nu0 if config.nu0 is not None else self.dim + 2.0
         if self.nu0 <= self.dim - 1:
             raise ValueError(f"nu0 must exceed D - 1 = {self.dim - 1}")
         self.states = np.zeros(len(self.X), dtype=np.int64)
-        self.fell_back = np.zeros(len(seqs), dtype=np.bool_)
+        self.fell_back = np.zeros(len(self.bounds) - 1, dtype=np.bool_)
         self.params = self._sample_params(None)
 
     @property
@@ -355,15 +353,28 @@ def log_tables(params: HSMMParams):
         return logpmf, logsf, np.log(params.transitions), np.log(params.init)
 
 
+def _concatenated(sequences: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    seqs = check_sequences(sequences)
+    return np.concatenate(seqs), np.cumsum([0] + [len(s) for s in seqs]).astype(np.int64)
+
+
 def viterbi(params: HSMMParams, sequences: Sequence[np.ndarray]) -> list[np.ndarray]:
     """Most probable state sequence of each sequence under ``params`` (paper eq. 3)."""
-    seqs = check_sequences(sequences)
-    bounds = np.cumsum([0] + [len(s) for s in seqs]).astype(np.int64)
-    X = np.concatenate(seqs)
+    X, bounds = _concatenated(sequences)
     z = np.empty(len(X), dtype=np.int64)
     messages.viterbi_batch(emission_loglik(X, params.means, params.covs), bounds,
                            *log_tables(params), z)
     return np.split(z, bounds[1:-1])
+
+
+def log_likelihood(params: HSMMParams, sequences: Sequence[np.ndarray]) -> np.ndarray:
+    """log p(sequence | params) of each sequence, states summed out."""
+    X, bounds = _concatenated(sequences)
+    logpmf, logsf = duration_tables(params.rates, params.trunc)
+    out = np.empty(len(bounds) - 1)
+    messages.loglik_batch(emission_loglik(X, params.means, params.covs), bounds, np.exp(logpmf),
+                          np.exp(logsf), logpmf, logsf, params.transitions, params.init, out)
+    return out
 
 
 def backward_messages(params: HSMMParams, X: np.ndarray, scaled: bool = True):

@@ -301,6 +301,26 @@ def _scaled_emissions(loglik):
     return el, m
 
 
+@njit(cache=True)
+def _messages(ll, pmf, sf, logpmf, logsf, trans, logtrans, init, loginit):
+    """Backward messages of one sequence: scaled, or log-space where scaling underflows.
+
+    Returns ``(scaled, el, bstar, b, c, cum, log p(y))``; ``el, c`` serve the scaled form,
+    ``cum`` the log one (each left empty for the other).
+    """
+    T, N = ll.shape
+    bstar = np.empty((T, N))
+    b = np.empty((T + 1, N))
+    el, m = _scaled_emissions(ll)
+    c = np.empty(T)
+    if backward_scaled(el, pmf, sf, trans, bstar, b, c):
+        total = m.sum() + np.log(c).sum() + np.log((init * bstar[0]).sum())
+        return True, el, bstar, b, c, np.empty((0, N)), total
+    cum = prefix_sum(ll)
+    backward_log(cum, logpmf, logsf, logtrans, bstar, b)
+    return False, el, bstar, b, c, cum, _logsumexp(loginit + bstar[0])
+
+
 @njit(parallel=True, cache=True)
 def sample_states_batch(loglik, bounds, pmf, sf, logpmf, logsf, trans, init, uniforms,
                         z, seq_loglik, fell_back):
@@ -312,26 +332,27 @@ def sample_states_batch(loglik, bounds, pmf, sf, logpmf, logsf, trans, init, uni
     """
     logtrans = np.log(trans)  # log(0) = -inf without a warning inside numba
     loginit = np.log(init)
-    N = loglik.shape[1]
     for s in prange(bounds.shape[0] - 1):
         lo, hi = bounds[s], bounds[s + 1]
-        T = hi - lo
-        ll = loglik[lo:hi]
+        scaled, el, bstar, b, c, cum, total = _messages(
+            loglik[lo:hi], pmf, sf, logpmf, logsf, trans, logtrans, init, loginit)
+        seq_loglik[s] = total
+        fell_back[s] = not scaled
         u = uniforms[2 * lo:2 * hi]
-        bstar = np.empty((T, N))
-        b = np.empty((T + 1, N))
-        el, m = _scaled_emissions(ll)
-        c = np.empty(T)
-        if backward_scaled(el, pmf, sf, trans, bstar, b, c):
-            fell_back[s] = False
-            seq_loglik[s] = m.sum() + np.log(c).sum() + np.log((init * bstar[0]).sum())
+        if scaled:
             sample_scaled(el, pmf, sf, trans, init, bstar, b, c, u, z[lo:hi])
         else:
-            fell_back[s] = True
-            cum = prefix_sum(ll)
-            backward_log(cum, logpmf, logsf, logtrans, bstar, b)
-            seq_loglik[s] = _logsumexp(loginit + bstar[0])
             sample_log(cum, logpmf, logsf, logtrans, loginit, bstar, b, u, z[lo:hi])
+
+
+@njit(parallel=True, cache=True)
+def loglik_batch(loglik, bounds, pmf, sf, logpmf, logsf, trans, init, seq_loglik):
+    """log p(y | params) of every sequence into ``seq_loglik``."""
+    logtrans = np.log(trans)
+    loginit = np.log(init)
+    for s in prange(bounds.shape[0] - 1):
+        seq_loglik[s] = _messages(loglik[bounds[s]:bounds[s + 1]], pmf, sf, logpmf, logsf,
+                                  trans, logtrans, init, loginit)[6]
 
 
 @njit(parallel=True, cache=True)

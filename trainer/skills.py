@@ -9,7 +9,12 @@
 2. Learning: the HSMM is Gibbs-sampled on the expert runs only, until its log-likelihood
    converges. It never reads the designed sub-skill column.
 3. Labelling: Viterbi with the learned parameters on every run of every dataset (the novice
-   runs included, paper D'_N); each observation's state goes back to its frames.
+   runs included, paper D'_N); each observation's state goes back to its frames. A model
+   learnt on experts sees novice frames as outliers of every state (their signals spread
+   several times wider), where the broadest state wins whatever the behaviour; so before a
+   non-expert dataset is labelled, every emission covariance is scaled by ``s**2``, with
+   ``s`` from :data:`NOISE_SCALES` maximising that dataset's marginal likelihood (one
+   number per dataset, fitted without labels). Experts keep ``s = 1``.
 4. Interpretation: each latent state is named by majority overlap with the *designed*
    segments of the expert runs (the state's frames vote; the ground truth serves here and in
    evaluation only). A state no expert frame takes is named after the nearest named state
@@ -44,7 +49,7 @@ import pyarrow.parquet as pq
 
 from sim.tasks import SUBSKILLS, TASK_NAMES
 from trainer.datasets import FEATURE_COLUMNS, Run, load_runs
-from trainer.hsmm import HSMMConfig, HSMMParams, fit, viterbi
+from trainer.hsmm import HSMMConfig, HSMMParams, fit, log_likelihood, viterbi
 
 log = logging.getLogger(__name__)
 
@@ -53,6 +58,9 @@ BEHAVIOUR_COLUMNS = tuple(c for c in FEATURE_COLUMNS if c not in ("pn", "pe", "p
 
 DEFAULT_HSMM = HSMMConfig(trunc=100, dur_alpha0=30.0, dur_beta0=1.0)
 """Paper III.B's model (20 states) on 10 Hz observations: segments up to 10 s, prior mean 3.1 s."""
+
+NOISE_SCALES = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0)
+"""Candidate emission-noise scales of a non-expert dataset (see ``label_datasets``)."""
 
 SELECTION_GRID = ((10.0, 1.0), (30.0, 1.0), (60.0, 2.0), (2.0, 0.06))
 """Candidate ``(alpha0, beta0)`` Gamma priors of the Poisson rates for ``--select``
@@ -180,21 +188,34 @@ class SkillModel:
     converged: bool
     hsmm: HSMMConfig
 
-    def states(self, runs: Sequence[Run]) -> list[np.ndarray]:
+    def scaled(self, noise_scale: float) -> HSMMParams:
+        """The parameters with every emission covariance times ``noise_scale ** 2``."""
+        return dataclasses.replace(self.params, covs=self.params.covs * noise_scale**2)
+
+    def observations(self, runs: Sequence[Run]) -> list[np.ndarray]:
+        return [pool(self.normaliser(r), self.stride) for r in runs]
+
+    def fit_noise_scale(self, runs: Sequence[Run]) -> float:
+        """The covariance scale of :data:`NOISE_SCALES` under which ``runs`` are most likely."""
+        observations = self.observations(runs)
+        scores = [log_likelihood(self.scaled(s), observations).sum() for s in NOISE_SCALES]
+        return NOISE_SCALES[int(np.argmax(scores))]
+
+    def states(self, runs: Sequence[Run], noise_scale: float = 1.0) -> list[np.ndarray]:
         """Per-frame Viterbi state of every run."""
-        pooled = viterbi(self.params, [pool(self.normaliser(r), self.stride) for r in runs])
+        pooled = viterbi(self.scaled(noise_scale), self.observations(runs))
         return [unpool(z, self.stride, len(r.time)) for z, r in zip(pooled, runs)]
 
-    def label(self, runs: Sequence[Run]) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    def label(self, runs: Sequence[Run], noise_scale: float = 1.0) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """``(states, sub-skill indices)`` per frame of every run."""
-        states = self.states(runs)
+        states = self.states(runs, noise_scale)
         return states, [self.names[z] for z in states]
 
 
 def learn(expert: Sequence[Run], config: LabelConfig, hsmm: HSMMConfig) -> SkillModel:
     """Fit the HSMM on the expert runs (features only), then name its states."""
     normaliser = Normaliser.from_runs(expert, config.features)
-    sequences = [pool(normaliser(r), config.stride) for r in expert]
+    sequences = [pool(normaliser(r), config.stride) for r in expert]  # features only
     frames = sum(len(s) for s in sequences)
     started = time.perf_counter()
 
@@ -260,7 +281,8 @@ def load_labels(path: str | Path) -> dict[str, np.ndarray]:
     return data
 
 
-def save_model(folder: Path, model: SkillModel, config: LabelConfig, agreement: dict[str, Agreement]) -> None:
+def save_model(folder: Path, model: SkillModel, config: LabelConfig, agreement: dict[str, Agreement],
+               noise: dict[str, float]) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     model.params.save(folder / "params.npz")
     manifest = {
@@ -271,6 +293,7 @@ def save_model(folder: Path, model: SkillModel, config: LabelConfig, agreement: 
         "seed": config.seed,
         "hsmm": dataclasses.asdict(model.hsmm),
         "state_subskill": [SUBSKILLS[k] for k in model.names],
+        "noise_scale": noise,
         "converged": model.converged,
         "trace": model.trace.tolist(),
         "agreement": {name: dataclasses.asdict(a) for name, a in agreement.items()},
@@ -292,17 +315,19 @@ def label_datasets(config: LabelConfig) -> dict[str, Agreement]:
     print("state -> sub-skill: " + ", ".join(
         f"{i}:{SUBSKILLS[k]}" for i, k in enumerate(model.names)
         if i in set(np.concatenate(model.states(expert)).tolist())))
-    agreement, expert_labels = {}, []
+    agreement, noise, expert_labels = {}, {}, []
     for name in datasets:
         runs = expert if name == "expert" else load_runs(paths[name])
-        states, labels = model.label(runs)
+        noise[name] = 1.0 if name == "expert" else model.fit_noise_scale(runs)
+        states, labels = model.label(runs, noise[name])
         write_labels(out / f"{name}.labels.parquet", runs, states, labels)
         agreement[name] = Agreement.of(runs, labels)
         expert_labels = labels if name == "expert" else expert_labels
+        print(f"labelled {name}: {len(runs)} runs, emission noise scale {noise[name]:g}")
     print("frame-level agreement of named labels with the designed sub-skills:")
     for name, a in agreement.items():
         print("  " + a.row(name))
-    save_model(out / "hsmm", model, config, agreement)
+    save_model(out / "hsmm", model, config, agreement, noise)
     if config.figure:
         from trainer.skills_figure import plot_labels
 

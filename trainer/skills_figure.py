@@ -54,9 +54,10 @@ def plot_labels(path: str | Path, examples: Sequence[tuple[Run, np.ndarray]]) ->
             ax.legend(loc="upper right", fontsize=8, ncol=3)
     axes[-1, 0].set_xlabel("time, s")
     handles = [Patch(color=SUBSKILL_COLOURS[s], label=s) for s in SUBSKILLS]
-    fig.legend(handles=handles, loc="upper center", ncol=len(SUBSKILLS), frameon=False)
     fig.suptitle("HSMM labels (background) against the designed segments (strips)", y=0.995, fontsize=10)
-    fig.tight_layout(rect=(0, 0, 1, 0.96))
+    fig.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 0.975), ncol=len(SUBSKILLS),
+               frameon=False, fontsize=9)
+    fig.tight_layout(rect=(0, 0, 1, 0.945))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
