@@ -117,9 +117,7 @@ class ProxyThread:
         return self
 
     def __exit__(self, *exc) -> None:
-        """Stop (again: a no-op)."""
-        if self._thread.is_alive():
-            self.loop.call_soon_threadsafe(self.task.cancel)
-            self._thread.join(10)
+        self.loop.call_soon_threadsafe(self.task.cancel)
+        self._thread.join(10)
         if self.error:
             raise self.error
