@@ -117,7 +117,9 @@ class ProxyThread:
         return self
 
     def __exit__(self, *exc) -> None:
-        self.loop.call_soon_threadsafe(self.task.cancel)
-        self._thread.join(10)
+        """Stop (again: a no-op)."""
+        if self._thread.is_alive():
+            self.loop.call_soon_threadsafe(self.task.cancel)
+            self._thread.join(10)
         if self.error:
             raise self.error
