@@ -205,6 +205,14 @@ def test_bad_references_are_refused_at_setup():
             Mpc(V, **kwargs)
 
 
+@pytest.mark.parametrize(
+    "field", [dict(horizon=1), dict(dt=0.0), dict(rho=-1.0), dict(sigma_min=0.0), dict(sigma_min=1.0, sigma_max=0.5), dict(eps_rel=float("nan"))]
+)
+def test_bad_config_is_refused(field):
+    with pytest.raises(ValueError, match="MpcConfig"):
+        MpcConfig(**field)
+
+
 def test_end_of_trajectory_holds_the_last_reference():
     t = np.arange(100) * DT
     mean = np.stack([t, 0.5 * t, -3.0 - 0.1 * t], axis=1)
@@ -306,7 +314,7 @@ def helix(t: np.ndarray) -> np.ndarray:
 
 
 def hover_strafe(t: np.ndarray) -> np.ndarray:
-    """Hover 2 s, strafe 4 m east in 3 s, hover, climb 2 m while strafing back north-west."""
+    """Hover 2 s, strafe 4 m east in 3 s, hover, then climb 2 m while moving 5 m south-west."""
     def blend(t0, t1):
         s = np.clip((t - t0) / (t1 - t0), 0.0, 1.0)
         return s**3 * (10 - 15 * s + 6 * s**2)
