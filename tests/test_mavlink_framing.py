@@ -153,5 +153,6 @@ def test_pymavlink_reads_our_tlog(tmp_path):
     got = []
     while (msg := log.recv_msg()) is not None:
         got.append(msg)
+    log.close()
     assert [bytes(m.get_msgbuf()) for m in got] == frames
     assert got[7]._timestamp == pytest.approx(1_700_000_000.07)

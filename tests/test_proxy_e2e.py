@@ -96,6 +96,7 @@ def test_pymavlink_pilot_flies_the_sim_and_the_tlog_reads_back(session, tmp_path
     while (msg := log.recv_msg()) is not None:
         types[msg.get_type()] = types.get(msg.get_type(), 0) + 1
         stamps.append(msg._timestamp)
+    log.close()
     total = sum(c.frames_in for c in counters.values())
     assert sum(types.values()) == total and "BAD_DATA" not in types
     assert {"HEARTBEAT", "SET_ATTITUDE_TARGET", "COMMAND_LONG", "COMMAND_ACK", "ATTITUDE"} <= set(types)
