@@ -270,11 +270,12 @@ class GibbsSampler:
         init_counts = dur_n = dur_sum = np.zeros(N)
         beta = np.full(N, 1.0 / N)  # CRT tables are all zero without counts, whatever beta is
         if z is not None:
-            starts, states, lengths, last = self._segments(z)
+            _, states, lengths, last = self._segments(z)
             inner = ~last[:-1]
             np.add.at(trans_counts, (states[:-1][inner], states[1:][inner]), 1)
             init_counts = np.bincount(z[self.bounds[:-1]], minlength=N)
-            # The last segment of a sequence is censored: its duration is left out.
+            # The last segment of a sequence is censored: its duration is left out. Like
+            # pyhsmm, the rate update ignores the truncation (trunc sits far above the rates).
             dur_n = np.bincount(states[~last], minlength=N)
             dur_sum = np.bincount(states[~last], weights=lengths[~last] - 1, minlength=N)
             # Self-transitions the HSMM skipped: geometric per departure, given the full rows.
