@@ -15,6 +15,7 @@ Each case flies its whole trajectory ``--repeats`` times (the machine is shared:
 with the best CPU p99 is reported, with the spread of p99 over all repeats as the noise). ``--compare`` also solves
 the condensed form of eqs. (15)-(20) (dense ``H = 2 (W^T W + R~)`` rebuilt every tick, box on
 U only) at the very same states, with the same OSQP settings and warm start, and prints both.
+No timing is asserted anywhere; this prints figures against the targets.
 
     .venv/bin/python bench/mpc.py [--repeats 3] [--compare]
 """
@@ -75,8 +76,8 @@ def saturated_case() -> tuple[np.ndarray, np.ndarray, None]:
 class CondensedMpc:
     """Eqs. (15)-(20) as printed: decision vector U only, dense H rebuilt each tick (measuring only).
 
-    Same cost, box, origin shift, OSQP settings and shifted warm start as ``Mpc``, so the two
-    solve the same QP and differ only in its form.
+    Same cost, box, origin shift, OSQP settings and warm start (the last solution) as ``Mpc``,
+    so the two solve the same QP and differ only in its form.
     """
 
     def __init__(self, reference: Mpc):
@@ -93,7 +94,6 @@ class CondensedMpc:
             pattern, np.zeros(3 * n), sp.eye(3 * n, format="csc"),
             np.tile(reference.lower, n), np.tile(reference.upper, n), **solver_settings(reference.config),
         )
-        self.guess = None
 
     def solve(self, state: np.ndarray, k: int) -> tuple[np.ndarray, bool]:
         """First planned acceleration and whether OSQP solved."""
@@ -106,11 +106,8 @@ class CondensedMpc:
         error = (self.s_x @ zeta0).reshape(-1, 3) - (mean - state[:3])
         q = 2.0 * np.einsum("jai,ja->i", weighted, error)
         self.solver.update(q=q, Px=hessian[self.triu])
-        if self.guess is not None:
-            self.solver.warm_start(x=self.guess[0], y=self.guess[1])
-        result = self.solver.solve(raise_error=False)
-        plan, duals = result.x.reshape(-1, 3), result.y.reshape(-1, 3)
-        self.guess = [np.concatenate([a[1:], a[-1:]]).ravel() for a in (plan, duals)]
+        result = self.solver.solve(raise_error=False)  # warm: from the last tick's solution
+        plan = result.x.reshape(-1, 3)
         attitude_from_accel(plan[:1], state[8:9], VEHICLE)  # the same U^-1 work as Mpc.solve
         return plan[0], result.info.status in ("solved", "solved inaccurate")
 

@@ -29,7 +29,7 @@ N = 40
 # would trip it, so tests lift it (timing is bench/mpc.py's business). LOOP keeps the defaults
 # otherwise; TIGHT also tightens OSQP's tolerances for comparisons against the oracles.
 LOOP = MpcConfig(time_limit=1.0)
-TIGHT = MpcConfig(eps_abs=1e-7, eps_rel=1e-7, max_iter=100_000, time_limit=1.0)
+TIGHT = MpcConfig(eps_abs=1e-9, eps_rel=1e-9, max_iter=100_000, time_limit=1.0)
 
 
 def rotating_covariances(t: np.ndarray) -> np.ndarray:
@@ -267,17 +267,16 @@ def test_a_solver_failure_gives_the_safe_command():
     assert safe(result) and result.status == "maximum iterations reached" and result.iterations == 5
 
 
-def test_warm_start_from_the_shifted_plan_saves_iterations():
+def test_warm_start_from_the_last_solution_saves_iterations():
     task = get_task("B")
     warm = Mpc(V, task.position, 0.01 * np.eye(3), config=LOOP)
     cold = Mpc(V, task.position, 0.01 * np.eye(3), config=LOOP)
-    x = state_at(task.position[0])[None]
     warm_iterations, cold_iterations = [], []
-    for k in range(300, 500):  # an arc of the helix
-        x = state_at(task.position[k], task.velocity[k])[None]
+    for k in range(300, 500):  # an arc of the helix, flown exactly
+        state = state_at(task.position[k], task.velocity[k])
         cold.reset()
-        warm_iterations.append(warm.solve(x[0], k).iterations)
-        cold_iterations.append(cold.solve(x[0], k).iterations)
+        warm_iterations.append(warm.solve(state, k).iterations)
+        cold_iterations.append(cold.solve(state, k).iterations)
     assert np.mean(warm_iterations[1:]) < 0.8 * np.mean(cold_iterations[1:])
 
 

@@ -19,16 +19,25 @@ Because Sigma is time-indexed the Hessian changes every tick; in the sparse form
 numbers per step written in place into ``Px`` and a banded KKT matrix to refactor, whereas
 the condensed form has a dense 120 x 120 ``H = 2 (S^u^T Q S^u + R~)`` to rebuild and factor.
 ``bench/mpc.py`` measures both on the same states (``prediction_matrices`` builds eqs. 15-16
-for that and for the tests' independent solve): the sparse form is about 3x faster at p50
-and 2x at p99, as the issue found.
+for that and for the tests' independent solve), with the same OSQP settings (the best ones
+for either form): the sparse form is 2.6x faster at p50 and 2.2x at p99 while tracking,
+3x at p50 and 1.2x at p99 when saturated, close to the issue's 2.5x.
 
 Numerics. Positions are measured from the vehicle's current position (the dynamics are
 translation invariant), so the QP's numbers stay small wherever the vehicle is, and the
 state variables are offsets ``d_j = zeta_j - A^j zeta_0`` from the coasting trajectory, so
 the dynamics rows (``d_{j+1} = A d_j + B U_j``, ``d_0 = 0``) and the bounds never change:
 the current state enters only the linear cost. The solver is set up once; a tick writes the
-window's precisions (``Px``) and the linear cost (``q``) into preallocated arrays, updates
-OSQP with them, and warm starts it from the previous plan shifted by one step (duals too).
+window's precisions (``Px``) and the linear cost (``q``) into preallocated arrays and updates
+OSQP with them.
+
+Warm start: from the last tick's solution as it is (OSQP's own warm start), not shifted by
+one step. Both were measured in closed loop (``bench/mpc.py``'s cases, OSQP iterations):
+shifting the plan (re-simulated from the new state, duals shifted too) gave tracking mean
+16.5 / p99 25 against 16.6 / 30 unshifted, but saturated 57 / 145 against 30 / 130. The
+vehicle's attitude lags the planned acceleration, so it falls behind the prediction and the
+new optimum's switching times move back by about the step the shift moves them forward. A
+cold start (after a fallback or a new reference) costs 29 / 45 and 96 / 340.
 
 The acceleration box is what U^-1 can realise exactly, so the planned ``U_0`` is also the
 acceleration the command asks for (``accel_bounds``):
@@ -212,17 +221,14 @@ def solver_settings(config: MpcConfig) -> dict:
         polishing=False,
         # Convergence is checked every 5 iterations (not 25): a warm-started tick needs 10-35.
         check_termination=5,
-        # Ruiz passes: OSQP reruns them on every Px update (~15 us each); 2 converge as fast as 10.
-        scaling=2,
+        # No Ruiz equilibration: OSQP reruns it on every Px update (~15 us a pass), and this QP's
+        # units (m, m/s, m/s^2; weights 1-1000) are balanced already. Measured on bench/mpc.py
+        # against 2 passes: tracking p99 25 iterations (not 50) and 3x closer to the exact U_0;
+        # saturated p99 140 (not 75), still well inside its 5 ms.
+        scaling=0,
         # Adapt ADMM's rho on a 2x (not 5x) mismatch: halves the p99 iteration count here.
         adaptive_rho_tolerance=2.0,
     )
-
-
-def _shift_blocks(source: np.ndarray, target: np.ndarray, width: int) -> None:
-    """target = source moved one block of ``width`` earlier, its last block repeated."""
-    target[:-width] = source[width:]
-    target[-width:] = source[-width:]
 
 
 def _wrap(angle: float) -> float:
@@ -246,7 +252,8 @@ class Mpc:
         n = config.horizon
         self._a, self._b = double_integrator(config.dt)
         self._steps = np.arange(1, n + 1)
-        self._free_response = prediction_matrices(n, config.dt)[0]  # S^x: the states if U = 0
+        # Rows of S^x that give the coasting positions p_1 .. p_N (the states if U = 0).
+        self._coasting = prediction_matrices(n, config.dt)[0].reshape(n, 6, 6)[:, :3].reshape(3 * n, 6)
         self.set_reference(mean, cov, yaw)
 
         # Decision vector [d_1 .. d_N, U_0 .. U_{N-1}]: d_j = zeta_j - S^x_j zeta_0 is what the plan
@@ -257,11 +264,7 @@ class Mpc:
         self._px[6 * n :] = 2.0 * config.rho
         self._q = np.zeros(9 * n)
         self._q_position = self._q[: 6 * n].reshape(n, 6)[:, :3]
-        # Warm-start buffers, laid out like the decision vector (the duals' rows: 6N dynamics,
-        # then 3N box, are laid out the same way).
-        self._guess_x, self._guess_y = np.zeros(9 * n), np.zeros(9 * n)
-        self._guess_states = self._guess_x[: 6 * n].reshape(n, 6)
-        self._guess_origin = np.zeros(3)
+        self._cold_x, self._cold_y = np.zeros(9 * n), np.zeros(9 * n)  # coasting, zero duals
         self._solver = osqp.OSQP()
         self._px_tracking[:] = self._precision_triu[self._window(0)]
         self._solver.setup(
@@ -302,7 +305,7 @@ class Mpc:
 
     def reset(self) -> None:
         """Forget the warm start: the next solve starts from coasting (d = 0, U = 0, zero duals)."""
-        self._have_guess = False
+        self._warm = False
 
     def _hessian_pattern(self) -> sp.csc_matrix:
         """P with every entry of each 3x3 position block stored, so ``Px`` keeps one layout."""
@@ -337,22 +340,6 @@ class Mpc:
         idx = self._window(k)
         return self.mean[idx], self.precision[idx]
 
-    def _keep_shifted(self, x: np.ndarray, y: np.ndarray, free: np.ndarray, origin: np.ndarray) -> None:
-        """Next tick's warm start: this plan and its duals one step on, the last step repeated.
-
-        The guess keeps the predicted states themselves (measured from ``origin``); the next
-        tick turns them back into offsets from its own coasting states.
-        """
-        n = self.config.horizon
-        states = x[: 6 * n].reshape(n, 6) + free
-        self._guess_states[:-1] = states[1:]
-        self._guess_states[-1] = self._a @ states[-1] + self._b @ x[-3:]
-        _shift_blocks(x[6 * n :], self._guess_x[6 * n :], 3)
-        _shift_blocks(y[: 6 * n], self._guess_y[: 6 * n], 6)
-        _shift_blocks(y[6 * n :], self._guess_y[6 * n :], 3)
-        self._guess_origin[:] = origin
-        self._have_guess = True
-
     def solve(self, state, k: int) -> MpcResult:
         """u_a for the 12-vector ``state`` at trajectory step ``k`` (eqs. 19-21). Never raises."""
         start = time.perf_counter()
@@ -376,26 +363,21 @@ class Mpc:
         n = self.config.horizon
         origin = state[:3].copy()
         zeta0 = np.concatenate([np.zeros(3), state[3:6]])  # positions measured from the vehicle
-        free = (self._free_response @ zeta0).reshape(n, 6)
+        coasting = (self._coasting @ zeta0).reshape(n, 3)
         idx = self._window(k)
         self._px_tracking[:] = self._precision_triu[idx]
-        # q = -2 Sigma_j^-1 (mu_j - p_free_j): the error the plan must remove from coasting.
-        target = self.mean[idx] - origin - free[:, :3]
+        # q = -2 Sigma_j^-1 (mu_j - p_coast_j): the error the plan must remove from coasting.
+        target = self.mean[idx] - origin - coasting
         self._q_position[:] = -2.0 * np.matmul(self.precision[idx], target[:, :, None])[:, :, 0]
         self._solver.update(q=self._q, Px=self._px)
-        if self._have_guess:
-            self._guess_states[:, :3] += self._guess_origin - origin
-            self._guess_states -= free
-        else:
-            self._guess_x[:] = 0.0
-            self._guess_y[:] = 0.0
-        self._solver.warm_start(x=self._guess_x, y=self._guess_y)
+        if not self._warm:  # else OSQP starts from the last tick's solution (module docstring)
+            self._solver.warm_start(x=self._cold_x, y=self._cold_y)
         result = self._solver.solve(raise_error=False)
         status = result.info.status
         if status not in _ACCEPTED or not np.isfinite(result.x).all():
             self.reset()
             return self._fallback(status, start, iterations=result.info.iter)
-        self._keep_shifted(result.x, result.y, free, origin)
+        self._warm = True
         # OSQP meets the box only to its tolerance; the box is what U^-1 realises exactly.
         plan = np.minimum(np.maximum(result.x[6 * n :].reshape(n, 3), self.lower), self.upper)
         accel = plan[0]
