@@ -42,13 +42,14 @@ def _value(rng: random.Random, ftype: str, count: int):
     return [one() for _ in range(count)] if count else one()
 
 
-def random_frame(rng: random.Random, mav, targets: tuple[int, ...] = (0,)) -> bytes:
+def random_frame(rng: random.Random, mav, targets: tuple[int, ...] = (0,), message: str | None = None) -> bytes:
     """A valid frame of a random message type the sender's protocol version can carry.
 
-    A ``target_system`` field, where the message has one, is drawn from ``targets``.
+    A ``target_system`` field, where the message has one, is drawn from ``targets``;
+    ``message`` (e.g. "SET_ATTITUDE_TARGET") fixes the type instead.
     """
     classes = _V2 if isinstance(mav, mavlink2.MAVLink) else _V1
-    cls = rng.choice(classes)
+    cls = rng.choice(classes) if message is None else next(c for c in classes if c.msgname == message)
     values = []
     for i, (name, ftype) in enumerate(zip(cls.fieldnames, cls.fieldtypes)):
         if name == "target_system":

@@ -46,6 +46,13 @@ def test_other_frames_pass_as_their_bytes_and_the_seam_sees_only_attitude_target
     assert core.counters["pilot"].frames_in == 2 and core.counters["vehicle"].frames_out == 2
 
 
+def test_only_commands_for_the_tracked_vehicle_reach_the_seam():
+    core, pilot = make_core(vehicle_sysid=1), sender()
+    other = pilot.set_attitude_target_encode(0, 2, 1, 0, [1, 0, 0, 0], 0, 0, 0, 0.5).pack(pilot)
+    out = core.receive("pilot", other, 0.0)  # system 2 is unknown, so it is flooded, untouched
+    assert sent(out) == [other] and not ticks(out)
+
+
 def test_frames_behind_a_pending_tick_wait_and_keep_their_order():
     core, pilot = make_core(), sender()
     first, hb, second = sat(pilot, 0.5), pilot.heartbeat_encode(6, 8, 0, 0, 0).pack(pilot), sat(pilot, 0.6)

@@ -8,7 +8,7 @@ enough that later frames queue behind it).
 
 import random
 
-from hypothesis import given, settings
+from hypothesis import Phase, given, settings
 from hypothesis import strategies as st
 from mavlink_helpers import random_frame, sender
 
@@ -22,10 +22,13 @@ one_frame = st.tuples(
     st.sampled_from([(1, False), (2, False), (2, True)]),  # (version, signed)
     st.binary(max_size=24),  # garbage before the frame
     st.integers(0, 3),  # 0: answer the pending ticks now; otherwise leave them pending
+    st.integers(0, 4),  # 0: a SET_ATTITUDE_TARGET (the intercepted message), else any message
 )
 
 
-@settings(max_examples=40, deadline=None, derandomize=True)
+# Deterministic (CI must not flake) and unshrunk: shrinking 200-frame examples would outlast
+# the suite's timeout; a failure prints its whole example, reproducible from the fixed seed.
+@settings(max_examples=40, deadline=None, derandomize=True, phases=[Phase.explicit, Phase.reuse, Phase.generate])
 @given(st.lists(one_frame, min_size=50, max_size=200), st.integers(0, 2**32), st.booleans())
 def test_every_frame_out_byte_identical_and_in_order(plan, seed, stream):
     rng = random.Random(seed)
@@ -45,8 +48,9 @@ def test_every_frame_out_byte_identical_and_in_order(plan, seed, stream):
             else:
                 pending.append(item)
 
-    for source, (version, signed), garbage, delay in plan:
-        raw = random_frame(rng, senders[(source, version, signed)], targets[source])
+    for source, (version, signed), garbage, delay, kind in plan:
+        message = "SET_ATTITUDE_TARGET" if kind == 0 else None
+        raw = random_frame(rng, senders[(source, version, signed)], targets[source], message)
         expected["vehicle" if source == "pilot" else "pilot"].append(raw)
         data = garbage + raw
         cut = rng.randrange(len(data) + 1)  # a stream chunk may end anywhere

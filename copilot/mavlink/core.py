@@ -28,7 +28,7 @@ import numpy as np
 from .attitude import SET_ATTITUDE_TARGET, decode_attitude_target, encode_attitude_target
 from .dialect import CRC_EXTRA
 from .framing import Frame, FrameDropped, FrameParser, with_crc
-from .routing import Router
+from .routing import Router, frame_target
 from .signing import check_key, resign
 from .state import STATE_MSGIDS, StateEstimate
 
@@ -49,6 +49,10 @@ class Tick:
     x: np.ndarray | None  # (12,) latest state estimate, None before telemetry arrived
     pilot_age: float  # s since u_h arrived (0 for a pilot tick)
     trigger: str  # "pilot": a pilot frame to transform; "timer": the fixed-rate tick
+
+    # Both triggers come: a 50 Hz pilot gives a pilot tick per frame and timer ticks between
+    # them, a 20 Hz one mostly timer ticks. An assist acting once per 20 ms can skip timer
+    # ticks with a small pilot_age (the pilot tick just answered) and fill in the rest.
 
 
 @dataclass(frozen=True, slots=True)
@@ -137,10 +141,14 @@ class ProxyCore:
                 counters.drops += 1
             for dest in destinations:
                 if dest == self.vehicle:
-                    self._to_vehicle(item, item.msgid == SET_ATTITUDE_TARGET and endpoint in self.pilots, now, out)
+                    self._to_vehicle(item, item.msgid == SET_ATTITUDE_TARGET and self._for_our_vehicle(item, endpoint), now, out)
                 else:
                     self._send(dest, item.raw, out)
         return out
+
+    def _for_our_vehicle(self, frame: Frame, endpoint: str) -> bool:
+        """A pilot's command to the vehicle whose state we track (not another system on its link)."""
+        return endpoint in self.pilots and frame_target(frame)[0] in (0, self.state.sysid)
 
     def forget(self, endpoint: str, peer) -> None:
         """A stream peer went away (or a UDP peer expired): drop its half-read bytes."""
