@@ -7,6 +7,7 @@ session's tlog is then read back with pymavlink.
 
 import asyncio
 import queue
+import signal
 import re
 import socket
 import subprocess
@@ -197,3 +198,29 @@ def test_mavproxy_ground_station_sees_arms_and_changes_mode(session, tmp_path):
         console.expect(r"DISARMED")
     finally:
         console.close()
+
+
+def test_copilot_demo_serves_the_sim_and_says_how_to_connect(tmp_path):
+    port = free_udp_port()
+    process = subprocess.Popen(
+        [sys.executable, "-m", "copilot.cli", "demo", "--pilot", f"udpin:127.0.0.1:{port}", "--stats-every", "0",
+         "--tlog", str(tmp_path / "demo.tlog")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, dialect="common")
+        try:
+            deadline = time.monotonic() + 20
+            heartbeat = None
+            while heartbeat is None and time.monotonic() < deadline:  # until the demo is up
+                conn.mav.heartbeat_send(6, 8, 0, 0, 0)
+                heartbeat = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+            assert heartbeat is not None and heartbeat.get_srcSystem() == 1
+        finally:
+            conn.close()
+    finally:
+        process.send_signal(signal.SIGTERM)
+        out, err = process.communicate(timeout=10)
+    assert process.returncode == 0, err
+    assert "simulated PX4 quadrotor" in out and f"udpin:127.0.0.1:{port}" in out and "Ctrl-C" in out
+    assert (tmp_path / "demo.tlog").stat().st_size > 0
