@@ -334,6 +334,17 @@ def test_closed_loop_with_the_simulator_tracks_a_reference(reference):
     assert rmse < 0.1
 
 
+def test_closed_loop_stays_stable_when_sigma_is_singular():
+    # Zero spread everywhere: the floor sigma_min sets the stiffest weight the loop tolerates.
+    t = np.arange(int(16.0 / DT)) * DT
+    mean = helix(t)
+    positions, results = fly(Mpc(V, mean, np.zeros((3, 3)), config=LOOP), state_at(mean[0] + [0.3, -0.3, 0.2]), len(t))
+    error = np.linalg.norm(positions - mean, axis=1)
+    print(f"singular Sigma: RMSE after 3 s {np.sqrt(np.mean(error[150:] ** 2)):.3f} m")
+    assert all(r.ok for r in results)
+    assert np.sqrt(np.mean(error[150:] ** 2)) < 0.03, "settles instead of oscillating"
+
+
 @pytest.mark.parametrize("name", TASK_NAMES)
 def test_closed_loop_tracks_each_task(name):
     task = get_task(name)

@@ -55,8 +55,8 @@ clipped to ``[sigma_min, sigma_max]`` (m^2) before inversion: a singular or ill-
 Sigma (zero spread across all demonstrations on some axis, say) becomes a stiff but finite
 weight, ``1 / sigma_min``, and the QP stays well conditioned. The floor also keeps the closed
 loop stable: the double integrator does not model the ~0.15 s attitude response, and with
-``rho * sigma_min`` below about 5e-4 s^4 the vehicle falls into a tilt limit cycle (measured
-on task B; the defaults leave a factor of two).
+``rho * sigma_min`` at 2e-4 s^4 the vehicle falls into a tilt limit cycle (5 cm RMSE that
+never settles, on task B); at 5e-4 it settles to 1 cm. The defaults give 1e-3.
 
 Heading. U^-1 needs the yaw; the yaw-rate channel of ``u_a`` is a proportional heading
 controller, ``yaw_gain * wrap(yaw_ref - yaw)`` plus the reference's own rate as feed-forward,
