@@ -107,7 +107,10 @@ def _cmd_train(sub) -> None:
                       help="[x, u] columns the HSMM sees (default: all but pn pe pd yaw)")
     hsmm.add_argument("--stride", type=int, default=5,
                       help="frames pooled (block mean) into one HSMM observation (default: 5, i.e. 10 Hz)")
-    hsmm.add_argument("--seed", type=int, default=0, help="seed of the Gibbs sampler (default: 0)")
+    hsmm.add_argument("--seed", type=int, default=0, help="seed of the first Gibbs chain (default: 0)")
+    hsmm.add_argument("--chains", type=int, default=3,
+                      help="independent Gibbs chains (seeds SEED, SEED+1, ...); the one with the highest final "
+                      "log-likelihood is kept (default: 3)")
     hsmm.add_argument("--max-states", type=int, default=20, help="weak-limit number of states (default: 20)")
     hsmm.add_argument("--trunc", type=int, default=100,
                       help="longest segment, in observations (default: 100, i.e. 10 s at stride 5)")
@@ -146,7 +149,8 @@ def _train_hsmm(args) -> int:
         extra = {"features": tuple(args.features)} if args.features else {}
         config = LabelConfig(
             data=Path(args.data), out=Path(args.out) if args.out else None, datasets=tuple(args.datasets),
-            stride=args.stride, seed=args.seed, hsmm=hsmm, select=select, progress=not args.no_progress,
+            stride=args.stride, seed=args.seed, chains=args.chains, hsmm=hsmm, select=select,
+            progress=not args.no_progress,
             trace_every=args.trace_every, figure=not args.no_figure, **extra)
         label_datasets(config)
     except (ValueError, FileNotFoundError) as error:

@@ -48,7 +48,7 @@ def test_states_are_named_by_majority_and_unused_ones_by_the_nearest_mean():
 
 def test_learning_never_reads_the_designed_subskills(data):
     runs = load_runs(data / "expert.parquet")
-    config = LabelConfig(data=data, progress=False, trace_every=0, figure=False)
+    config = LabelConfig(data=data, chains=1, progress=False, trace_every=0, figure=False)
     scrambled = [dataclasses.replace(r, designed_subskill=np.zeros_like(r.designed_subskill)) for r in runs]
     model = learn(runs, config, TINY_HSMM)
     blind = learn(scrambled, config, TINY_HSMM)
@@ -58,7 +58,8 @@ def test_learning_never_reads_the_designed_subskills(data):
 
 def test_novice_runs_get_a_wider_emission_noise_than_experts(data):
     expert, novice = load_runs(data / "expert.parquet"), load_runs(data / "novice.parquet")
-    model = learn(expert, LabelConfig(data=data, progress=False, trace_every=0, figure=False), TINY_HSMM)
+    model = learn(expert, LabelConfig(data=data, chains=1, progress=False, trace_every=0, figure=False),
+                  TINY_HSMM)
     assert model.fit_noise_scale(expert) <= 1.5
     assert model.fit_noise_scale(novice) >= 3.0
 
@@ -66,10 +67,11 @@ def test_novice_runs_get_a_wider_emission_noise_than_experts(data):
 def test_train_hsmm_command_writes_labels_model_and_figure(data, tmp_path, capsys):
     out = tmp_path / "out"
     rc = cli_main(["train", "hsmm", "--data", str(data), "--out", str(out), "--max-states", "10",
-                   "--min-sweeps", "8", "--max-sweeps", "8", "--trace-every", "4", "--no-progress"])
+                   "--min-sweeps", "8", "--max-sweeps", "8", "--chains", "2", "--trace-every", "4",
+                   "--no-progress"])
     assert rc == 0
     printed = capsys.readouterr().out
-    assert "sweep    8" in printed and "NOT converged after 8 sweeps" in printed
+    assert "sweep    8" in printed and "chain seed 1: NOT converged after 8 sweeps" in printed
     assert "expert" in printed and "novice" in printed and "agreement" in printed
     for name in ("expert", "novice"):
         labels = load_labels(out / f"{name}.labels.parquet")
@@ -78,7 +80,7 @@ def test_train_hsmm_command_writes_labels_model_and_figure(data, tmp_path, capsy
         np.testing.assert_array_equal(labels["step"], dataset["step"].to_numpy())
         assert set(labels["subskill"]) <= set(SUBSKILLS)
     manifest = json.loads((out / "hsmm" / "model.json").read_text())
-    assert len(manifest["state_subskill"]) == 10
+    assert len(manifest["state_subskill"]) == 10 and manifest["seed"] in (0, 1)
     assert 0.0 <= manifest["agreement"]["expert"]["overall"] <= 1.0
     assert manifest["noise_scale"]["expert"] == 1.0 and manifest["noise_scale"]["novice"] > 1.0
     assert HSMMParams.load(out / "hsmm" / "params.npz").num_states == 10

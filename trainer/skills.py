@@ -7,7 +7,8 @@
    dataset's mean and standard deviation, then pooled ``stride`` frames to one observation by
    block mean (50 Hz -> 10 Hz) so segment durations fit a short duration truncation.
 2. Learning: the HSMM is Gibbs-sampled on the expert runs only, until its log-likelihood
-   converges. It never reads the designed sub-skill column.
+   converges, in a few independent chains of which the most likely is kept. It never reads
+   the designed sub-skill column.
 3. Labelling: Viterbi with the learned parameters on every run of every dataset (the novice
    runs included, paper D'_N); each observation's state goes back to its frames. A model
    learnt on experts sees novice frames as outliers of every state (their signals spread
@@ -82,7 +83,9 @@ class LabelConfig:
     stride: int = 5
     """frames pooled into one HSMM observation (block mean)"""
     seed: int = 0
-    """seed of the Gibbs sampler"""
+    """seed of the first Gibbs chain"""
+    chains: int = 3
+    """independent Gibbs chains; the most likely one is kept"""
     hsmm: HSMMConfig = field(default_factory=lambda: DEFAULT_HSMM)
     """the model's hyperparameters and the sampler's convergence settings"""
     select: tuple[tuple[float, float], ...] = ()
@@ -98,8 +101,8 @@ class LabelConfig:
         unknown = sorted(set(self.features) - set(FEATURE_COLUMNS))
         if unknown or not self.features:
             raise ValueError(f"unknown feature column(s) {unknown}; choose from {FEATURE_COLUMNS}")
-        if self.stride < 1:
-            raise ValueError("stride must be >= 1")
+        if self.stride < 1 or self.chains < 1:
+            raise ValueError("stride and chains must be >= 1")
 
 
 @dataclass(frozen=True)
@@ -187,6 +190,8 @@ class SkillModel:
     trace: np.ndarray
     converged: bool
     hsmm: HSMMConfig
+    seed: int
+    """seed of the kept Gibbs chain"""
 
     def scaled(self, noise_scale: float) -> HSMMParams:
         """The parameters with every emission covariance times ``noise_scale ** 2``."""
@@ -213,28 +218,38 @@ class SkillModel:
 
 
 def learn(expert: Sequence[Run], config: LabelConfig, hsmm: HSMMConfig) -> SkillModel:
-    """Fit the HSMM on the expert runs (features only), then name its states."""
+    """Fit the HSMM on the expert runs (features only), then name its states.
+
+    Runs ``config.chains`` Gibbs chains (seeds ``seed, seed + 1, ...``) and keeps the one with
+    the highest mean log-likelihood over its final convergence window: single chains can
+    settle in a mode that merges two behaviours, and such modes explain the data less well.
+    """
     normaliser = Normaliser.from_runs(expert, config.features)
     sequences = [pool(normaliser(r), config.stride) for r in expert]  # features only
     frames = sum(len(s) for s in sequences)
-    started = time.perf_counter()
-
-    def report(sweep, loglik, sampler):
-        if config.trace_every and (sweep + 1) % config.trace_every == 0:
-            print(f"  sweep {sweep + 1:4d}   log-likelihood/obs {loglik / frames:9.4f}   "
-                  f"states used {len(np.unique(sampler.states)):2d}   {time.perf_counter() - started:6.1f} s",
-                  flush=True)
-
     print(f"HSMM on {len(sequences)} expert runs, {frames} observations of {len(config.features)} "
           f"features (stride {config.stride}); duration prior Gamma({hsmm.dur_alpha0:g}, {hsmm.dur_beta0:g})")
-    result = fit(sequences, hsmm, np.random.default_rng(config.seed), config.progress, report)
-    status = "converged" if result.converged else "NOT converged"
-    print(f"  {status} after {len(result.trace)} sweeps "
-          f"(window {hsmm.window}, tol {hsmm.tol:g} nats/obs) in {time.perf_counter() - started:.1f} s")
-    model = SkillModel(result.params, normaliser, config.stride, np.zeros(hsmm.max_states, dtype=np.int64),
-                       result.trace, result.converged, hsmm)
+    best, best_level = None, -np.inf
+    for seed in range(config.seed, config.seed + config.chains):
+        started = time.perf_counter()
+
+        def report(sweep, loglik, sampler):
+            if config.trace_every and (sweep + 1) % config.trace_every == 0:
+                print(f"  sweep {sweep + 1:4d}   log-likelihood/obs {loglik / frames:9.4f}   states used "
+                      f"{len(np.unique(sampler.states)):2d}   {time.perf_counter() - started:6.1f} s", flush=True)
+
+        result = fit(sequences, hsmm, np.random.default_rng(seed), config.progress, report)
+        level = result.trace[-hsmm.window:].mean() / frames
+        status = "converged" if result.converged else "NOT converged"
+        print(f"  chain seed {seed}: {status} after {len(result.trace)} sweeps (window {hsmm.window}, "
+              f"tol {hsmm.tol:g} nats/obs) in {time.perf_counter() - started:.1f} s, "
+              f"final log-likelihood/obs {level:.4f}")
+        if level > best_level:
+            best, best_seed, best_level = result, seed, level
+    model = SkillModel(best.params, normaliser, config.stride, np.zeros(hsmm.max_states, dtype=np.int64),
+                       best.trace, best.converged, hsmm, best_seed)
     states = model.states(expert)
-    names = name_states(states, [r.designed_subskill for r in expert], result.params.means)
+    names = name_states(states, [r.designed_subskill for r in expert], best.params.means)
     return dataclasses.replace(model, names=names)
 
 
@@ -290,7 +305,7 @@ def save_model(folder: Path, model: SkillModel, config: LabelConfig, agreement: 
         "mean": model.normaliser.mean.tolist(),
         "std": model.normaliser.std.tolist(),
         "stride": model.stride,
-        "seed": config.seed,
+        "seed": model.seed,
         "hsmm": dataclasses.asdict(model.hsmm),
         "state_subskill": [SUBSKILLS[k] for k in model.names],
         "noise_scale": noise,
