@@ -7,10 +7,11 @@ A fixed-rate tick (50 Hz) asks the same assist whether to send a command of its 
 latest pilot command (zero-order hold) while that command is fresh, because pilots stream at
 their own rates (MAVSDK at 20 Hz) while the co-pilot thinks in 50 Hz ticks.
 
-The assist runs in one worker thread under a per-tick time budget. If it raises, returns
-rubbish, is still busy with the previous tick, or misses the budget, the pilot's frame goes
-out unchanged within the budget and the fallback is recorded in ``core.fallbacks``. This
-module ships only ``PassThroughAssist``; the co-pilot's MPC assist plugs into the same seam.
+An assist runs in one worker thread under a per-tick time budget (or, if it declares itself
+``inline``, cheap and non-blocking, directly on the event loop). If it raises, returns rubbish,
+is still busy with the previous tick, or misses the budget, the pilot's frame goes out
+unchanged within the budget and the fallback is recorded in ``core.fallbacks``. This module
+ships only ``PassThroughAssist``; the co-pilot's MPC assist plugs into the same seam.
 """
 
 from __future__ import annotations
@@ -20,10 +21,10 @@ import contextlib
 import logging
 import signal
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
@@ -236,8 +237,7 @@ class Proxy:
             link.close()
         self.runner.close()
         if self.tlog:
-            with contextlib.suppress(ValueError):
-                self.tlog.close()
+            self.tlog.close()
 
 
 async def until_signalled(coro) -> None:
