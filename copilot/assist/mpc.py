@@ -62,9 +62,11 @@ Heading. U^-1 needs the yaw; the yaw-rate channel of ``u_a`` is a proportional h
 controller, ``yaw_gain * wrap(yaw_ref - yaw)`` plus the reference's own rate as feed-forward,
 clipped to ``max_yaw_rate``; with no yaw reference it is zero (hold heading).
 
-In the loop ``solve`` never raises and never returns NaN: a non-finite or malformed state,
-a bad step index, a solver exception or any non-solved status gives ``ok=False``, the
-status in words, and the safe command: level attitude, zero yaw rate, hover thrust.
+In the loop ``solve`` never raises and never returns NaN: a malformed state, a non-finite
+position, velocity or attitude (the body rates are not used), a bad step index, a solver
+exception or any status but solved / solved inaccurate (the iteration or 10 ms time limit
+included) gives ``ok=False``, the status in words, and the safe command: level attitude,
+zero yaw rate, hover thrust. The next tick then starts the solver cold.
 """
 
 from __future__ import annotations
