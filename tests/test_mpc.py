@@ -101,6 +101,10 @@ def test_unconstrained_plan_matches_the_dense_kkt_solve_tick_after_tick():
     t = np.arange(300) * DT
     mean = np.stack([100.0 + 0.5 * np.sin(0.5 * t), -40.0 + 0.3 * t, -10.0 - 0.2 * np.cos(t)], axis=1)
     mpc = Mpc(V, mean, rotating_covariances(t), config=TIGHT)
+    # The oracle reads the same window: tick k tracks steps k+1 .. k+N.
+    window_mean, window_precision = mpc.tracking_window(50)
+    np.testing.assert_array_equal(window_mean, mean[51 : 51 + N])
+    np.testing.assert_allclose(window_precision, np.linalg.inv(rotating_covariances(t)[51 : 51 + N]), rtol=1e-9)
     rng = np.random.default_rng(1)
     for k in (0, 1, 2, 3, 50, 51):
         state = state_at(mean[k] + rng.normal(scale=0.05, size=3), rng.normal(scale=0.1, size=3))
