@@ -151,6 +151,28 @@ def test_tcp_links_both_ways():
                     assert got == want
 
 
+def test_tcp_client_link_connects_when_the_server_comes_up():
+    port = free_tcp_port()
+    config = ProxyConfig(vehicle=f"tcp:127.0.0.1:{port}", pilots=["udpin:127.0.0.1:0"], stats_every_s=0)
+    with ProxyThread(config) as proxy:
+        proxy.proxy.links["vehicle"].retry_s = 0.1
+        time.sleep(0.3)  # a few refused connection attempts
+        with socket.create_server(("127.0.0.1", port)) as server:
+            server.settimeout(5)
+            vehicle, _ = server.accept()
+            with vehicle:
+                mav = sender(2, 1, 1)
+                heartbeat = mav.heartbeat_encode(2, 12, 0, 0, 0).pack(mav)
+                vehicle.sendall(heartbeat)
+                time.sleep(0.2)
+                assert proxy.proxy.core.counters["vehicle"].frames_in == 1
+
+
+def free_tcp_port() -> int:
+    with socket.create_server(("127.0.0.1", 0)) as s:
+        return s.getsockname()[1]
+
+
 def test_udp_server_peers_are_remembered_and_expire(udp_socket):
     import asyncio
 
