@@ -127,7 +127,7 @@ def fly(case: str, compare: bool) -> dict:
     x = hover_state(altitude=-mean[0, 2])
     x[0, :3] = mean[0]
     record = {key: [] for key in ("wall", "cpu", "condensed_wall", "condensed_cpu", "iterations", "on_box")}
-    fallbacks, condensed_failures, gap = Counter(), 0, 0.0
+    fallbacks, condensed_failures, gaps = Counter(), 0, []
     for k in range(len(mean)):
         result, wall, cpu = timed(mpc.solve, x[0], k)
         record["wall"].append(wall)
@@ -141,10 +141,10 @@ def fly(case: str, compare: bool) -> dict:
             record["condensed_cpu"].append(cpu)
             condensed_failures += not ok
             if ok and result.ok:
-                gap = max(gap, float(np.abs(accel - result.accel).max()))
+                gaps.append(float(np.abs(accel - result.accel).max()))
         x = step(x, result.command[None], DT, VEHICLE)
     run = {key: np.array(values) for key, values in record.items()}
-    run.update(ticks=len(mean), fallbacks=+fallbacks, condensed_failures=condensed_failures, gap=gap)
+    run.update(ticks=len(mean), fallbacks=+fallbacks, condensed_failures=condensed_failures, gaps=np.array(gaps))
     return run
 
 
@@ -175,9 +175,10 @@ def report(case: str, runs: list[dict], compare: bool) -> None:
             c50, c99 = p50_p99(best[f"condensed_{clock}"])
             p50, p99 = p50_p99(best[clock])
             print(f"  condensed {clock:4s} p50 {c50:.3f} ms  p99 {c99:.3f} ms  (sparse {c50 / p50:.1f}x faster at p50, {c99 / p99:.1f}x at p99)")
+        gaps = best["gaps"]
         print(
-            f"  condensed: {best['condensed_failures']} ticks not solved; where both solved the first "
-            f"accelerations agree to {best['gap']:.1e} m/s^2 (OSQP eps {MpcConfig().eps_rel:g})"
+            f"  condensed: {best['condensed_failures']} ticks not solved; where both solved, |U_0 difference| "
+            f"p99 {np.percentile(gaps, 99):.1e} max {gaps.max():.1e} m/s^2 (OSQP eps {MpcConfig().eps_rel:g})"
         )
 
 
