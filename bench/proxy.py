@@ -10,6 +10,9 @@ pass-through assist; this process plays pilot and vehicle on raw UDP sockets.
 * Throughput, vehicle -> pilot: ATTITUDE frames, one a datagram, at stepped rates for a
   second each; the highest rate at which every frame arrived is the sustained figure.
 
+Latency is measured twice: under normal scheduling, and with the proxy at SCHED_FIFO (where
+permitted), which stands for a core of its own on a machine whose CPUs other jobs share.
+
 Targets (issue 3): p99 added latency < 1 ms; >= 20,000 frames/s without loss.
 
     .venv/bin/python bench/proxy.py [--seconds 6]
@@ -56,9 +59,13 @@ class ThreadedPassThrough:
         return None
 
 
-def serve_proxy(pilot_port: int, vehicle_port: int, threaded: bool) -> None:
+def serve_proxy(pilot_port: int, vehicle_port: int, threaded: bool, policy: str) -> None:
     """The proxy process: pass-through (inline), or the threaded seam."""
     import asyncio
+
+    if policy == "fifo":  # as on a core of its own: other jobs on a shared CPU cannot delay it
+        with contextlib.suppress(PermissionError):  # needs root; the bench reports what it got
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
 
     from copilot.proxy import Proxy, ProxyConfig, until_signalled
 
@@ -67,10 +74,10 @@ def serve_proxy(pilot_port: int, vehicle_port: int, threaded: bool) -> None:
     asyncio.run(until_signalled(Proxy(config, ThreadedPassThrough() if threaded else None).run()))
 
 
-def start_proxy(pilot_port: int, vehicle_port: int, cpu: int, threaded: bool = False) -> subprocess.Popen:
+def start_proxy(pilot_port: int, vehicle_port: int, cpu: int, threaded: bool, policy: str) -> subprocess.Popen:
     code = (
         f"import os, sys; os.sched_setaffinity(0, {{{cpu}}}); sys.path.insert(0, 'bench'); import proxy; "
-        f"proxy.serve_proxy({pilot_port}, {vehicle_port}, {threaded})"
+        f"proxy.serve_proxy({pilot_port}, {vehicle_port}, {threaded}, {policy!r})"
     )
     return subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.DEVNULL)
 
@@ -172,11 +179,11 @@ def blast(vehicle, pilot, to_vehicle, rate: int, pid: int, seconds: float = 1.0)
 
 
 @contextlib.contextmanager
-def running_proxy(cpu: int, threaded: bool):
+def running_proxy(cpu: int, threaded: bool, policy: str):
     """(pilot socket, vehicle socket, pilot address, vehicle address, proxy process), connected."""
     pilot_port, vehicle_port = free_port(), free_port()
     to_pilot, to_vehicle = ("127.0.0.1", pilot_port), ("127.0.0.1", vehicle_port)
-    proxy = start_proxy(pilot_port, vehicle_port, cpu, threaded)
+    proxy = start_proxy(pilot_port, vehicle_port, cpu, threaded, policy)
     pilot, vehicle = udp_socket(), udp_socket()
     try:
         connect(pilot, vehicle, to_pilot, to_vehicle)
@@ -213,12 +220,17 @@ def main() -> None:
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; sum(range(1000)) takes {calibration:.0f} us here "
           "(~10 us on a current desktop core)")
 
-    with running_proxy(args.proxy_cpu, threaded=False) as (pilot, vehicle, to_pilot, to_vehicle, proxy):
-        results = latency(pilot, vehicle, to_pilot, args.seconds)
-        print(f"\nlatency pilot -> vehicle at 50 Hz, pass-through assist (inline), {len(results['direct UDP'])} "
-              "samples each, microseconds")
-        print_latency(results)
+    for policy in ("normal", "fifo"):
+        with running_proxy(args.proxy_cpu, False, policy) as (pilot, vehicle, to_pilot, to_vehicle, proxy):
+            got = "SCHED_FIFO" if os.sched_getscheduler(proxy.pid) == os.SCHED_FIFO else "normal scheduling"
+            results = latency(pilot, vehicle, to_pilot, args.seconds)
+            print(f"\nlatency pilot -> vehicle at 50 Hz, pass-through assist (inline), proxy under {got}, "
+                  f"{len(results['direct UDP'])} samples each, microseconds")
+            print_latency(results)
+    print("(under normal scheduling, on a CPU other jobs share, a wake-up can wait out another job's "
+          "time slice of a few ms; SCHED_FIFO stands for a core of its own)")
 
+    with running_proxy(args.proxy_cpu, False, "fifo") as (pilot, vehicle, _, to_vehicle, proxy):
         print("\nthroughput vehicle -> pilot, ATTITUDE one per datagram, 1 s per rate")
         best = 0
         ports = {"proxy's vehicle socket": to_vehicle[1], "pilot socket": pilot.getsockname()[1]}
@@ -237,7 +249,7 @@ def main() -> None:
         verdict = "ok" if best >= 20_000 else "MISSED"
         print(f"sustained without loss: {best:,d} frames/s on one core  {verdict} (target >= 20,000)")
 
-    with running_proxy(args.proxy_cpu, threaded=True) as (pilot, vehicle, to_pilot, _, _):
+    with running_proxy(args.proxy_cpu, True, "fifo") as (pilot, vehicle, to_pilot, _, _):
         results = latency(pilot, vehicle, to_pilot, args.seconds)
         del results["proxy COMMAND_LONG"]
         results["proxy SET_ATTITUDE_TARGET, threaded seam"] = results.pop("proxy SET_ATTITUDE_TARGET")

@@ -215,7 +215,7 @@ class ProxyCore:
             return
         yaw = None if (x := self.state.x) is None else x[8]
         u_h = decode_attitude_target(frame, self.max_thrust, yaw)
-        if not np.isfinite(u_h).all():
+        if not all(map(math.isfinite, u_h)):
             self._fall_back(now, "pilot", "non_finite_pilot")
             self._emit_to_vehicle(frame, out)
             return
