@@ -87,6 +87,10 @@ class Raising:
         raise RuntimeError("assist exploded")
 
 
+class RaisingInline(Raising):
+    inline = True
+
+
 class Slow:
     def __init__(self, seconds):
         self.seconds = seconds
@@ -112,7 +116,7 @@ def test_assist_command_goes_out_re_encoded(udp_socket):
     assert decode_attitude_target(parse_frame(raw), MAX_THRUST)[3] == pytest.approx(0.3 * MAX_THRUST, rel=1e-5)
 
 
-@pytest.mark.parametrize("assist, reason", [(Raising(), "raised"), (Slow(0.2), "late")])
+@pytest.mark.parametrize("assist, reason", [(Raising(), "raised"), (RaisingInline(), "raised"), (Slow(0.2), "late")])
 def test_failing_or_late_assist_falls_back_to_the_pilot_frame_within_the_budget(assist, reason, udp_socket):
     vehicle, pilot = udp_socket(), udp_socket()
     with ProxyThread(udp_proxy(vehicle, budget_s=0.01), assist) as proxy:
@@ -127,6 +131,37 @@ def test_failing_or_late_assist_falls_back_to_the_pilot_frame_within_the_budget(
     assert reasons[0].startswith(reason)
     if reason == "late":
         assert reasons[1] == "busy"
+
+
+class FillIn:
+    """Leaves pilot frames alone and fills the 50 Hz ticks between them (zero-order hold)."""
+
+    inline = True
+
+    def command(self, tick):
+        return tick.u_h * [1, 1, 1, 0.9] if tick.trigger == "timer" and tick.pilot_age > 0.015 else None
+
+
+def test_timer_fills_a_20_hz_pilot_up_to_50_hz_with_a_clean_sequence(udp_socket):
+    vehicle, pilot = udp_socket(0.5), udp_socket()
+    with ProxyThread(udp_proxy(vehicle), FillIn()) as proxy:
+        mav = sender()
+        start = time.monotonic()
+        while time.monotonic() - start < 1.0:  # MAVSDK's rate
+            pilot.sendto(attitude_command(mav, 0.6), ("127.0.0.1", proxy.port("pilot0")))
+            mav.seq = (mav.seq + 1) % 256
+            time.sleep(0.05)
+        frames = [parse_frame(raw) for raw in recv_frames(vehicle, 20)]
+        try:
+            while True:
+                frames += [parse_frame(raw) for raw in recv_frames(vehicle, 1)]
+        except TimeoutError:
+            pass
+    pilot_frames = [f for f in frames if decode_attitude_target(f, MAX_THRUST)[3] > 0.59 * MAX_THRUST]
+    filled = [f for f in frames if decode_attitude_target(f, MAX_THRUST)[3] < 0.55 * MAX_THRUST]
+    assert len(pilot_frames) == 20 and 35 <= len(filled) <= 75  # ~50 Hz together, then stale: none
+    seqs = [f.seq for f in frames]
+    assert all((b - a) % 256 == 1 for a, b in zip(seqs, seqs[1:]))  # the vehicle sees no gap, no repeat
 
 
 def test_tcp_links_both_ways():
