@@ -48,24 +48,33 @@ def tiny_problem():
     return params, X
 
 
-def brute_force(params, X):
-    """log p(X, z) of every frame-level state path z (no self-transitions: path = segmentation)."""
+def segments_logprob(path, loglik, logpmf, logsf, logA):
+    """log p(frames, path | its first segment starts at frame 0), or None past the truncation."""
+    runs = [(s, len(list(g))) for s, g in itertools.groupby(path)]
+    if max(length for _, length in runs) > logpmf.shape[0]:
+        return None
+    lp = loglik[np.arange(len(path)), path].sum()
+    for k, (state, length) in enumerate(runs):
+        lp += (logsf if k == len(runs) - 1 else logpmf)[length - 1, state]  # the last is censored
+        lp += logA[runs[k - 1][0], state] if k > 0 else 0.0
+    return lp
+
+
+def enumerate_paths(params, X):
+    """Every admissible frame-level state path of X (no self-transitions: path = segmentation),
+    with log p(X, path | a segment starts at frame 0)."""
     loglik = emission_loglik(X, params.means, params.covs)
     logpmf, logsf = duration_tables(params.rates, params.trunc)
-    logA, loginit = np.log(params.transitions + 1e-300), np.log(params.init)
-    T, N = loglik.shape
-    out = {}
-    for path in itertools.product(range(N), repeat=T):
-        runs = [(s, len(list(g))) for s, g in itertools.groupby(path)]
-        if max(length for _, length in runs) > params.trunc:
-            continue
-        lp = loginit[path[0]] + loglik[np.arange(T), path].sum()
-        for k, (state, length) in enumerate(runs):
-            lp += (logsf if k == len(runs) - 1 else logpmf)[length - 1, state]
-            if k > 0:
-                lp += logA[runs[k - 1][0], state]
-        out[path] = lp
-    return out
+    logA = np.log(params.transitions + 1e-300)
+    for path in itertools.product(range(params.num_states), repeat=len(X)):
+        lp = segments_logprob(path, loglik, logpmf, logsf, logA)
+        if lp is not None:
+            yield path, lp
+
+
+def brute_force(params, X):
+    """log p(X, z) of every admissible state path z."""
+    return {path: np.log(params.init[path[0]]) + lp for path, lp in enumerate_paths(params, X)}
 
 
 def run_sampler(params, sequences, seed):
@@ -94,24 +103,12 @@ def test_marginal_likelihood_matches_enumeration_in_both_recursions():
 def test_backward_messages_match_enumeration_of_the_suffix():
     """bstar[t, i] = sum over paths of frames t.. that start a segment of i at t."""
     params, X = tiny_problem()
-    loglik = emission_loglik(X, params.means, params.covs)
-    logpmf, logsf = duration_tables(params.rates, params.trunc)
-    logA = np.log(params.transitions + 1e-300)
     bstar, _, _ = backward_messages(params, X)
-    T = len(X)
-    for t in (T - 1, 4, 2):
+    for t in (len(X) - 1, 4, 2):
+        suffix = list(enumerate_paths(params, X[t:]))
         for i in range(params.num_states):
-            terms = []
-            for path in itertools.product(range(3), repeat=T - t):
-                runs = [(s, len(list(g))) for s, g in itertools.groupby(path)]
-                if path[0] != i or max(n for _, n in runs) > params.trunc:
-                    continue
-                lp = loglik[np.arange(t, T), path].sum()
-                for k, (state, n) in enumerate(runs):
-                    lp += (logsf if k == len(runs) - 1 else logpmf)[n - 1, state]
-                    lp += logA[runs[k - 1][0], state] if k > 0 else 0.0
-                terms.append(lp)
-            assert bstar[t, i] == pytest.approx(np.logaddexp.reduce(terms), abs=1e-9)
+            exact = np.logaddexp.reduce([lp for path, lp in suffix if path[0] == i])
+            assert bstar[t, i] == pytest.approx(exact, abs=1e-9)
 
 
 def test_sampled_state_marginals_match_enumeration():
