@@ -259,10 +259,9 @@ def select_duration_prior(expert: Sequence[Run], config: LabelConfig) -> SkillMo
     for alpha0, beta0 in config.select:
         hsmm = dataclasses.replace(config.hsmm, dur_alpha0=alpha0, dur_beta0=beta0)
         model = learn(expert, config, hsmm)
-        _, labels = model.label(expert)
+        states, labels = model.label(expert)
         accuracy = Agreement.of(expert, labels).overall
-        used = np.unique(np.concatenate(model.states(expert)))
-        named = set(model.names[used].tolist())
+        named = set(model.names[np.unique(np.concatenate(states))].tolist())
         feasible = len(named) == len(SUBSKILLS)
         print(f"  candidate Gamma({alpha0:g}, {beta0:g}): expert agreement {100 * accuracy:.1f}%, "
               f"names {len(named)}/{len(SUBSKILLS)} sub-skills{'' if feasible else ' (infeasible)'}")
@@ -327,9 +326,6 @@ def label_datasets(config: LabelConfig) -> dict[str, Agreement]:
         raise FileNotFoundError(f"dataset file(s) not found: {', '.join(missing)} (run `copilot data generate`)")
     expert = load_runs(paths["expert"])
     model = select_duration_prior(expert, config) if config.select else learn(expert, config, config.hsmm)
-    print("state -> sub-skill: " + ", ".join(
-        f"{i}:{SUBSKILLS[k]}" for i, k in enumerate(model.names)
-        if i in set(np.concatenate(model.states(expert)).tolist())))
     agreement, noise, expert_labels = {}, {}, []
     for name in datasets:
         runs = expert if name == "expert" else load_runs(paths[name])
@@ -337,8 +333,11 @@ def label_datasets(config: LabelConfig) -> dict[str, Agreement]:
         states, labels = model.label(runs, noise[name])
         write_labels(out / f"{name}.labels.parquet", runs, states, labels)
         agreement[name] = Agreement.of(runs, labels)
-        expert_labels = labels if name == "expert" else expert_labels
         print(f"labelled {name}: {len(runs)} runs, emission noise scale {noise[name]:g}")
+        if name == "expert":
+            expert_labels = labels
+            used = np.unique(np.concatenate(states))
+            print("  state -> sub-skill: " + ", ".join(f"{i}:{SUBSKILLS[model.names[i]]}" for i in used))
     print("frame-level agreement of named labels with the designed sub-skills:")
     for name, a in agreement.items():
         print("  " + a.row(name))
