@@ -87,7 +87,7 @@ def _data_plot_tasks(args) -> int:
 
 @command
 def _cmd_train(sub) -> None:
-    parser = sub.add_parser("train", help="offline training: HSMM sub-skill labels, ...")
+    parser = sub.add_parser("train", help="offline training steps (hsmm: sub-skill labels of the datasets)")
     actions = parser.add_subparsers(dest="train_command", required=True, metavar="ACTION")
     hsmm = actions.add_parser(
         "hsmm",
