@@ -105,21 +105,21 @@ def _cmd_train(sub) -> None:
                       help="datasets to label; the HSMM learns on expert only (default: expert novice)")
     hsmm.add_argument("--features", nargs="+", default=None, metavar="COLUMN",
                       help="[x, u] columns the HSMM sees (default: all but pn pe pd yaw)")
-    hsmm.add_argument("--stride", type=int, default=5,
-                      help="frames pooled (block mean) into one HSMM observation (default: 5, i.e. 10 Hz)")
+    hsmm.add_argument("--stride", type=int, default=10,
+                      help="frames pooled (block mean) into one HSMM observation (default: 10, i.e. 5 Hz)")
     hsmm.add_argument("--seed", type=int, default=0, help="seed of the first Gibbs chain (default: 0)")
     hsmm.add_argument("--chains", type=int, default=3,
                       help="independent Gibbs chains (seeds SEED, SEED+1, ...); the one with the highest final "
                       "log-likelihood is kept (default: 3)")
     hsmm.add_argument("--max-states", type=int, default=20, help="weak-limit number of states (default: 20)")
-    hsmm.add_argument("--trunc", type=int, default=100,
-                      help="longest segment, in observations (default: 100, i.e. 10 s at stride 5)")
-    hsmm.add_argument("--dur-prior", nargs=2, type=float, default=[30.0, 1.0], metavar=("ALPHA0", "BETA0"),
-                      help="Gamma(shape, rate) prior of the Poisson duration rates (default: 30 1)")
+    hsmm.add_argument("--trunc", type=int, default=50,
+                      help="longest segment, in observations (default: 50, i.e. 10 s at stride 10)")
+    hsmm.add_argument("--dur-prior", nargs=2, type=float, default=[15.0, 1.0], metavar=("ALPHA0", "BETA0"),
+                      help="Gamma(shape, rate) prior of the Poisson duration rates, in observations (default: 15 1)")
     hsmm.add_argument("--select", nargs="*", default=None, metavar="ALPHA0,BETA0",
                       help="constrained model selection of the duration prior: fit each candidate and keep "
                       "the most accurate on the expert runs among those naming all five sub-skills; "
-                      "without values, the grid 10,1 30,1 60,2 2,0.06")
+                      "without values, the grid 5,1 15,1 30,1 1,0.06")
     hsmm.add_argument("--max-sweeps", type=int, default=300, help="Gibbs sweeps at most (default: 300)")
     hsmm.add_argument("--min-sweeps", type=int, default=30, help="Gibbs sweeps at least (default: 30)")
     hsmm.add_argument("--tol", type=float, default=2e-3,
@@ -172,9 +172,9 @@ def _cmd_pilot(sub) -> None:
     parser.add_argument("--profile", type=_pilot_profile, default="novice-2",
                         help="pilot profile: expert-1..6, novice-1..6, progressive-1..10, uneven-1..3 (default: novice-2)")
     parser.add_argument("--task", choices=["A", "B", "C"], default="C", help="task to fly (default: C)")
-    parser.add_argument("--connect", type=_udp_link, default="udpout:127.0.0.1:14540",
-                        help="udpout:HOST:PORT (send to a listening proxy or sim) or udpin:HOST:PORT (listen for "
-                        "a vehicle that sends to us) (default: udpout:127.0.0.1:14540)")
+    parser.add_argument("--connect", type=_link, default="udpout:127.0.0.1:14540",
+                        help="udpout:HOST:PORT (send to a listening proxy or sim), udpin:HOST:PORT (listen for "
+                        "a vehicle that sends to us), tcp:/tcpin: likewise (default: udpout:127.0.0.1:14540)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the pilot's noise (default: 0)")
     parser.add_argument("--system-id", type=_system_id, default=255,
                         help="our MAVLink system id (default: 255, like a ground station)")
@@ -183,12 +183,6 @@ def _cmd_pilot(sub) -> None:
     parser.add_argument("--timeout", type=_positive, default=None,
                         help="give the flight up after this many wall seconds (default: never)")
     parser.set_defaults(func=_pilot)
-
-
-def _udp_link(text: str) -> str:
-    if not text.startswith(("udpin:", "udpout:")):
-        raise argparse.ArgumentTypeError(f"a pilot connects with udpin:HOST:PORT or udpout:HOST:PORT, not {text!r}")
-    return _link(text)
 
 
 def _pilot_profile(text: str):
@@ -248,14 +242,6 @@ def _sim(args) -> int:
     return 0
 
 
-def _link(text: str) -> str:
-    from sim.endpoint import parse_link
-
-    try:
-        parse_link(text)
-    except ValueError as error:
-        raise argparse.ArgumentTypeError(str(error)) from None
-    return text
 
 
 def _positive(text: str) -> float:
@@ -289,7 +275,7 @@ def _cmd_proxy(sub) -> None:
         "SITL: QGroundControl (UDP 14550) and MAVSDK apps (UDP 14540) need no configuration, and the "
         "vehicle is the built-in simulator started with `copilot sim --link udpout:127.0.0.1:14580`.",
     )
-    parser.add_argument("--vehicle", default="udpin:127.0.0.1:14580", type=_proxy_link, metavar="URL",
+    parser.add_argument("--vehicle", default="udpin:127.0.0.1:14580", type=_link, metavar="URL",
                         help="the vehicle's connection string (default: udpin:127.0.0.1:14580, where "
                         "`copilot sim --link udpout:127.0.0.1:14580` sends)")
     _proxy_options(parser)
@@ -311,7 +297,7 @@ def _cmd_demo(sub) -> None:
 
 
 def _proxy_options(parser) -> None:
-    parser.add_argument("--pilot", action="append", type=_proxy_link, metavar="URL",
+    parser.add_argument("--pilot", action="append", type=_link, metavar="URL",
                         help="a pilot-side connection string (udpin:, udpout:, tcpin:, tcp:HOST:PORT), repeatable "
                         "(default: udpout:127.0.0.1:14550 and udpout:127.0.0.1:14540, where QGroundControl "
                         "and MAVSDK apps listen)")
@@ -355,7 +341,7 @@ def _demo(args) -> int:
     return 0
 
 
-def _proxy_link(text: str) -> str:
+def _link(text: str) -> str:
     from copilot.links import parse_connection_string
 
     try:

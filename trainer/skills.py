@@ -5,7 +5,7 @@
 1. Features: the behaviour columns of ``[x, u]`` (by default all but position and heading,
    which say where the vehicle is rather than what it is doing), normalised with the expert
    dataset's mean and standard deviation, then pooled ``stride`` frames to one observation by
-   block mean (50 Hz -> 10 Hz) so segment durations fit a short duration truncation.
+   block mean (50 Hz -> 5 Hz) so segment durations fit a short duration truncation.
 2. Learning: the HSMM is Gibbs-sampled on the expert runs only, until its log-likelihood
    converges, in a few independent chains of which the most likely is kept. It never reads
    the designed sub-skill column.
@@ -57,15 +57,15 @@ log = logging.getLogger(__name__)
 BEHAVIOUR_COLUMNS = tuple(c for c in FEATURE_COLUMNS if c not in ("pn", "pe", "pd", "yaw"))
 """The default HSMM features: ``[x, u]`` without position and heading."""
 
-DEFAULT_HSMM = HSMMConfig(trunc=100, dur_alpha0=30.0, dur_beta0=1.0)
-"""Paper III.B's model (20 states) on 10 Hz observations: segments up to 10 s, prior mean 3.1 s."""
+DEFAULT_HSMM = HSMMConfig(trunc=50, dur_alpha0=15.0, dur_beta0=1.0)
+"""Paper III.B's model (20 states) on 5 Hz observations: segments up to 10 s, prior mean 1.6 s."""
 
 NOISE_SCALES = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0)
 """Candidate emission-noise scales of a non-expert dataset (see ``label_datasets``)."""
 
-SELECTION_GRID = ((10.0, 1.0), (30.0, 1.0), (60.0, 2.0), (2.0, 0.06))
-"""Candidate ``(alpha0, beta0)`` Gamma priors of the Poisson rates for ``--select``
-(prior mean durations of 11, 31, 31 and 34 observations, from tight to weak)."""
+SELECTION_GRID = ((5.0, 1.0), (15.0, 1.0), (30.0, 1.0), (1.0, 0.06))
+"""Candidate ``(alpha0, beta0)`` Gamma priors of the Poisson rates for ``--select``: prior mean
+durations of 6, 16, 31 and 18 observations (1.2 to 6 s at stride 10), the last one weak."""
 
 
 @dataclass(frozen=True)
@@ -80,7 +80,7 @@ class LabelConfig:
     """datasets to label; the HSMM learns on ``expert`` only, which is always labelled"""
     features: tuple[str, ...] = BEHAVIOUR_COLUMNS
     """``[x, u]`` columns the HSMM sees"""
-    stride: int = 5
+    stride: int = 10
     """frames pooled into one HSMM observation (block mean)"""
     seed: int = 0
     """seed of the first Gibbs chain"""
