@@ -1,11 +1,9 @@
 """The asyncio runner of a simulated vehicle: sockets and a clock around ``sim.vehicle``.
 
-Links are pymavlink-style connection strings:
-
-* ``udpin:HOST:PORT``  listen; telemetry goes to every peer heard from (port 0 picks one)
-* ``udpout:HOST:PORT`` send to a listener there (how PX4 SITL reaches QGC on 14550 and
-  MAVSDK on 14540); replies come back to the same socket
-* ``tcpin:HOST:PORT``  listen for TCP clients; each client is a link of its own
+Links are pymavlink-style connection strings, opened by the project's one transport
+layer, ``copilot.links`` (``udpin:``, ``udpout:``, ``tcpin:``, ``tcp:``): ``udpin`` answers
+every peer heard recently, ``udpout`` sends to a listener (how PX4 SITL reaches QGC on
+14550 and MAVSDK on 14540), and each TCP client is a parser link of its own.
 
 Every frame the vehicle emits goes out on every link; on UDP a tick's frames share datagrams
 (up to 1472 bytes), as PX4's do. The clock is the vehicle's simulated time: real time times
@@ -22,42 +20,20 @@ import asyncio
 import logging
 import signal
 import time
-from collections.abc import Callable, Hashable, Sequence
-from dataclasses import dataclass
+from collections.abc import Hashable, Sequence
 
+from copilot.links import Endpoint, Link, open_link, parse_connection_string  # the one transport layer
 from sim.dynamics import DT, MultirotorParams
 from sim.vehicle import ArmingChanged, CommandRejected, Home, InputDropped, ModeChanged, PeerSeen, Vehicle
 
-__all__ = ["DEFAULT_LINKS", "LinkAddress", "VehicleEndpoint", "parse_link", "run_vehicle", "serve"]
+__all__ = ["DEFAULT_LINKS", "VehicleEndpoint", "run_vehicle", "serve"]
 
 log = logging.getLogger("sim.endpoint")
 
 DEFAULT_LINKS = ("udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540")  # QGC and MAVSDK, as PX4 SITL
 LOCKSTEP_IDLE = 0.5  # s of wall time without a setpoint before a lockstep clock runs free
 DROP_REPORT_INTERVAL = 10.0  # s of wall time between summaries of refused input
-MAX_TCP_BUFFER = 1 << 20  # bytes queued for a slow TCP client before its frames are dropped
 MAX_DATAGRAM = 1472  # bytes, an Ethernet MTU less the IP and UDP headers
-
-OnData = Callable[[Hashable, bytes], None]
-
-
-@dataclass(frozen=True)
-class LinkAddress:
-    kind: str  # udpin, udpout or tcpin
-    host: str
-    port: int
-
-    def __str__(self) -> str:
-        return f"{self.kind}:{self.host}:{self.port}"
-
-
-def parse_link(url: str) -> LinkAddress:
-    """``udpin:127.0.0.1:14560`` -> LinkAddress; a clear ValueError for anything else."""
-    kind, _, rest = url.partition(":")
-    host, _, port = rest.rpartition(":")
-    if kind not in ("udpin", "udpout", "tcpin") or not host or not port.isdigit() or int(port) > 65535:
-        raise ValueError(f"bad link {url!r}: expected udpin:HOST:PORT, udpout:HOST:PORT or tcpin:HOST:PORT")
-    return LinkAddress(kind, host, int(port))
 
 
 def _packed(frames: list[bytes], limit: int = MAX_DATAGRAM):
@@ -74,75 +50,13 @@ def _packed(frames: list[bytes], limit: int = MAX_DATAGRAM):
         yield b"".join(chunk)
 
 
-class _Datagrams(asyncio.DatagramProtocol):
-    """A UDP link: ``udpin`` answers every peer it heard, ``udpout`` its one destination."""
-
-    def __init__(self, index: int, address: LinkAddress, on_data: OnData):
-        self.index, self.address, self.on_data = index, address, on_data
-        self.peers: set[tuple] = set()
-        self.transport: asyncio.DatagramTransport | None = None
-
-    def connection_made(self, transport) -> None:
-        self.transport = transport
-
-    def datagram_received(self, data: bytes, addr) -> None:
-        if self.address.kind == "udpin" and addr not in self.peers:
-            self.peers.add(addr)
-            log.info("%s: new peer %s:%d", self.address, *addr[:2])
-        self.on_data((self.index, addr), data)
-
-    def error_received(self, exc: Exception) -> None:
-        # udpout before anyone listens: ICMP port unreachable. Expected, not fatal.
-        log.debug("%s: %s", self.address, exc)
-
-    def send(self, frames: list[bytes]) -> None:
-        if self.transport is None or self.transport.is_closing():
-            return
-        targets = self.peers if self.address.kind == "udpin" else (None,)
-        for datagram in _packed(frames):
-            for addr in targets:
-                self.transport.sendto(datagram, addr)
-
-    def close(self) -> None:
-        if self.transport is not None:
-            self.transport.close()
+def _outbound(endpoint: Endpoint) -> bool:
+    return endpoint.kind in ("udpout", "tcp")
 
 
-class _TcpServer:
-    """A ``tcpin`` link: every connected client gets all frames and is its own parser link."""
-
-    def __init__(self, index: int, address: LinkAddress, on_data: OnData, on_close: Callable[[Hashable], None]):
-        self.index, self.address, self.on_data, self.on_close = index, address, on_data, on_close
-        self.clients: dict[Hashable, asyncio.StreamWriter] = {}
-        self.server: asyncio.Server | None = None
-
-    async def _client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        peer = writer.get_extra_info("peername")
-        key = (self.index, peer)
-        self.clients[key] = writer
-        log.info("%s: client %s:%d connected", self.address, *peer[:2])
-        try:
-            while data := await reader.read(4096):
-                self.on_data(key, data)
-        except ConnectionError:
-            pass
-        finally:
-            del self.clients[key]
-            self.on_close(key)
-            writer.close()
-            log.info("%s: client %s:%d gone", self.address, *peer[:2])
-
-    def send(self, frames: list[bytes]) -> None:
-        data = b"".join(frames)
-        for writer in self.clients.values():
-            if writer.transport.get_write_buffer_size() < MAX_TCP_BUFFER:
-                writer.write(data)
-
-    def close(self) -> None:
-        if self.server is not None:
-            self.server.close()
-        for writer in self.clients.values():
-            writer.close()
+def _bound(link: Link) -> Endpoint:
+    """The link's endpoint, with the port actually bound where it listens (port 0 picks one)."""
+    return link.endpoint if _outbound(link.endpoint) else Endpoint(link.endpoint.kind, *link.address)
 
 
 class VehicleEndpoint:
@@ -154,40 +68,26 @@ class VehicleEndpoint:
         if not links:
             raise ValueError("a vehicle needs at least one link")
         self.vehicle, self.speed, self.lockstep = vehicle, speed, lockstep
-        self.addresses = [parse_link(url) for url in links]  # bound ports filled in by open()
-        self._links: list[_Datagrams | _TcpServer] = []
+        self.urls = list(links)
+        self._links: list[Link] = []
         self._sim_time = 0.0
         self._wall = time.monotonic()
         self._last_setpoint_wall = -float("inf")
         self._reported_drops = 0
 
-    async def open(self) -> list[LinkAddress]:
-        """Bind and connect every link; returns their addresses with the ports actually bound."""
-        for index, address in enumerate(self.addresses):
+    async def open(self) -> list[Endpoint]:
+        """Bind and connect every link; returns their endpoints with the ports actually bound."""
+        endpoints = [parse_connection_string(url) for url in self.urls]  # all checked before any opens
+        for endpoint in endpoints:
             try:
-                await self._open(index, address)
+                link = await open_link(str(endpoint), self._on_data)
             except OSError as error:
-                raise OSError(error.errno, f"cannot open {address}: {error.strerror}") from None
-        return self.addresses
-
-    async def _open(self, index: int, address: LinkAddress) -> None:
-        """Open one link; the address of a listening one gets the port actually bound."""
-        if address.kind == "tcpin":
-            link = _TcpServer(index, address, self._on_data, self.vehicle.close_link)
-            link.server = await asyncio.start_server(link._client, address.host, address.port)
-            sockname = link.server.sockets[0].getsockname()
-        else:
-            where = {"local_addr" if address.kind == "udpin" else "remote_addr": (address.host, address.port)}
-            transport, link = await asyncio.get_running_loop().create_datagram_endpoint(
-                lambda: _Datagrams(index, address, self._on_data), **where
-            )
-            sockname = transport.get_extra_info("sockname")
-        if address.kind != "udpout":
-            address = self.addresses[index] = LinkAddress(address.kind, address.host, sockname[1])
-        link.address = address
-        self._links.append(link)
-        verb = "sending to" if address.kind == "udpout" else "listening on"
-        log.info("vehicle %d/%d %s %s", self.vehicle.system_id, self.vehicle.component_id, verb, address)
+                raise OSError(error.errno, f"cannot open {endpoint}: {error.strerror}") from None
+            link.on_peer_gone = lambda link, peer: self.vehicle.close_link((link, peer))
+            self._links.append(link)
+            verb = "sending to" if _outbound(endpoint) else "listening on"
+            log.info("vehicle %d/%d %s %s", self.vehicle.system_id, self.vehicle.component_id, verb, _bound(link))
+        return [_bound(link) for link in self._links]
 
     async def run(self) -> None:
         """Tick the vehicle on the clock and ship its frames until cancelled; closes the links."""
@@ -221,10 +121,10 @@ class VehicleEndpoint:
             self._sim_time += (now - self._wall) * self.speed
         self._wall = now
 
-    def _on_data(self, link: Hashable, data: bytes) -> None:
+    def _on_data(self, link: Link, data: bytes, peer: Hashable) -> None:
         self._advance_wall_clock()
         before = self.vehicle.setpoints_accepted
-        self.vehicle.receive(data, self._sim_time, link)
+        self.vehicle.receive(data, self._sim_time, (link, peer))  # one parser per peer
         if self.lockstep and (setpoints := self.vehicle.setpoints_accepted - before):
             self._last_setpoint_wall = self._wall
             self._sim_time += setpoints * DT
@@ -234,8 +134,9 @@ class VehicleEndpoint:
     def _flush(self) -> None:
         frames = self.vehicle.frames_to_send()
         if frames:
-            for link in self._links:
-                link.send(frames)
+            for datagram in _packed(frames):
+                for link in self._links:
+                    link.send(datagram)
         for event in self.vehicle.events_to_handle():
             if isinstance(event, InputDropped):
                 log.debug("dropped input: %s", event.reason)

@@ -183,7 +183,7 @@ def test_tcpin_link_serves_each_client():
                 assert 4.0 < speed < 6.0  # --speed 5
             finally:
                 client.close()
-            process.wait_for(r"tcpin:127\.0\.0\.1:\d+: client 127\.0\.0\.1:\d+ gone")
+            process.wait_for(r"tcpin:127\.0\.0\.1:\d+: disconnected \('127\.0\.0\.1', \d+\)")
             process.lines.clear()
     finally:
         assert process.stop() == 0
@@ -192,7 +192,7 @@ def test_tcpin_link_serves_each_client():
 def test_sim_rejects_bad_links_and_stops_on_sigint():
     bad = subprocess.run([sys.executable, "-m", "copilot.cli", "sim", "--link", "udp:nowhere"],
                          cwd=REPO, capture_output=True, text=True, timeout=30)
-    assert bad.returncode == 2 and "bad link 'udp:nowhere'" in bad.stderr
+    assert bad.returncode == 2 and "'udp:nowhere' is not a connection string" in bad.stderr
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
         taken.listen()
