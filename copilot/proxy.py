@@ -287,7 +287,7 @@ def demo_banner(config: ProxyConfig) -> str:
             "Connect with:",
             "  QGroundControl  just start it (it listens on UDP 14550)",
             "  MAVProxy        mavproxy.py --master=udpin:127.0.0.1:14550",
-            '  MAVSDK-Python   await System().connect("udpin://0.0.0.0:14540")',
+            '  MAVSDK-Python   await Mavsdk(config).add_any_connection("udpin://0.0.0.0:14540")  (mavsdk.asyncio)',
             '  pymavlink       mavutil.mavlink_connection("udpin:0.0.0.0:14540")',
         ]
     if config.tlog:
