@@ -81,6 +81,10 @@ class MultirotorParams:
     drag_coeff: float = 0.0  # 1/s, linear drag on air-relative velocity (0: exactly eq. 24)
     max_substep: float = 0.01  # s, longest integration substep (a 20 ms step takes 2)
 
+    def __post_init__(self):
+        if not 0.0 < self.max_tilt < np.pi / 2:
+            raise ValueError(f"max_tilt must be in (0, pi/2) rad for a multirotor, got {self.max_tilt}")
+
     @property
     def hover_thrust(self) -> float:
         """Thrust that balances gravity at level attitude, N."""
@@ -150,6 +154,13 @@ def _body_rates(sr, cr, sp, cp, roll_dot, pitch_dot, yaw_dot):
     return p, q, r
 
 
+def _sin_cos_tilt(tilt):
+    """sin and cos of roll/pitch angles; |angle| < pi/2, so cos = sqrt(1 - sin^2) (a sqrt is
+    an order of magnitude cheaper than a cos, and trig is most of a batched step)."""
+    s = np.sin(tilt)
+    return s, np.sqrt(1.0 - s * s)
+
+
 def _limit_tilt(roll, pitch, max_tilt):
     """Clamp each angle, then scale both so the tilt of body z from world z stays <= max_tilt.
 
@@ -205,7 +216,7 @@ def step(
     xt = x.T
     pos, vel = xt[PN : PD + 1].copy(), xt[VN : VD + 1].copy()
     tilt, yaw = xt[ROLL : PITCH + 1].copy(), xt[YAW].copy()
-    s, c = np.sin(tilt), np.cos(tilt)
+    s, c = _sin_cos_tilt(tilt)
     tilt_dot = np.empty_like(tilt)
     tilt_dot[0], tilt_dot[1], yaw_dot = _euler_rates(s[0], c[0], c[1], s[1] / c[1], xt[P], xt[Q], xt[R])
     drag = params.drag_coeff
@@ -221,7 +232,7 @@ def step(
         yaw = yaw + h * yaw_dot
 
         # Translation, eq. (24): thrust along -body z, rotated into NED by yaw, plus gravity.
-        s, c = np.sin(tilt), np.cos(tilt)
+        s, c = _sin_cos_tilt(tilt)
         sy, cy = np.sin(yaw), np.cos(yaw)
         forward, right = c[0] * s[1], -s[0]  # body z in the yaw frame, negated below
         accel[0] = -specific_thrust * (cy * forward - sy * right)
@@ -243,13 +254,13 @@ def step(
             tilt[:, sitting] = 0.0
             tilt_dot[:, sitting] = 0.0
             yaw_dot = np.where(sitting, 0.0, yaw_dot)
-            s, c = np.sin(tilt), np.cos(tilt)
+            s, c = _sin_cos_tilt(tilt)
 
     # The tilt limit holds on the state too (an attitude controller saturates there).
     if (np.abs(tilt) > params.max_tilt).any() or (c[0] * c[1] < np.cos(params.max_tilt)).any():
         tilt[0], tilt[1], limited = _limit_tilt(tilt[0], tilt[1], params.max_tilt)
         tilt_dot[:, limited] = 0.0
-        s, c = np.sin(tilt), np.cos(tilt)
+        s, c = _sin_cos_tilt(tilt)
 
     out = np.empty_like(xt)
     out[PN : PD + 1], out[VN : VD + 1] = pos, vel
