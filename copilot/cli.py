@@ -105,6 +105,9 @@ def _cmd_train(sub) -> None:
                       help="datasets to label; the HSMM learns on expert only (default: expert novice)")
     hsmm.add_argument("--features", nargs="+", default=None, metavar="COLUMN",
                       help="[x, u] columns the HSMM sees (default: all but pn pe pd yaw)")
+    hsmm.add_argument("--smooth", type=int, default=50,
+                      help="frames of the centred moving mean applied to the features before pooling "
+                      "(default: 50, i.e. 1 s; 1: none)")
     hsmm.add_argument("--stride", type=int, default=10,
                       help="frames pooled (block mean) into one HSMM observation (default: 10, i.e. 5 Hz)")
     hsmm.add_argument("--seed", type=int, default=0, help="seed of the first Gibbs chain (default: 0)")
@@ -149,7 +152,7 @@ def _train_hsmm(args) -> int:
         extra = {"features": tuple(args.features)} if args.features else {}
         config = LabelConfig(
             data=Path(args.data), out=Path(args.out) if args.out else None, datasets=tuple(args.datasets),
-            stride=args.stride, seed=args.seed, chains=args.chains, hsmm=hsmm, select=select,
+            smooth=args.smooth, stride=args.stride, seed=args.seed, chains=args.chains, hsmm=hsmm, select=select,
             progress=not args.no_progress,
             trace_every=args.trace_every, figure=not args.no_figure, **extra)
         label_datasets(config)

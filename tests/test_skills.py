@@ -17,6 +17,7 @@ from trainer.skills import (
     learn,
     load_labels,
     name_states,
+    observe,
     pool,
     unpool,
 )
@@ -56,12 +57,37 @@ def test_learning_never_reads_the_designed_subskills(data):
     np.testing.assert_array_equal(model.trace, blind.trace)
 
 
-def test_novice_runs_get_a_wider_emission_noise_than_experts(data):
+@pytest.fixture(scope="module")
+def tiny_model(data):
+    expert = load_runs(data / "expert.parquet")
+    return learn(expert, LabelConfig(data=data, chains=1, progress=False, trace_every=0, figure=False),
+                 TINY_HSMM)
+
+
+def test_novice_runs_get_a_wider_emission_noise_than_experts(data, tiny_model):
     expert, novice = load_runs(data / "expert.parquet"), load_runs(data / "novice.parquet")
-    model = learn(expert, LabelConfig(data=data, chains=1, progress=False, trace_every=0, figure=False),
-                  TINY_HSMM)
-    assert model.fit_noise_scale(expert) <= 1.5
-    assert model.fit_noise_scale(novice) >= 3.0
+    assert tiny_model.fit_noise_scale(expert) <= 1.5
+    assert tiny_model.fit_noise_scale(novice) >= 3.0
+    expert_noise, novice_noise = tiny_model.fit_pilot_noise(expert), tiny_model.fit_pilot_noise(novice)
+    assert np.all(np.linalg.eigvalsh(novice_noise) >= -1e-9)
+    assert np.trace(expert_noise) < 0.1 * np.trace(novice_noise)
+    assert np.trace(novice_noise) > novice_noise.shape[0]  # several times the expert spread
+
+
+def test_novice_noise_and_labels_never_read_the_designed_subskills(data, tiny_model):
+    novice = load_runs(data / "novice.parquet")
+    scrambled = [dataclasses.replace(r, designed_subskill=np.zeros_like(r.designed_subskill)) for r in novice]
+    noise = tiny_model.fit_pilot_noise(novice)
+    np.testing.assert_array_equal(noise, tiny_model.fit_pilot_noise(scrambled))
+    for a, b in zip(tiny_model.label(novice, noise)[0], tiny_model.label(scrambled, noise)[0]):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_smoothing_is_a_centred_moving_mean_before_pooling():
+    X = np.zeros((9, 1))
+    X[4] = 3.0
+    np.testing.assert_allclose(observe(X, 3, 3), [[0.0], [1.0], [0.0]])
+    np.testing.assert_allclose(observe(X, 1, 3), pool(X, 3))
 
 
 def test_train_hsmm_command_writes_labels_model_and_figure(data, tmp_path, capsys):
@@ -82,7 +108,8 @@ def test_train_hsmm_command_writes_labels_model_and_figure(data, tmp_path, capsy
     manifest = json.loads((out / "hsmm" / "model.json").read_text())
     assert len(manifest["state_subskill"]) == 10 and manifest["seed"] in (0, 1)
     assert 0.0 <= manifest["agreement"]["expert"]["overall"] <= 1.0
-    assert manifest["noise_scale"]["expert"] == 1.0 and manifest["noise_scale"]["novice"] > 1.0
+    noise = {name: np.array(q) for name, q in manifest["pilot_noise"].items()}
+    assert noise["expert"].shape == (12, 12) and np.trace(noise["novice"]) > 10 * np.trace(noise["expert"])
     assert HSMMParams.load(out / "hsmm" / "params.npz").num_states == 10
     assert (out / "hsmm" / "labels.png").stat().st_size > 10_000
 

@@ -4,18 +4,31 @@
 
 1. Features: the behaviour columns of ``[x, u]`` (by default all but position and heading,
    which say where the vehicle is rather than what it is doing), normalised with the expert
-   dataset's mean and standard deviation, then pooled ``stride`` frames to one observation by
-   block mean (50 Hz -> 5 Hz) so segment durations fit a short duration truncation.
+   dataset's mean and standard deviation, low-passed by a centred moving mean of ``smooth``
+   frames (1 s) and pooled ``stride`` frames to one observation by block mean (50 Hz -> 5 Hz)
+   so segment durations fit a short duration truncation. The pilots' hand noise wanders with
+   a 0.3 s correlation time (``sim.pilots.NOISE_TAU``) while sub-skills last seconds: the 1 s
+   mean removes much of the wander and keeps the behaviour (novice agreement +3 points,
+   experts unchanged at 88-90% over two seeds; a 2 s mean blurs segment edges, experts 83%).
 2. Learning: the HSMM is Gibbs-sampled on the expert runs only, until its log-likelihood
    converges, in a few independent chains of which the most likely is kept. It never reads
    the designed sub-skill column.
 3. Labelling: Viterbi with the learned parameters on every run of every dataset (the novice
    runs included, paper D'_N); each observation's state goes back to its frames. A model
    learnt on experts sees novice frames as outliers of every state (their signals spread
-   several times wider), where the broadest state wins whatever the behaviour; so before a
-   non-expert dataset is labelled, every emission covariance is scaled by ``s**2``, with
-   ``s`` from :data:`NOISE_SCALES` maximising that dataset's marginal likelihood (one
-   number per dataset, fitted without labels). Experts keep ``s = 1``.
+   several times wider), where the broadest state wins whatever the behaviour. So each
+   dataset is labelled under emissions that marginalise its pilots' extra noise, state ``i``
+   emitting ``N(mean_i, cov_i + Q)``: the expert behaviour plus independent pilot noise of
+   covariance ``Q``, one per dataset, estimated from its features alone by Viterbi EM
+   (:meth:`SkillModel.fit_pilot_noise`): segment, set ``Q`` to the residual second moment
+   about each observation's state mean less that state's covariance (a moment estimate,
+   clipped to PSD), repeat. It starts from scaling every covariance by the one factor of
+   :data:`NOISE_SCALES` under which the dataset is most likely, the remedy it replaces:
+   scaling widens the broad states most, and they take the novice frames whatever their
+   behaviour; an additive ``Q`` widens every state alike, and being full it follows where
+   the noise is (commands, attitude and rates, 2-3 times more than velocities). Measured
+   at ``smooth`` 1: novice 61% -> 75%; a per-feature scale fitted by likelihood gave 58%, a
+   per-state ``Q`` 70%. On experts ``Q`` comes out ~0 (std <= 0.13 of a feature's).
 4. Interpretation: each latent state is named by majority overlap with the *designed*
    segments of the expert runs (the state's frames vote; the ground truth serves here and in
    evaluation only). A state no expert frame takes is named after the nearest named state
@@ -30,8 +43,9 @@ names all five sub-skills (the constraint: no sub-skill may be left without a st
 
 Written beside the datasets (or into ``out``): ``<dataset>.labels.parquet`` (columns ``run``,
 ``step``, ``hsmm_state``, ``subskill``; rows in the dataset's order), ``hsmm/params.npz``
-(:class:`trainer.hsmm.HSMMParams`), ``hsmm/model.json`` (features, normalisation, stride,
-hyperparameters, state names, convergence trace, agreement) and ``hsmm/labels.png``.
+(:class:`trainer.hsmm.HSMMParams`), ``hsmm/model.json`` (features, normalisation, smoothing,
+stride, hyperparameters, state names, each dataset's pilot noise, convergence trace,
+agreement) and ``hsmm/labels.png``.
 """
 
 from __future__ import annotations
@@ -47,6 +61,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
+from scipy.ndimage import uniform_filter1d
 
 from sim.tasks import SUBSKILLS, TASK_NAMES
 from trainer.datasets import FEATURE_COLUMNS, Run, load_runs
@@ -61,7 +76,10 @@ DEFAULT_HSMM = HSMMConfig(trunc=50, dur_alpha0=15.0, dur_beta0=1.0)
 """Paper III.B's model (20 states) on 5 Hz observations: segments up to 10 s, prior mean 1.6 s."""
 
 NOISE_SCALES = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0)
-"""Candidate emission-noise scales of a non-expert dataset (see ``label_datasets``)."""
+"""Candidate emission-noise scales: the start of :meth:`SkillModel.fit_pilot_noise`."""
+
+NOISE_ITERATIONS = 3
+"""Viterbi EM rounds of the pilot-noise covariance (the agreement is stable after the first)."""
 
 SELECTION_GRID = ((5.0, 1.0), (15.0, 1.0), (30.0, 1.0), (1.0, 0.06))
 """Candidate ``(alpha0, beta0)`` Gamma priors of the Poisson rates for ``--select``: prior mean
@@ -80,6 +98,8 @@ class LabelConfig:
     """datasets to label; the HSMM learns on ``expert`` only, which is always labelled"""
     features: tuple[str, ...] = BEHAVIOUR_COLUMNS
     """``[x, u]`` columns the HSMM sees"""
+    smooth: int = 50
+    """frames of the centred moving mean applied before pooling (1: none)"""
     stride: int = 10
     """frames pooled into one HSMM observation (block mean)"""
     seed: int = 0
@@ -101,8 +121,8 @@ class LabelConfig:
         unknown = sorted(set(self.features) - set(FEATURE_COLUMNS))
         if unknown or not self.features:
             raise ValueError(f"unknown feature column(s) {unknown}; choose from {FEATURE_COLUMNS}")
-        if self.stride < 1 or self.chains < 1:
-            raise ValueError("stride and chains must be >= 1")
+        if self.smooth < 1 or self.stride < 1 or self.chains < 1:
+            raise ValueError("smooth, stride and chains must be >= 1")
 
 
 @dataclass(frozen=True)
@@ -127,6 +147,17 @@ def pool(X: np.ndarray, stride: int) -> np.ndarray:
     """Block means of ``stride`` rows (the last block may be shorter)."""
     starts = np.arange(0, len(X), stride)
     return np.add.reduceat(X, starts, axis=0) / np.diff(np.append(starts, len(X)))[:, None]
+
+
+def observe(X: np.ndarray, smooth: int, stride: int) -> np.ndarray:
+    """HSMM observations of normalised frames: centred moving mean of ``smooth``, then pooled."""
+    return pool(uniform_filter1d(X, smooth, axis=0, mode="nearest"), stride)
+
+
+def psd_part(A: np.ndarray) -> np.ndarray:
+    """The nearest positive semi-definite matrix to symmetric ``A`` (negative eigenvalues -> 0)."""
+    w, V = np.linalg.eigh(0.5 * (A + A.T))
+    return (V * np.maximum(w, 0.0)) @ V.T
 
 
 def unpool(z: np.ndarray, stride: int, length: int) -> np.ndarray:
@@ -184,6 +215,7 @@ class SkillModel:
 
     params: HSMMParams
     normaliser: Normaliser
+    smooth: int
     stride: int
     names: np.ndarray
     """(N,) sub-skill index of each latent state"""
@@ -197,8 +229,12 @@ class SkillModel:
         """The parameters with every emission covariance times ``noise_scale ** 2``."""
         return dataclasses.replace(self.params, covs=self.params.covs * noise_scale**2)
 
+    def with_noise(self, noise: np.ndarray) -> HSMMParams:
+        """The parameters with the pilot-noise covariance ``noise`` added to every emission."""
+        return dataclasses.replace(self.params, covs=self.params.covs + noise)
+
     def observations(self, runs: Sequence[Run]) -> list[np.ndarray]:
-        return [pool(self.normaliser(r), self.stride) for r in runs]
+        return [observe(self.normaliser(r), self.smooth, self.stride) for r in runs]
 
     def fit_noise_scale(self, runs: Sequence[Run]) -> float:
         """The covariance scale of :data:`NOISE_SCALES` under which ``runs`` are most likely."""
@@ -206,14 +242,30 @@ class SkillModel:
         scores = [log_likelihood(self.scaled(s), observations).sum() for s in NOISE_SCALES]
         return NOISE_SCALES[int(np.argmax(scores))]
 
-    def states(self, runs: Sequence[Run], noise_scale: float = 1.0) -> list[np.ndarray]:
-        """Per-frame Viterbi state of every run."""
-        pooled = viterbi(self.scaled(noise_scale), self.observations(runs))
+    def fit_pilot_noise(self, runs: Sequence[Run]) -> np.ndarray:
+        """(D, D) covariance of the pilot noise of ``runs`` beyond the experts' (Viterbi EM).
+
+        Reads the features only. See step 3 of the module docstring.
+        """
+        observations = self.observations(runs)
+        X = np.concatenate(observations)
+        params = self.scaled(self.fit_noise_scale(runs))
+        for _ in range(NOISE_ITERATIONS):
+            z = np.concatenate(viterbi(params, observations))
+            residual = X - self.params.means[z]
+            noise = psd_part(residual.T @ residual / len(X) - self.params.covs[z].mean(axis=0))
+            params = self.with_noise(noise)
+        return noise
+
+    def states(self, runs: Sequence[Run], noise: np.ndarray | None = None) -> list[np.ndarray]:
+        """Per-frame Viterbi state of every run, under the pilot-noise covariance ``noise`` if given."""
+        params = self.params if noise is None else self.with_noise(noise)
+        pooled = viterbi(params, self.observations(runs))
         return [unpool(z, self.stride, len(r.time)) for z, r in zip(pooled, runs)]
 
-    def label(self, runs: Sequence[Run], noise_scale: float = 1.0) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    def label(self, runs: Sequence[Run], noise: np.ndarray | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """``(states, sub-skill indices)`` per frame of every run."""
-        states = self.states(runs, noise_scale)
+        states = self.states(runs, noise)
         return states, [self.names[z] for z in states]
 
 
@@ -225,10 +277,10 @@ def learn(expert: Sequence[Run], config: LabelConfig, hsmm: HSMMConfig) -> Skill
     settle in a mode that merges two behaviours, and such modes explain the data less well.
     """
     normaliser = Normaliser.from_runs(expert, config.features)
-    sequences = [pool(normaliser(r), config.stride) for r in expert]  # features only
+    sequences = [observe(normaliser(r), config.smooth, config.stride) for r in expert]  # features only
     frames = sum(len(s) for s in sequences)
     print(f"HSMM on {len(sequences)} expert runs, {frames} observations of {len(config.features)} "
-          f"features (stride {config.stride}); duration prior Gamma({hsmm.dur_alpha0:g}, {hsmm.dur_beta0:g})")
+          f"features (smooth {config.smooth}, stride {config.stride}); duration prior Gamma({hsmm.dur_alpha0:g}, {hsmm.dur_beta0:g})")
     best, best_level = None, -np.inf
     for seed in range(config.seed, config.seed + config.chains):
         started = time.perf_counter()
@@ -246,7 +298,7 @@ def learn(expert: Sequence[Run], config: LabelConfig, hsmm: HSMMConfig) -> Skill
               f"final log-likelihood/obs {level:.4f}")
         if level > best_level:
             best, best_seed, best_level = result, seed, level
-    model = SkillModel(best.params, normaliser, config.stride, np.zeros(hsmm.max_states, dtype=np.int64),
+    model = SkillModel(best.params, normaliser, config.smooth, config.stride, np.zeros(hsmm.max_states, dtype=np.int64),
                        best.trace, best.converged, hsmm, best_seed)
     states = model.states(expert)
     names = name_states(states, [r.designed_subskill for r in expert], best.params.means)
@@ -296,18 +348,19 @@ def load_labels(path: str | Path) -> dict[str, np.ndarray]:
 
 
 def save_model(folder: Path, model: SkillModel, config: LabelConfig, agreement: dict[str, Agreement],
-               noise: dict[str, float]) -> None:
+               noise: dict[str, np.ndarray]) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     model.params.save(folder / "params.npz")
     manifest = {
         "features": list(config.features),
         "mean": model.normaliser.mean.tolist(),
         "std": model.normaliser.std.tolist(),
+        "smooth": model.smooth,
         "stride": model.stride,
         "seed": model.seed,
         "hsmm": dataclasses.asdict(model.hsmm),
         "state_subskill": [SUBSKILLS[k] for k in model.names],
-        "noise_scale": noise,
+        "pilot_noise": {name: q.tolist() for name, q in noise.items()},
         "converged": model.converged,
         "trace": model.trace.tolist(),
         "agreement": {name: dataclasses.asdict(a) for name, a in agreement.items()},
@@ -329,11 +382,12 @@ def label_datasets(config: LabelConfig) -> dict[str, Agreement]:
     agreement, noise, expert_labels = {}, {}, []
     for name in datasets:
         runs = expert if name == "expert" else load_runs(paths[name])
-        noise[name] = 1.0 if name == "expert" else model.fit_noise_scale(runs)
+        noise[name] = model.fit_pilot_noise(runs)
         states, labels = model.label(runs, noise[name])
         write_labels(out / f"{name}.labels.parquet", runs, states, labels)
         agreement[name] = Agreement.of(runs, labels)
-        print(f"labelled {name}: {len(runs)} runs, emission noise scale {noise[name]:g}")
+        print(f"labelled {name}: {len(runs)} runs, pilot noise std per feature (expert units) "
+              + " ".join(f"{v:.2f}" for v in np.sqrt(np.diag(noise[name]))))
         if name == "expert":
             expert_labels = labels
             used = np.unique(np.concatenate(states))
