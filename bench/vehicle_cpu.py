@@ -24,7 +24,8 @@ from pathlib import Path
 from pymavlink import mavutil
 
 from sim.dynamics import DT, MultirotorParams, hover_state, step
-from sim.vehicle import Vehicle, quaternion_from_euler
+from copilot.rotations import quaternion_from_euler
+from sim.vehicle import Vehicle
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -43,7 +43,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from sim.dynamics import MultirotorParams
 from sim.pilots import PilotProfile, Pilots
 from sim.tasks import SUBSKILLS, Task, takeoff
-from sim.vehicle import FlightMode, quaternion_from_euler
+from copilot.rotations import quaternion_from_euler
+from sim.vehicle import FlightMode
 
 __all__ = ["FlightReport", "Phase", "PilotSession"]
 

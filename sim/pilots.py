@@ -34,6 +34,7 @@ from functools import cache
 import numpy as np
 
 from copilot.assist.thrust_map import attitude_from_accel
+from copilot.rotations import wrap_angle
 from sim.dynamics import CONTROL_DIM, DT, MultirotorParams
 from sim.tasks import SUBSKILLS, Task
 
@@ -102,10 +103,6 @@ class TrackingGains:
     max_vertical_accel: float = 4.0  # m/s^2, up or down
 
 
-def _wrap(angle):
-    return (angle + np.pi) % (2.0 * np.pi) - np.pi
-
-
 def tracking_command(
     state: np.ndarray,
     task: Task,
@@ -127,7 +124,7 @@ def tracking_command(
     np.clip(accel[:, 2], -gains.max_vertical_accel, gains.max_vertical_accel, out=accel[:, 2])
     yaw = state[:, 8]
     roll, pitch, thrust = attitude_from_accel(accel, yaw, params)
-    yaw_rate = task.yaw_rate[k] + gains.k_yaw * _wrap(task.yaw[k] - yaw)
+    yaw_rate = task.yaw_rate[k] + gains.k_yaw * wrap_angle(task.yaw[k] - yaw)
     return np.column_stack([roll, pitch, yaw_rate, thrust])
 
 

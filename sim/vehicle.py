@@ -52,6 +52,8 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from copilot.assist.thrust_map import attitude_from_accel  # shared math (design.md allows it)
+from copilot.mavlink.attitude import YAW_P_GAIN  # the heading loop the proxy's decoding models
+from copilot.rotations import euler_from_quaternion, quaternion_from_euler, wrap_angle
 from sim.dynamics import DT, MultirotorParams, hover_state, is_landed, step
 
 __all__ = [
@@ -63,8 +65,6 @@ __all__ = [
     "ModeChanged",
     "PeerSeen",
     "Vehicle",
-    "euler_from_quaternion",
-    "quaternion_from_euler",
 ]
 
 EARTH_RADIUS = 6378137.0  # m, WGS-84 equatorial radius for the flat-earth conversion
@@ -75,7 +75,6 @@ FORCE_MAGIC = 21196  # COMPONENT_ARM_DISARM param2 that forces (dis)arming, as i
 POS_GAIN = 1.0  # 1/s, position error -> velocity setpoint
 VEL_GAIN = 2.5  # 1/s, velocity error -> acceleration
 MAX_SPEED_XY = 3.0  # m/s
-YAW_GAIN = 2.8  # 1/s, heading error -> yaw rate (PX4 MC_YAW_P)
 
 _MOVING = [2, 3, 4, 5, 6, 7, 9, 10, 11]  # state entries that are all 0 when resting on the ground, level
 
@@ -190,32 +189,6 @@ class _Param:
     value: float
     is_int: bool
     writable: bool
-
-
-def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> list[float]:
-    """ZYX Euler angles (rad) -> quaternion [w, x, y, z]."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return [
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ]
-
-
-def euler_from_quaternion(q) -> tuple[float, float, float]:
-    """Unit quaternion [w, x, y, z] -> ZYX Euler angles (roll, pitch, yaw), rad."""
-    w, x, y, z = q
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
 class Vehicle:
@@ -364,7 +337,7 @@ class Vehicle:
         yaw = self.x[8]
         if self.mode is FlightMode.OFFBOARD:
             sp = self._setpoint
-            yaw_rate = sp.yaw_rate if sp.yaw is None else YAW_GAIN * _wrap(sp.yaw - yaw)
+            yaw_rate = sp.yaw_rate if sp.yaw is None else YAW_P_GAIN * wrap_angle(sp.yaw - yaw)
             return np.array([sp.roll, sp.pitch, yaw_rate, sp.thrust])
         if self.mode is FlightMode.HOLD and self.landed and not self._airborne:
             return np.zeros(4)  # armed on the ground in HOLD: motors idle
@@ -375,7 +348,7 @@ class Vehicle:
             climb = self._param("MPC_TKO_SPEED")
             v_ref[2] = np.clip(v_ref[2], -climb, climb)
         roll, pitch, thrust = attitude_from_accel(VEL_GAIN * (v_ref - self.x[3:6]), yaw, self.params)
-        return np.array([roll[0], pitch[0], YAW_GAIN * _wrap(self._target_yaw - yaw), thrust[0]])
+        return np.array([roll[0], pitch[0], YAW_P_GAIN * wrap_angle(self._target_yaw - yaw), thrust[0]])
 
     def _update_landing(self) -> None:
         if not self.landed:

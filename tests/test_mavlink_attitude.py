@@ -10,13 +10,13 @@ from copilot.mavlink.attitude import (
     YAW_P_GAIN,
     decode_attitude_target,
     encode_attitude_target,
-    quaternion_from_euler,
 )
 from copilot.mavlink.errors import SigningKeyError, WrongMessageError
 from copilot.mavlink.framing import parse_frame, with_crc
 from copilot.mavlink.routing import Router, frame_target
 from copilot.mavlink.signing import signature_ok
 from copilot.mavlink.state import StateEstimate
+from copilot.rotations import quaternion_from_euler
 
 MAX_THRUST = 29.43
 

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from mavlink_helpers import KEY, sender
 
-from copilot.mavlink.attitude import decode_attitude_target, quaternion_from_euler
+from copilot.mavlink.attitude import decode_attitude_target
+from copilot.rotations import quaternion_from_euler
 from copilot.mavlink.core import ProxyCore, Tick, Transmit
 from copilot.mavlink.framing import parse_frame
 from copilot.mavlink.signing import signature_ok

@@ -11,7 +11,8 @@ import pytest
 from mavlink_helpers import ProxyThread, random_frame, sender
 
 from copilot.links import parse_connection_string
-from copilot.mavlink.attitude import decode_attitude_target, quaternion_from_euler
+from copilot.mavlink.attitude import decode_attitude_target
+from copilot.rotations import quaternion_from_euler
 from copilot.mavlink.errors import ConnectionStringError
 from copilot.mavlink.framing import Frame, FrameParser, parse_frame
 from copilot.mavlink.tlog import read_tlog

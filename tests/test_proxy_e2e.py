@@ -20,7 +20,7 @@ import pytest
 from mavlink_helpers import ProxyThread
 from pymavlink import mavutil
 
-from copilot.mavlink.attitude import quaternion_from_euler
+from copilot.rotations import quaternion_from_euler
 from copilot.proxy import ProxyConfig
 
 OFFBOARD = 6 << 16  # PX4 custom_mode of OFFBOARD (main mode 6)

@@ -6,6 +6,7 @@ import struct
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from copilot.rotations import euler_from_quaternion, quaternion_from_euler
 from sim.dynamics import DT, MultirotorParams
 from sim.vehicle import (
     ArmingChanged,
@@ -14,8 +15,6 @@ from sim.vehicle import (
     InputDropped,
     ModeChanged,
     Vehicle,
-    euler_from_quaternion,
-    quaternion_from_euler,
 )
 
 PARAMS = MultirotorParams()

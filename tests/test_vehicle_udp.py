@@ -17,7 +17,8 @@ from pymavlink import mavutil
 
 from sim.dynamics import DT
 from sim.endpoint import VehicleEndpoint
-from sim.vehicle import FlightMode, Vehicle, quaternion_from_euler
+from copilot.rotations import quaternion_from_euler
+from sim.vehicle import FlightMode, Vehicle
 
 REPO = Path(__file__).resolve().parents[1]
 HOVER = 0.5  # normalised hover thrust of the default vehicle

@@ -62,6 +62,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
+from copilot.rotations import wrap_angle
 from sim.dynamics import DT, MultirotorParams, hover_state, step
 from sim.pilots import Pilots, PilotProfile, profile_sets
 from sim.tasks import SUBSKILLS, TASK_NAMES, Task, get_task
@@ -190,7 +191,7 @@ def _columns(flight: Flight, first_run: int) -> dict[str, np.ndarray | pa.Array]
         names, codes = np.unique(np.asarray(values), return_inverse=True)
         return pa.DictionaryArray.from_arrays(expand(codes).astype(np.int32), pa.array(names.tolist()))
 
-    wrapped_ref_yaw = (task.yaw + np.pi) % (2 * np.pi) - np.pi
+    wrapped_ref_yaw = wrap_angle(task.yaw)
     reference = np.column_stack([task.position, task.velocity, wrapped_ref_yaw])
     columns = {
         "run": per_run(np.arange(first_run, first_run + n)),

@@ -80,6 +80,7 @@ import osqp
 import scipy.sparse as sp
 
 from copilot.assist.thrust_map import VehicleLimits, attitude_from_accel
+from copilot.rotations import wrap_angle
 
 __all__ = [
     "Mpc",
@@ -231,10 +232,6 @@ def solver_settings(config: MpcConfig) -> dict:
         # Adapt ADMM's rho on a 2x (not 5x) mismatch: halves the p99 iteration count here.
         adaptive_rho_tolerance=2.0,
     )
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class Mpc:
@@ -400,8 +397,8 @@ class Mpc:
             return 0.0
         last = len(self.yaw) - 1
         here, ahead = self.yaw[min(k, last)], self.yaw[min(k + 1, last)]
-        feed_forward = _wrap(ahead - here) / self.config.dt
-        rate = feed_forward + self.config.yaw_gain * _wrap(here - yaw)
+        feed_forward = wrap_angle(ahead - here) / self.config.dt
+        rate = feed_forward + self.config.yaw_gain * wrap_angle(here - yaw)
         return max(-self.config.max_yaw_rate, min(self.config.max_yaw_rate, float(rate)))
 
     def _fallback(self, status: str, start: float, iterations: int = 0) -> MpcResult:

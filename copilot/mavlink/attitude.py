@@ -18,10 +18,11 @@ Channel conventions (design.md: radians, thrust normalised 0..1 by the vehicle's
 
 from __future__ import annotations
 
-import math
 import struct
 
 import numpy as np
+
+from copilot.rotations import euler_from_quaternion, quaternion_from_euler, wrap_angle
 
 from .dialect import msgid_of, spec
 from .errors import SigningKeyError, WrongMessageError
@@ -33,8 +34,6 @@ __all__ = [
     "YAW_P_GAIN",
     "decode_attitude_target",
     "encode_attitude_target",
-    "euler_from_quaternion",
-    "quaternion_from_euler",
 ]
 
 SET_ATTITUDE_TARGET = msgid_of("SET_ATTITUDE_TARGET")
@@ -51,24 +50,6 @@ THRUST_BODY_SET = 32
 YAW_P_GAIN = 2.8  # 1/s, heading error -> yaw-rate command (PX4's MC_YAW_P default)
 
 
-def euler_from_quaternion(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
-def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def _full_payload(frame: Frame) -> bytes:
     return frame.payload.ljust(_FULL_LEN, b"\0")
 
@@ -82,12 +63,12 @@ def decode_attitude_target(frame: Frame, max_thrust: float, yaw: float | None = 
     if frame.msgid != SET_ATTITUDE_TARGET:
         raise WrongMessageError(f"message id {frame.msgid} is not SET_ATTITUDE_TARGET ({SET_ATTITUDE_TARGET})")
     p = _full_payload(frame)
-    roll, pitch, yaw_sp = euler_from_quaternion(*struct.unpack_from("<4f", p, _Q))
+    roll, pitch, yaw_sp = euler_from_quaternion(struct.unpack_from("<4f", p, _Q))
     mask = p[_TYPE_MASK]
     if not mask & YAW_RATE_IGNORE:
         yaw_rate = struct.unpack_from("<f", p, _YAW_RATE)[0]
     else:
-        yaw_rate = 0.0 if yaw is None else YAW_P_GAIN * _wrap(yaw_sp - yaw)
+        yaw_rate = 0.0 if yaw is None else YAW_P_GAIN * wrap_angle(yaw_sp - yaw)
     if mask & THRUST_BODY_SET:
         thrust = -struct.unpack_from("<f", p, _THRUST_BODY_Z)[0]
     else:
@@ -108,11 +89,11 @@ def encode_attitude_target(frame: Frame, u, max_thrust: float, yaw: float | None
     mask = _full_payload(frame)[_TYPE_MASK]
     plen = max(frame.payload_len, _FULL_LEN if mask & THRUST_BODY_SET else _SPEC.length)
     p = bytearray(frame.payload.ljust(plen, b"\0"))  # un-truncate: every patched field must exist
-    yaw_sp = euler_from_quaternion(*struct.unpack_from("<4f", p, _Q))[2]
+    yaw_sp = euler_from_quaternion(struct.unpack_from("<4f", p, _Q))[2]
     if not mask & YAW_RATE_IGNORE:
         struct.pack_into("<f", p, _YAW_RATE, yaw_rate)
     elif yaw is not None:
-        yaw_sp = _wrap(yaw + yaw_rate / YAW_P_GAIN)
+        yaw_sp = wrap_angle(yaw + yaw_rate / YAW_P_GAIN)
     struct.pack_into("<4f", p, _Q, *quaternion_from_euler(roll, pitch, yaw_sp))
     thrust = min(max(thrust_n / max_thrust, 0.0), 1.0)
     if mask & THRUST_BODY_SET:
