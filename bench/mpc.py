@@ -37,7 +37,7 @@ import osqp  # noqa: E402
 import scipy.sparse as sp  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from copilot.assist.mpc import Mpc, MpcConfig, prediction_matrices, solver_settings  # noqa: E402
+from copilot.assist.mpc import ACCEPTED_STATUSES, Mpc, MpcConfig, prediction_matrices, solver_settings  # noqa: E402
 from copilot.assist.thrust_map import attitude_from_accel  # noqa: E402
 from sim.dynamics import DT, MultirotorParams, hover_state, step  # noqa: E402
 from sim.tasks import get_task  # noqa: E402
@@ -109,7 +109,7 @@ class CondensedMpc:
         result = self.solver.solve(raise_error=False)  # warm: from the last tick's solution
         plan = result.x.reshape(-1, 3)
         attitude_from_accel(plan[:1], state[8:9], VEHICLE)  # the same U^-1 work as Mpc.solve
-        return plan[0], result.info.status in ("solved", "solved inaccurate")
+        return plan[0], result.info.status in ACCEPTED_STATUSES
 
 
 def timed(solve, state: np.ndarray, k: int):
@@ -124,7 +124,7 @@ def fly(case: str, compare: bool) -> dict:
     mean, cov, yaw = tracking_case() if case == "tracking" else saturated_case()
     mpc = Mpc(VEHICLE, mean, cov, yaw=yaw, config=MpcConfig())
     condensed = CondensedMpc(mpc) if compare else None
-    x = hover_state(altitude=-mean[0, 2])
+    x = hover_state()
     x[0, :3] = mean[0]
     record = {key: [] for key in ("wall", "cpu", "condensed_wall", "condensed_cpu", "iterations", "on_box")}
     fallbacks, condensed_failures, gaps = Counter(), 0, []

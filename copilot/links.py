@@ -24,9 +24,12 @@ from dataclasses import dataclass
 
 from copilot.mavlink.errors import ConnectionStringError
 
-__all__ = ["Endpoint", "parse_connection_string", "open_link", "Link"]
+__all__ = ["PX4_SITL_PEERS", "Endpoint", "parse_connection_string", "open_link", "Link"]
 
 log = logging.getLogger(__name__)
+
+# Where PX4 SITL sends: QGroundControl listens on UDP 14550, MAVSDK apps on UDP 14540.
+PX4_SITL_PEERS = ("udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540")
 
 _KINDS = {"udpin": "udpin", "udp": "udpin", "udpout": "udpout", "tcpin": "tcpin", "tcp": "tcp"}
 _MAX_TCP_BUFFER = 1 << 20  # bytes queued for a slow TCP client before its frames are dropped

@@ -29,7 +29,7 @@ from typing import Protocol
 
 import numpy as np
 
-from copilot.links import Link, open_link
+from copilot.links import PX4_SITL_PEERS, Link, open_link
 from copilot.mavlink.core import ProxyCore, Tick, Transmit
 from copilot.mavlink.tlog import TlogWriter
 
@@ -40,7 +40,7 @@ log = logging.getLogger(__name__)
 # PX4 SITL's layout: the vehicle sends to QGroundControl on 14550 and to MAVSDK apps on
 # 14540, which listen there. The vehicle side listens, so the vehicle's telemetry starts
 # flowing before any pilot speaks: `copilot sim --link udpout:127.0.0.1:14580` sends here.
-DEFAULT_PILOTS = ("udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540")
+DEFAULT_PILOTS = PX4_SITL_PEERS
 DEFAULT_VEHICLE = "udpin:127.0.0.1:14580"
 DEFAULT_MAX_THRUST = 2.0 * 1.5 * 9.81  # N, the built-in simulator's default vehicle
 

@@ -22,7 +22,7 @@ import signal
 import time
 from collections.abc import Hashable, Sequence
 
-from copilot.links import Endpoint, Link, open_link, parse_connection_string  # the one transport layer
+from copilot.links import PX4_SITL_PEERS, Endpoint, Link, open_link, parse_connection_string  # the one transport layer
 from sim.dynamics import DT, MultirotorParams
 from sim.vehicle import ArmingChanged, CommandRejected, Home, InputDropped, ModeChanged, PeerSeen, Vehicle
 
@@ -30,7 +30,7 @@ __all__ = ["DEFAULT_LINKS", "VehicleEndpoint", "run_vehicle", "serve"]
 
 log = logging.getLogger("sim.endpoint")
 
-DEFAULT_LINKS = ("udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540")  # QGC and MAVSDK, as PX4 SITL
+DEFAULT_LINKS = PX4_SITL_PEERS  # the vehicle talks to QGC and MAVSDK as PX4 SITL does
 LOCKSTEP_IDLE = 0.5  # s of wall time without a setpoint before a lockstep clock runs free
 DROP_REPORT_INTERVAL = 10.0  # s of wall time between summaries of refused input
 MAX_DATAGRAM = 1472  # bytes, an Ethernet MTU less the IP and UDP headers

@@ -107,12 +107,8 @@ class Task:
 
 
 def _smoothstep(s: np.ndarray):
-    """Minimum-jerk blend 0 -> 1 on s in [0, 1]: value, first and second derivative in s."""
-    return (
-        s**3 * (10 - 15 * s + 6 * s**2),
-        30 * s**2 * (1 - s) ** 2,
-        60 * s * (1 - s) * (1 - 2 * s),
-    )
+    """Minimum-jerk blend 0 -> 1 on s in [0, 1]: value and first derivative in s."""
+    return s**3 * (10 - 15 * s + 6 * s**2), 30 * s**2 * (1 - s) ** 2
 
 
 def _plateau(t: np.ndarray, duration: float, ramp_in: bool, ramp_out: bool, ramp: float = RAMP):
@@ -124,7 +120,7 @@ def _plateau(t: np.ndarray, duration: float, ramp_in: bool, ramp_out: bool, ramp
     rate, drate, length = np.ones_like(t), np.zeros_like(t), t.copy()
     if ramp_in:
         s = np.clip(t / ramp, 0.0, 1.0)
-        b, db, _ = _smoothstep(s)
+        b, db = _smoothstep(s)
         inside = t < ramp
         rate[inside], drate[inside] = b[inside], db[inside] / ramp
         # Length of a ramp in: integral of the smoothstep, s^4 (2.5 - 3 s + s^2) per ramp.
@@ -132,7 +128,7 @@ def _plateau(t: np.ndarray, duration: float, ramp_in: bool, ramp_out: bool, ramp
     if ramp_out:
         tail = duration - t
         s = np.clip(tail / ramp, 0.0, 1.0)
-        b, db, _ = _smoothstep(s)
+        b, db = _smoothstep(s)
         inside = tail < ramp
         rate[inside], drate[inside] = b[inside], -db[inside] / ramp
         full = duration - (ramp / 2 if ramp_in else 0.0) - ramp / 2

@@ -83,6 +83,7 @@ from copilot.assist.thrust_map import VehicleLimits, attitude_from_accel
 from copilot.rotations import wrap_angle
 
 __all__ = [
+    "ACCEPTED_STATUSES",
     "Mpc",
     "MpcConfig",
     "MpcResult",
@@ -96,7 +97,7 @@ __all__ = [
 # Upper triangle of a 3x3 block in CSC (column-major) order: (0,0), (0,1), (1,1), (0,2), (1,2), (2,2).
 _TRIU_ROWS = np.array([0, 0, 1, 0, 1, 2])
 _TRIU_COLS = np.array([0, 1, 1, 2, 2, 2])
-_ACCEPTED = {"solved", "solved inaccurate"}
+ACCEPTED_STATUSES = {"solved", "solved inaccurate"}
 
 
 @dataclass(frozen=True)
@@ -274,7 +275,6 @@ class Mpc:
             np.concatenate([np.zeros(6 * n), np.tile(self.upper, n)]),
             **solver_settings(config),
         )
-        self.reset()
 
     # -- set-up -------------------------------------------------------------------------
 
@@ -373,7 +373,7 @@ class Mpc:
             self._solver.warm_start(x=self._cold_x, y=self._cold_y)
         result = self._solver.solve(raise_error=False)
         status = result.info.status
-        if status not in _ACCEPTED or not np.isfinite(result.x).all():
+        if status not in ACCEPTED_STATUSES or not np.isfinite(result.x).all():
             self.reset()
             return self._fallback(status, start, iterations=result.info.iter)
         self._warm = True

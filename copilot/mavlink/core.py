@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter, deque
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -74,8 +74,6 @@ class EndpointCounters:
     garbage_bytes: int = 0  # bytes skipped between frames
     drops: int = 0  # frames with no route, or that the transport failed to send
 
-    def as_dict(self) -> dict[str, int]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 class ProxyCore:

@@ -179,7 +179,6 @@ class FrameParser:
         self.datagram = datagram
         self._pending = b""
         self._synced = True  # nothing skipped since the last good frame
-        self.frames = 0
         self.garbage_bytes = 0
         self.errors = 0  # bad-CRC and bad-flag candidates
 
@@ -187,7 +186,6 @@ class FrameParser:
         if not self._pending and len(data) > HEADER_V2 and data[0] == MAGIC_V2 and data[2] <= IFLAG_SIGNED:
             frame = _single_v2(data)  # the common case, one whole MAVLink 2 frame: no scanning
             if frame is not None:
-                self.frames += 1
                 self._synced = True
                 return [frame]
         if self._pending:
@@ -240,7 +238,6 @@ class FrameParser:
                 skipped = 0
             raw = data if (i == 0 and flen == n) else data[i : i + flen]
             out.append(_frame(raw, data, i, head, extra is not None))
-            self.frames += 1
             self._synced = True
             i += flen
         if skipped:

@@ -26,11 +26,9 @@ class TlogWriter:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "ab", buffering=1 << 16)
-        self.records = 0
 
     def write(self, raw: bytes, unix_time: float) -> None:
         self._file.write(_STAMP.pack(int(unix_time * 1e6)) + raw)
-        self.records += 1
 
     def flush(self) -> None:
         self._file.flush()
