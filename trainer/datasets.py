@@ -361,7 +361,7 @@ def tracking_errors(data: dict) -> list[RunError]:
         return np.asarray(column)
 
     run = values("run")
-    ids, inverse = np.unique(run, return_inverse=True)
+    ids, first, inverse = np.unique(run, return_index=True, return_inverse=True)
     squared = sum((values(s) - values(f"ref_{s}")) ** 2 for s in ("pn", "pe", "pd"))
     subskill = subskill_index(values(TRUTH_COLUMN))
     cells = inverse * len(SUBSKILLS) + subskill
@@ -370,7 +370,6 @@ def tracking_errors(data: dict) -> list[RunError]:
     counts = np.bincount(cells, minlength=size).reshape(ids.size, -1)
     lowest = np.full(ids.size, np.inf)
     np.minimum.at(lowest, inverse, -values("pd"))
-    first = np.unique(inverse, return_index=True)[1]
     pilot, group, level, task = (values(c)[first] for c in ("pilot", "group", "level", "task"))
     return [
         RunError(

@@ -34,7 +34,6 @@ from trainer import hsmm_messages as messages
 
 log = logging.getLogger(__name__)
 
-_TINY = 1e-300
 
 
 @dataclass(frozen=True)
@@ -110,7 +109,7 @@ class HSMMParams:
     @property
     def transitions(self) -> np.ndarray:
         """(N, N) transitions between different states: zero diagonal, rows sum to one."""
-        off = np.maximum(self.trans_full, _TINY)
+        off = np.maximum(self.trans_full, messages._TINY)
         np.fill_diagonal(off, 0.0)
         return off / off.sum(axis=1, keepdims=True)
 

@@ -64,7 +64,7 @@ import pyarrow.parquet as pq
 from scipy.ndimage import uniform_filter1d
 
 from sim.tasks import SUBSKILLS, TASK_NAMES
-from trainer.datasets import FEATURE_COLUMNS, Run, load_runs
+from trainer.datasets import FEATURE_COLUMNS, Run, load_dataset, load_runs
 from trainer.hsmm import HSMMConfig, HSMMParams, fit, log_likelihood, viterbi
 
 log = logging.getLogger(__name__)
@@ -238,7 +238,9 @@ class SkillModel:
 
     def fit_noise_scale(self, runs: Sequence[Run]) -> float:
         """The covariance scale of :data:`NOISE_SCALES` under which ``runs`` are most likely."""
-        observations = self.observations(runs)
+        return self._noise_scale(self.observations(runs))
+
+    def _noise_scale(self, observations: list[np.ndarray]) -> float:
         scores = [log_likelihood(self.scaled(s), observations).sum() for s in NOISE_SCALES]
         return NOISE_SCALES[int(np.argmax(scores))]
 
@@ -249,7 +251,7 @@ class SkillModel:
         """
         observations = self.observations(runs)
         X = np.concatenate(observations)
-        params = self.scaled(self.fit_noise_scale(runs))
+        params = self.scaled(self._noise_scale(observations))
         for _ in range(NOISE_ITERATIONS):
             z = np.concatenate(viterbi(params, observations))
             residual = X - self.params.means[z]
@@ -341,10 +343,7 @@ def write_labels(path: Path, runs: Sequence[Run], states: Sequence[np.ndarray],
 
 def load_labels(path: str | Path) -> dict[str, np.ndarray]:
     """A ``<dataset>.labels.parquet`` file as numpy columns (``subskill`` as str)."""
-    table = pq.read_table(path)
-    data = {name: table[name].to_numpy() for name in ("run", "step", "hsmm_state")}
-    data["subskill"] = np.asarray(table["subskill"].cast(pa.string()).to_numpy(), dtype=str)
-    return data
+    return load_dataset(path)
 
 
 def save_model(folder: Path, model: SkillModel, config: LabelConfig, agreement: dict[str, Agreement],
