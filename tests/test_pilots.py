@@ -2,12 +2,12 @@
 pilot flying over MAVLink (in memory against the vehicle, and over real UDP against `copilot sim`)."""
 
 import re
-import socket
 import subprocess
 import sys
 
 import numpy as np
 import pytest
+from ports import free_udp_port
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim.dynamics import DT, MultirotorParams, hover_state, step
@@ -261,14 +261,8 @@ def test_session_ignores_other_systems_and_fails_cleanly_without_its_vehicle():
     assert session.target == (7, 0)  # never adopted system 1
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
-
-
 def test_copilot_pilot_flies_the_simulator_over_real_udp():
-    port = _free_udp_port()
+    port = free_udp_port()
     sim = subprocess.Popen(
         [sys.executable, "-m", "copilot.cli", "sim", "--link", f"udpin:127.0.0.1:{port}", "--lockstep", "--speed", "10"],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,

@@ -9,14 +9,15 @@ import time
 
 import pytest
 from mavlink_helpers import ProxyThread, random_frame, sender
+from ports import free_tcp_port, free_udp_port
 
 from copilot.links import parse_connection_string
 from copilot.mavlink.attitude import decode_attitude_target
-from copilot.rotations import quaternion_from_euler
 from copilot.mavlink.errors import ConnectionStringError
 from copilot.mavlink.framing import Frame, FrameParser, parse_frame
 from copilot.mavlink.tlog import read_tlog
 from copilot.proxy import ProxyConfig
+from copilot.rotations import quaternion_from_euler
 
 MAX_THRUST = 29.43
 
@@ -204,11 +205,6 @@ def test_tcp_client_link_connects_when_the_server_comes_up():
                 assert proxy.proxy.core.counters["vehicle"].frames_in == 1
 
 
-def free_tcp_port() -> int:
-    with socket.create_server(("127.0.0.1", 0)) as s:
-        return s.getsockname()[1]
-
-
 def test_udp_server_peers_are_remembered_and_expire(udp_socket):
     import asyncio
 
@@ -236,12 +232,6 @@ def test_bad_connection_strings_are_clear_errors(bad):
         parse_connection_string(bad)
     assert parse_connection_string("udpin::14550").host == "0.0.0.0"
     assert str(parse_connection_string("udpin://127.0.0.1:14540")) == "udpin:127.0.0.1:14540"
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def test_cli_proxy_forwards_and_closes_its_tlog_on_sigterm(tmp_path, udp_socket):

@@ -9,7 +9,6 @@ import asyncio
 import queue
 import signal
 import re
-import socket
 import subprocess
 import sys
 import threading
@@ -18,19 +17,14 @@ from pathlib import Path
 
 import pytest
 from mavlink_helpers import ProxyThread
+from ports import free_udp_port
 from pymavlink import mavutil
 
-from copilot.rotations import quaternion_from_euler
 from copilot.proxy import ProxyConfig
+from copilot.rotations import quaternion_from_euler
 
 OFFBOARD = 6 << 16  # PX4 custom_mode of OFFBOARD (main mode 6)
 SIM_LINK = "udpout:127.0.0.1:{vehicle_port}"
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture

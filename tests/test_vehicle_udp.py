@@ -13,23 +13,18 @@ import time
 from pathlib import Path
 
 import pytest
+from ports import free_udp_port
 from pymavlink import mavutil
 
+from copilot.rotations import quaternion_from_euler
 from sim.dynamics import DT
 from sim.endpoint import VehicleEndpoint
-from copilot.rotations import quaternion_from_euler
 from sim.vehicle import FlightMode, Vehicle
 
 REPO = Path(__file__).resolve().parents[1]
 HOVER = 0.5  # normalised hover thrust of the default vehicle
 HOLD_MODE = 4 << 16 | 3 << 24
 OFFBOARD_MODE = 6 << 16
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class Process:
