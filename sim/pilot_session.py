@@ -40,11 +40,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim.dynamics import MultirotorParams
+from copilot.rotations import quaternion_from_euler
+from sim.dynamics import DT, MultirotorParams
 from sim.pilots import PilotProfile, Pilots
 from sim.tasks import SUBSKILLS, Task, takeoff
-from copilot.rotations import quaternion_from_euler
-from sim.vehicle import FlightMode
+from sim.vehicle import IGNORE_PITCH_RATE, IGNORE_ROLL_RATE, FlightMode
 
 __all__ = ["FlightReport", "Phase", "PilotSession"]
 
@@ -56,8 +56,8 @@ COMMAND_TRIES = 5
 TELEMETRY_TIMEOUT = 3.0  # s without a state sample before the flight is given up
 CONNECT_TIMEOUT = 10.0  # s to hear a vehicle's heartbeat and telemetry at all
 IDLE_SETPOINTS = 10  # setpoints streamed before asking for OFFBOARD (PX4 wants a live stream)
-SETPOINT_MASK = 1 | 2  # ignore body roll and pitch rates: attitude + yaw rate + thrust
-TICK_MS = 20
+SETPOINT_MASK = IGNORE_ROLL_RATE | IGNORE_PITCH_RATE  # attitude + yaw rate + thrust
+TICK_MS = round(DT * 1000)
 _NOT_VEHICLES = (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER)
 
 
@@ -242,7 +242,7 @@ class PilotSession:
         elif self.phase is Phase.ARMING:
             if self._idle_sent >= IDLE_SETPOINTS and self._pending is None and not (self.armed and self.mode == offboard):
                 if self.mode != offboard:
-                    self._pending = _Command(mavlink.MAV_CMD_DO_SET_MODE, (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6.0))
+                    self._pending = _Command(mavlink.MAV_CMD_DO_SET_MODE, (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, float(FlightMode.OFFBOARD.value[0])))
                 else:
                     self._pending = _Command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))
             if self.armed and self.mode == offboard and self._pending is None:
