@@ -329,7 +329,8 @@ def _proxy_config(args):
 def _proxy(args) -> int:
     import asyncio
 
-    from copilot.proxy import serve, until_signalled
+    from copilot.links import until_signalled
+    from copilot.proxy import serve
 
     asyncio.run(until_signalled(serve(_proxy_config(args))))
     return 0
@@ -338,7 +339,8 @@ def _proxy(args) -> int:
 def _demo(args) -> int:
     import asyncio
 
-    from copilot.proxy import run_demo, until_signalled
+    from copilot.links import until_signalled
+    from copilot.proxy import run_demo
 
     asyncio.run(until_signalled(run_demo(_proxy_config(args), speed=args.speed)))
     return 0

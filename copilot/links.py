@@ -9,6 +9,7 @@
 accepted too.) A link only moves bytes: whatever arrives goes to ``on_receive(link, data,
 peer)``, and ``send(data)`` is the one place bytes leave. The MAVLink logic lives in
 ``copilot.mavlink``; a send that fails is reported as 0 peers reached, never raised.
+``until_signalled`` runs a service (sim, proxy, demo) until SIGINT/SIGTERM, so links close.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import asyncio
 import contextlib
 import itertools
 import logging
+import signal
 import socket
 import time
 from collections.abc import Callable
@@ -24,7 +26,7 @@ from dataclasses import dataclass
 
 from copilot.mavlink.errors import ConnectionStringError
 
-__all__ = ["PX4_SITL_PEERS", "Endpoint", "parse_connection_string", "open_link", "Link"]
+__all__ = ["PX4_SITL_PEERS", "Endpoint", "parse_connection_string", "open_link", "Link", "until_signalled"]
 
 log = logging.getLogger(__name__)
 
@@ -298,3 +300,14 @@ async def open_link(url: str, on_receive: OnReceive, name: str | None = None) ->
     link = _LINKS[endpoint.kind](endpoint, on_receive, name)
     await link.open()
     return link
+
+
+async def until_signalled(coro) -> None:
+    """Await ``coro`` until it ends or SIGINT/SIGTERM cancels it (so services close their sockets and files cleanly)."""
+    task = asyncio.ensure_future(coro)
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, task.cancel)
+    with contextlib.suppress(asyncio.CancelledError):
+        await task
+    log.info("stopped")

@@ -19,7 +19,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import signal
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -238,17 +237,6 @@ class Proxy:
         self.runner.close()
         if self.tlog:
             self.tlog.close()
-
-
-async def until_signalled(coro) -> None:
-    """Await ``coro`` until it ends or SIGINT/SIGTERM cancels it (so the tlog is closed cleanly)."""
-    task = asyncio.ensure_future(coro)
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, task.cancel)
-    with contextlib.suppress(asyncio.CancelledError):
-        await task
-    log.info("stopped")
 
 
 async def serve(config: ProxyConfig, assist: Assist | None = None) -> None:

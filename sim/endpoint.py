@@ -18,11 +18,12 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import signal
 import time
 from collections.abc import Hashable, Sequence
 
-from copilot.links import PX4_SITL_PEERS, Endpoint, Link, open_link, parse_connection_string  # the one transport layer
+from copilot.links import (  # the one transport layer
+    PX4_SITL_PEERS, Endpoint, Link, open_link, parse_connection_string, until_signalled,
+)
 from sim.dynamics import DT, MultirotorParams
 from sim.vehicle import ArmingChanged, CommandRejected, Home, InputDropped, ModeChanged, PeerSeen, Vehicle
 
@@ -174,18 +175,8 @@ async def run_vehicle(
 def serve(links: Sequence[str], **options) -> None:
     """Blocking ``run_vehicle`` that stops cleanly on SIGINT or SIGTERM (the ``copilot sim`` process)."""
 
-    async def main() -> None:
-        task = asyncio.current_task()
-        loop = asyncio.get_running_loop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, task.cancel)
-        try:
-            await run_vehicle(links, **options)
-        except asyncio.CancelledError:
-            log.info("stopped")
-
     try:
-        asyncio.run(main())
+        asyncio.run(until_signalled(run_vehicle(links, **options)))
     except OSError as error:  # a port in use, an address not ours
         log.error("%s", error.strerror)
         raise SystemExit(1) from None
