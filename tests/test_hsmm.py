@@ -15,6 +15,7 @@ from trainer.hsmm import (
     duration_tables,
     emission_loglik,
     fit,
+    kernel_tables,
     log_likelihood,
     log_tables,
     sample,
@@ -81,13 +82,11 @@ def run_sampler(params, sequences, seed):
     """One state-sampling step of the Gibbs sampler on ``sequences``; returns (z, loglik, fell_back)."""
     X = np.concatenate(sequences)
     bounds = np.cumsum([0] + [len(s) for s in sequences]).astype(np.int64)
-    logpmf, logsf = duration_tables(params.rates, params.trunc)
     z = np.empty(len(X), dtype=np.int64)
     seq_loglik = np.empty(len(sequences))
     fell_back = np.zeros(len(sequences), dtype=bool)
     messages.sample_states_batch(
-        emission_loglik(X, params.means, params.covs), bounds, np.exp(logpmf), np.exp(logsf),
-        logpmf, logsf, params.transitions, params.init,
+        emission_loglik(X, params.means, params.covs), bounds, *kernel_tables(params),
         np.random.default_rng(seed).random(2 * len(X)), z, seq_loglik, fell_back)
     return np.split(z, bounds[1:-1]), seq_loglik, fell_back
 

@@ -243,11 +243,9 @@ class GibbsSampler:
         """
         p = self.params
         loglik = emission_loglik(self.X, p.means, p.covs)
-        logpmf, logsf = duration_tables(p.rates, p.trunc)
         seq_loglik = np.empty(len(self.bounds) - 1)
         messages.sample_states_batch(
-            loglik, self.bounds, np.exp(logpmf), np.exp(logsf), logpmf, logsf,
-            p.transitions, p.init, self.rng.random(2 * len(self.X)),
+            loglik, self.bounds, *kernel_tables(p), self.rng.random(2 * len(self.X)),
             self.states, seq_loglik, self.fell_back)
         self.params = self._sample_params(self.states)
         return float(seq_loglik.sum())
@@ -346,6 +344,12 @@ def fit(sequences: Sequence[np.ndarray], config: HSMMConfig = HSMMConfig(),
     return FitResult(scored[best], np.array(trace), converged, sampler.state_sequences)
 
 
+def kernel_tables(params: HSMMParams):
+    """``(pmf, sf, log pmf, log sf, transitions, init)`` as the sampling and likelihood kernels take them."""
+    logpmf, logsf = duration_tables(params.rates, params.trunc)
+    return np.exp(logpmf), np.exp(logsf), logpmf, logsf, params.transitions, params.init
+
+
 def log_tables(params: HSMMParams):
     """``(log pmf, log sf, log transitions, log init)`` as the log-space kernels take them."""
     logpmf, logsf = duration_tables(params.rates, params.trunc)
@@ -370,10 +374,8 @@ def viterbi(params: HSMMParams, sequences: Sequence[np.ndarray]) -> list[np.ndar
 def log_likelihood(params: HSMMParams, sequences: Sequence[np.ndarray]) -> np.ndarray:
     """log p(sequence | params) of each sequence, states summed out."""
     X, bounds = _concatenated(sequences)
-    logpmf, logsf = duration_tables(params.rates, params.trunc)
     out = np.empty(len(bounds) - 1)
-    messages.loglik_batch(emission_loglik(X, params.means, params.covs), bounds, np.exp(logpmf),
-                          np.exp(logsf), logpmf, logsf, params.transitions, params.init, out)
+    messages.loglik_batch(emission_loglik(X, params.means, params.covs), bounds, *kernel_tables(params), out)
     return out
 
 
