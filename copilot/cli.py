@@ -13,6 +13,11 @@ import sys
 
 COMMANDS: list = []
 
+# trainer.datasets.DATASETS and sim.tasks.TASK_NAMES, spelled out so `copilot --help` imports
+# neither pyarrow nor numpy; tests/test_datasets.py checks that they agree.
+DATASETS = ("expert", "novice", "progressive", "uneven")
+TASKS = ("A", "B", "C")
+
 
 def command(register):
     """Add a subcommand registration function to the CLI."""
@@ -33,10 +38,10 @@ def _cmd_data(sub) -> None:
     generate.add_argument("--out", default="data", help="output folder (default: data/)")
     generate.add_argument("--seed", type=int, default=0, help="seed of the pilots' noise (default: 0)")
     generate.add_argument(
-        "--datasets", nargs="+", default=["expert", "novice", "progressive", "uneven"],
-        choices=["expert", "novice", "progressive", "uneven"], help="which datasets to write (default: all)",
+        "--datasets", nargs="+", default=list(DATASETS), choices=DATASETS,
+        help="which datasets to write (default: all)",
     )
-    generate.add_argument("--tasks", nargs="+", default=["A", "B", "C"], choices=["A", "B", "C"],
+    generate.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS,
                           help="which tasks each pilot flies (default: A B C)")
     generate.add_argument("--runs", type=_count, default=None,
                           help="runs per pilot per task for every dataset (default: the paper's, 10; uneven 6)")
@@ -101,7 +106,7 @@ def _cmd_train(sub) -> None:
     hsmm.add_argument("--data", default="data", help="folder with <dataset>.parquet (default: data/)")
     hsmm.add_argument("--out", default=None, help="output folder (default: the --data folder)")
     hsmm.add_argument("--datasets", nargs="+", default=["expert", "novice"],
-                      choices=["expert", "novice", "progressive", "uneven"],
+                      choices=DATASETS,
                       help="datasets to label; the HSMM learns on expert only (default: expert novice)")
     hsmm.add_argument("--features", nargs="+", default=None, metavar="COLUMN",
                       help="[x, u] columns the HSMM sees (default: all but pn pe pd yaw)")
@@ -174,7 +179,7 @@ def _cmd_pilot(sub) -> None:
     )
     parser.add_argument("--profile", type=_pilot_profile, default="novice-2",
                         help="pilot profile: expert-1..6, novice-1..6, progressive-1..10, uneven-1..3 (default: novice-2)")
-    parser.add_argument("--task", choices=["A", "B", "C"], default="C", help="task to fly (default: C)")
+    parser.add_argument("--task", choices=TASKS, default="C", help="task to fly (default: C)")
     parser.add_argument("--connect", type=_link, default="udpout:127.0.0.1:14540",
                         help="udpout:HOST:PORT (send to a listening proxy or sim), udpin:HOST:PORT (listen for "
                         "a vehicle that sends to us), tcp:/tcpin: likewise (default: udpout:127.0.0.1:14540)")

@@ -9,9 +9,11 @@ import pytest
 
 from sim.dynamics import DT, MultirotorParams, step
 from sim.pilots import profile_sets
-from sim.tasks import SUBSKILLS, get_task
+from copilot import cli
+from sim.tasks import SUBSKILLS, TASK_NAMES, get_task
 from trainer.datasets import (
     CONTROL_COLUMNS,
+    DATASETS,
     FEATURE_COLUMNS,
     ID_COLUMNS,
     REFERENCE_COLUMNS,
@@ -25,6 +27,10 @@ from trainer.datasets import (
     read_metadata,
     tracking_errors,
 )
+
+def test_the_cli_offers_exactly_the_datasets_and_tasks_there_are():
+    assert cli.DATASETS == DATASETS and cli.TASKS == TASK_NAMES
+
 
 SCHEMA = ID_COLUMNS + STATE_COLUMNS + CONTROL_COLUMNS + REFERENCE_COLUMNS + (TRUTH_COLUMN,)
 
