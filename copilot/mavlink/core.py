@@ -238,11 +238,10 @@ class ProxyCore:
         offset = self._seq_offset.get(source, 0)
         seq = (frame.seq + offset) & 0xFF
         self._last_seq[source] = seq
+        data = frame.raw if raw is None else raw
         if offset:
-            raw = self._with_seq(bytearray(frame.raw if raw is None else raw), frame, seq)
-        elif raw is not None and self._record is not None:
-            self._record(raw)
-        self._send(self.vehicle, frame.raw if raw is None else raw, out)
+            data = self._with_seq(data, frame, seq)
+        self._send_new(data, frame, out)
 
     def _insert(self, template: Frame, raw: bytes, out: list) -> None:
         """A new command from the timer, in the name of the pilot whose frame it is based on."""
@@ -250,18 +249,22 @@ class ProxyCore:
         seq = (self._last_seq.get(source, template.seq) + 1) & 0xFF
         self._seq_offset[source] = self._seq_offset.get(source, 0) + 1
         self._last_seq[source] = seq
-        self._send(self.vehicle, self._with_seq(bytearray(raw), template, seq), out)
+        self._send_new(self._with_seq(raw, template, seq), template, out)
 
-    def _with_seq(self, raw: bytearray, frame: Frame, seq: int) -> bytes:
-        """``raw`` with sequence number ``seq`` and a valid CRC/signature, recorded; else unchanged."""
+    def _send_new(self, data: bytes, original: Frame, out: list) -> None:
+        """To the vehicle; bytes that differ from what the pilot sent are recorded (the tlog)."""
+        if data is not original.raw and self._record is not None:
+            self._record(data)
+        self._send(self.vehicle, data, out)
+
+    def _with_seq(self, data: bytes, frame: Frame, seq: int) -> bytes:
+        """``data`` with sequence number ``seq`` and a valid CRC/signature; else ``data`` itself."""
         extra = CRC_EXTRA.get(frame.msgid)
         if extra is None or (frame.signed and self.key is None):
-            return bytes(raw)  # cannot be re-checksummed or re-signed: keep the pilot's numbering
+            return data  # cannot be re-checksummed or re-signed: keep the pilot's numbering
+        raw = bytearray(data)
         raw[4 if frame.version == 2 else 2] = seq
         with_crc(raw, frame.header_len, raw[1], extra)
         if frame.signed:
             resign(raw, self.key)
-        raw = bytes(raw)
-        if self._record is not None:
-            self._record(raw)
-        return raw
+        return bytes(raw)
