@@ -67,7 +67,8 @@ def serve_proxy(pilot_port: int, vehicle_port: int, threaded: bool, policy: str)
         with contextlib.suppress(PermissionError):  # needs root; the bench reports what it got
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
 
-    from copilot.proxy import Proxy, ProxyConfig, until_signalled
+    from copilot.links import until_signalled
+    from copilot.proxy import Proxy, ProxyConfig
 
     config = ProxyConfig(vehicle=f"udpin:127.0.0.1:{vehicle_port}", pilots=[f"udpin:127.0.0.1:{pilot_port}"],
                          stats_every_s=0)
