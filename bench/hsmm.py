@@ -54,7 +54,7 @@ def time_expert_labelling(data: Path = Path("data")) -> None:
     if not (data / "expert.parquet").is_file():
         print(f"expert dataset labelling: no {data}/expert.parquet (run `copilot data generate`)")
         return
-    from trainer.skills import LabelConfig, label_datasets
+    from trainer.labels import LabelConfig, label_datasets
 
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()

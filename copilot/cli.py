@@ -101,7 +101,7 @@ def _cmd_train(sub) -> None:
         "its log-likelihood converges, name its states by majority overlap with the expert runs' designed "
         "segments, Viterbi-label every dataset and print the frame-level agreement. Writes "
         "<out>/<dataset>.labels.parquet and <out>/hsmm/{params.npz,model.json,labels.png} "
-        "(see trainer/skills.py).",
+        "(see trainer/labels.py).",
     )
     hsmm.add_argument("--data", default="data", help="folder with <dataset>.parquet (default: data/)")
     hsmm.add_argument("--out", default=None, help="output folder (default: the --data folder)")
@@ -144,7 +144,7 @@ def _train_hsmm(args) -> int:
     import dataclasses
     from pathlib import Path
 
-    from trainer.skills import DEFAULT_HSMM, SELECTION_GRID, LabelConfig, label_datasets
+    from trainer.labels import DEFAULT_HSMM, SELECTION_GRID, LabelConfig, label_datasets
 
     try:
         select = () if args.select is None else tuple(

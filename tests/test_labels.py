@@ -11,7 +11,7 @@ from copilot.cli import main as cli_main
 from sim.tasks import SUBSKILLS
 from trainer.datasets import GenerateConfig, generate, load_runs
 from trainer.hsmm import HSMMParams
-from trainer.skills import (
+from trainer.labels import (
     DEFAULT_HSMM,
     LabelConfig,
     learn,

@@ -396,7 +396,7 @@ def label_datasets(config: LabelConfig) -> dict[str, Agreement]:
         print("  " + a.row(name))
     save_model(out / "hsmm", model, config, agreement, noise)
     if config.figure:
-        from trainer.skills_figure import plot_labels
+        from trainer.labels_figure import plot_labels
 
         examples = [next((r, z) for r, z in zip(expert, expert_labels) if r.task == task)
                     for task in TASK_NAMES if any(r.task == task for r in expert)]
