@@ -83,11 +83,17 @@ class PilotProfile:
             if len(values) != len(SUBSKILLS) or not all(np.isfinite(v) and v >= 0 for v in values):
                 raise ValueError(f"{self.name}: {what} needs {len(SUBSKILLS)} finite values >= 0, got {values}")
 
+    @property
+    def weak_subskills(self) -> tuple[str, ...]:
+        """The sub-skills this pilot flies worse than any expert (evaluation's ground truth)."""
+        return tuple(s for s, noise in zip(SUBSKILLS, self.noise) if noise > EXPERT_NOISE[1])
+
     def as_dict(self) -> dict:
         """Plain data, for a dataset's metadata."""
         return {
             "name": self.name, "group": self.group, "level": self.level,
             "noise": dict(zip(SUBSKILLS, self.noise)), "delay_s": dict(zip(SUBSKILLS, self.delay)),
+            "weak": list(self.weak_subskills),
         }
 
 
