@@ -37,6 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from copilot.conventions import CONTROL_DIM, DT, STATE_DIM  # the 50 Hz outer rate of the simulator and the co-pilot
+
 __all__ = [
     "STATE_DIM",
     "CONTROL_DIM",
@@ -49,8 +51,6 @@ __all__ = [
     "step",
 ]
 
-STATE_DIM = 12
-CONTROL_DIM = 4
 
 # Column indices, named so the arithmetic below reads like the equations.
 PN, PE, PD, VN, VE, VD, ROLL, PITCH, YAW, P, Q, R = range(STATE_DIM)
@@ -177,9 +177,6 @@ def _limit_tilt(roll, pitch, max_tilt):
         clamped_roll[over_cone] *= scale
         clamped_pitch[over_cone] *= scale
     return clamped_roll, clamped_pitch, limited
-
-
-DT = 0.02  # s, the 50 Hz outer rate of the simulator and the co-pilot
 
 
 def step(

@@ -35,6 +35,7 @@ from functools import cache
 
 import numpy as np
 
+from copilot.conventions import SUBSKILLS
 from sim.dynamics import DT
 
 __all__ = [
@@ -48,7 +49,6 @@ __all__ = [
     "takeoff",
 ]
 
-SUBSKILLS = ("hover", "turn", "strafe", "ascend_descend", "slow_stop")
 HOVER, TURN, STRAFE, ASCEND_DESCEND, SLOW_STOP = range(len(SUBSKILLS))
 
 TASK_NAMES = ("A", "B", "C")
