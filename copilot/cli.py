@@ -63,7 +63,7 @@ def _data_generate(args) -> int:
     import time
     from pathlib import Path
 
-    from trainer.datasets import GenerateConfig, format_errors, generate
+    from trainer.datasets import GenerateConfig, format_against_paper, format_errors, generate
 
     config = GenerateConfig(
         out=Path(args.out), seed=args.seed, datasets=tuple(args.datasets), tasks=tuple(args.tasks),
@@ -75,6 +75,9 @@ def _data_generate(args) -> int:
     for name, (path, errors) in results.items():
         print(f"\n{name}: {len(errors)} runs -> {path}   position RMSE, m, mean (std) over runs")
         print(format_errors(errors, by="group" if name in ("expert", "novice") else "pilot"))
+        if name == "uneven":
+            print("\nuneven pilots pooled (as paper Table 2 pools them), no assistance:")
+            print(format_against_paper(errors))
     if "expert" in results and "novice" in results:
         mean = {name: sum(e.rmse for e in results[name][1]) / len(results[name][1]) for name in ("expert", "novice")}
         print(f"\nnovice / expert position RMSE: {mean['novice']:.3f} / {mean['expert']:.3f} m "
@@ -194,7 +197,7 @@ def _cmd_pilot(sub) -> None:
 
 
 def _pilot_profile(text: str):
-    from sim.pilots import get_profile
+    from sim.profile_files import get_profile
 
     try:
         return get_profile(text)

@@ -1,98 +1,161 @@
-"""Synthetic pilots: an expert tracking controller, degraded per sub-skill (paper III.C).
+"""Synthetic pilots: an expert tracking controller, degraded per sub-skill in that sub-skill's own controls.
 
-A pilot is
+A pilot is (paper III.C: Gaussian noise on the control inputs and a time delay, in closed loop)
 
 * a nominal tracker: PD on position and velocity towards the task reference plus the
   reference acceleration as feed-forward (read slightly ahead, since the pilot knows the
   plan and the attitude takes a moment to respond) gives a desired NED acceleration, which
   the thrust map's inverse U^-1 turns into roll, pitch and thrust; a P controller on
   heading plus the reference yaw rate gives the yaw-rate command;
-* additive Gaussian noise on the four control inputs. It is band-limited (an
-  Ornstein-Uhlenbeck process with correlation time ``NOISE_TAU``), like the slow wander of a
-  hand on a stick; white noise at 50 Hz would be averaged away by the vehicle;
-* a reaction time: the command sent at tick k is the one decided ``delay`` seconds earlier
-  from what the pilot saw then.
+* degraded, per sub-skill, by a :class:`Handling`:
 
-Noise level and delay are set per sub-skill by a ``PilotProfile``. The pilot knows the plan it
-flies, so the sub-skill it is "in" is the task's designed segment at that tick (the learner
-never sees that label). ``Pilots`` flies a batch of profiles on one task at once, one call
-per tick, in closed loop on whatever state it is given (assisted or not), so it can fly with
-the co-pilot blending its commands.
+  - ``noise``: additive Gaussian noise on each of the four control channels (multiples of
+    ``NOISE_UNIT``), band-limited as an Ornstein-Uhlenbeck process with correlation time
+    ``tau``: the slow wander of a hand on a stick (white noise at 50 Hz would be averaged
+    away by the vehicle). A weak sub-skill is noisy in the channels Table 1 says it
+    exercises (:data:`SUBSKILL_CHANNELS`), not everywhere;
+  - ``delay``: the command sent at tick k is the one decided ``delay`` seconds earlier from
+    what the pilot saw then (reaction time);
+  - ``gain``: the share of the expert's position and velocity correction the pilot applies
+    (``kp * gain``, ``kd * sqrt(gain)``, so the damping ratio stays). A novice corrects drift
+    late and softly, which is what turns a few degrees of hand wander into metres of error
+    (paper Table 2's scale). Below ``GROUND_MARGIN`` every pilot corrects fully, as a human
+    does when the ground comes close, so no run touches down before its landing;
+  - ``lag``: how late, in seconds, the pilot follows the plan's motion. The feed-forward
+    (reference velocity, acceleration and yaw rate) is read ``lag`` late while the position
+    and heading targets are not: a late stop of a turn overshoots the heading, late braking
+    in a slow stop overshoots the stop point and comes back.
 
-Profile sets (fixed by ``PROFILE_SEED``, so names mean the same pilot everywhere):
-``expert-1..6`` and ``novice-1..6`` for training; ``progressive-1..10`` (proficiency from
-novice-like to expert-like) and ``uneven-1..3`` (strong in some sub-skills, weak in others)
-for evaluation.
+Channel noise that a sub-skill does not exercise stays at the pilot's base level, so an
+uneven pilot's weakness shows in its weak sub-skills' own channels and errors.
+
+Profiles are data: TOML files (``sim/profiles/*.toml``, schema in :mod:`sim.profile_files`
+and the README). ``expert-1..6`` and ``novice-1..6`` are for training; ``progressive-1..10``
+(novice-like to expert-like) and ``uneven-1..3`` (strong in some sub-skills, weak in others)
+for evaluation only. ``Pilots`` flies a batch of profiles on one task at once, one call per
+tick, in closed loop on whatever state it is given (assisted or not), so it can fly with the
+co-pilot blending its commands. The pilot knows the plan it flies, so the sub-skill it is
+"in" is the task's designed segment at that tick (the learner never sees that label).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
-from functools import cache
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from copilot.assist.thrust_map import attitude_from_accel
+from copilot.conventions import SUBSKILLS
 from copilot.rotations import wrap_angle
 from sim.dynamics import CONTROL_DIM, DT, MultirotorParams
-from sim.tasks import SUBSKILLS, Task
+from sim.tasks import Task
 
 __all__ = [
+    "CHANNELS",
     "NOISE_UNIT",
-    "NOISE_TAU",
-    "PROFILE_SEED",
+    "SUBSKILL_CHANNELS",
+    "Handling",
     "PilotProfile",
     "TrackingGains",
     "Pilots",
-    "expert_profiles",
-    "novice_profiles",
-    "progressive_profiles",
-    "uneven_profiles",
-    "profile_sets",
-    "get_profile",
     "tracking_command",
 ]
+
+CHANNELS = ("roll", "pitch", "yaw_rate", "thrust")
+"""The control channels, in ``u`` order."""
 
 # Noise standard deviation at multiplier 1 on [roll_cmd rad, pitch_cmd rad, yaw_rate_cmd rad/s,
 # thrust N]: roughly a steady expert's hand.
 NOISE_UNIT = np.array([0.02, 0.02, 0.06, 0.35])
-NOISE_TAU = 0.3  # s, correlation time of the control noise
-PROFILE_SEED = 2024  # fixes the sampled expert and novice profiles
 
-# Ranges the training profiles are drawn from, per sub-skill: noise multiplier and delay (s).
-EXPERT_NOISE, EXPERT_DELAY = (0.5, 1.0), (0.10, 0.18)
-NOVICE_NOISE, NOVICE_DELAY = (3.0, 5.0), (0.25, 0.40)
-# Midpoints: what "expert-like" and "novice-like" mean for the evaluation profiles.
-EXPERT_LIKE = (np.mean(EXPERT_NOISE), np.mean(EXPERT_DELAY))
-NOVICE_LIKE = (np.mean(NOVICE_NOISE), np.mean(NOVICE_DELAY))
+SUBSKILL_CHANNELS = {
+    "hover": ("roll", "pitch", "thrust"),
+    "turn": ("yaw_rate",),
+    "strafe": ("roll", "pitch"),
+    "ascend_descend": ("thrust",),
+    "slow_stop": ("roll", "pitch"),
+}
+"""The controls each sub-skill exercises (paper Table 1): where its weakness shows."""
+
+# A sub-skill is "weak" (evaluation's ground truth) when its own channels are this much noisier
+# than NOISE_UNIT, or its corrections this soft, or its timing this late.
+WEAK_NOISE, WEAK_GAIN, WEAK_LAG = 1.5, 0.7, 0.15
+
+GROUND_MARGIN = 5.0
+"""m: below this height a pilot corrects with the expert's full gain (it sees the ground coming)."""
+
+
+@dataclass(frozen=True)
+class Handling:
+    """How a pilot flies one sub-skill."""
+
+    noise: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    """multiplier of NOISE_UNIT per channel (roll, pitch, yaw_rate, thrust)"""
+    tau: float = 0.3
+    """s, correlation time of the control noise"""
+    delay: float = 0.14
+    """s, reaction time"""
+    gain: float = 1.0
+    """share of the expert's position/velocity correction applied, (0, 1]"""
+    lag: float = 0.0
+    """s, how late the plan's motion (feed-forward) is followed"""
+
+    def problems(self) -> list[str]:
+        """What is wrong with these values, as ``key: reason`` lines (empty: valid)."""
+        problems = []
+        if len(self.noise) != len(CHANNELS):
+            problems.append(f"noise: needs {len(CHANNELS)} channels, got {len(self.noise)}")
+        for channel, value in zip(CHANNELS, self.noise):
+            if not (np.isfinite(value) and value >= 0):
+                problems.append(f"noise.{channel}: must be finite and >= 0, got {value}")
+        for key, low in (("tau", "positive"), ("delay", "nonneg"), ("gain", "positive"), ("lag", "nonneg")):
+            value = getattr(self, key)
+            ok = np.isfinite(value) and (value > 0 if low == "positive" else value >= 0)
+            if not ok:
+                problems.append(f"{key}: must be finite and {'> 0' if low == 'positive' else '>= 0'}, got {value}")
+        if np.isfinite(self.gain) and self.gain > 1.0:
+            problems.append(f"gain: must be at most 1 (the expert's correction), got {self.gain}")
+        return problems
+
+    def is_weak(self, subskill: str) -> bool:
+        own = [self.noise[CHANNELS.index(c)] for c in SUBSKILL_CHANNELS[subskill]]
+        return max(own) > WEAK_NOISE or self.gain < WEAK_GAIN or self.lag > WEAK_LAG
 
 
 @dataclass(frozen=True)
 class PilotProfile:
-    """Who flies: a noise multiplier (of ``NOISE_UNIT``) and a reaction delay per sub-skill."""
+    """Who flies: one :class:`Handling` per sub-skill, in SUBSKILLS order."""
 
     name: str  # e.g. "novice-2"
-    group: str  # "expert", "novice", "progressive" or "uneven"
-    noise: tuple[float, ...]  # multiplier of NOISE_UNIT, one per sub-skill in SUBSKILLS order
-    delay: tuple[float, ...]  # s, reaction time, one per sub-skill
+    group: str  # "expert", "novice", "progressive", "uneven", or a user's own
+    handling: tuple[Handling, ...]
     level: int = 0  # proficiency 1 (novice-like) .. 10 (expert-like) for "progressive", else 0
+    source: str = field(default="", compare=False)  # the file it came from, for messages
 
     def __post_init__(self):
-        for what, values in (("noise", self.noise), ("delay", self.delay)):
-            if len(values) != len(SUBSKILLS) or not all(np.isfinite(v) and v >= 0 for v in values):
-                raise ValueError(f"{self.name}: {what} needs {len(SUBSKILLS)} finite values >= 0, got {values}")
+        if len(self.handling) != len(SUBSKILLS):
+            raise ValueError(f"{self.name}: needs a handling for each of {len(SUBSKILLS)} sub-skills")
+        problems = [f"{s}.{p}" for s, h in zip(SUBSKILLS, self.handling) for p in h.problems()]
+        if problems:
+            raise ValueError(f"{self.name}: " + "; ".join(problems))
 
     @property
     def weak_subskills(self) -> tuple[str, ...]:
-        """The sub-skills this pilot flies worse than any expert (evaluation's ground truth)."""
-        return tuple(s for s, noise in zip(SUBSKILLS, self.noise) if noise > EXPERT_NOISE[1])
+        """The sub-skills this pilot flies clearly worse than an expert (evaluation's ground truth)."""
+        return tuple(s for s, h in zip(SUBSKILLS, self.handling) if h.is_weak(s))
+
+    def of(self, subskill: str) -> Handling:
+        return self.handling[SUBSKILLS.index(subskill)]
 
     def as_dict(self) -> dict:
         """Plain data, for a dataset's metadata."""
         return {
             "name": self.name, "group": self.group, "level": self.level,
-            "noise": dict(zip(SUBSKILLS, self.noise)), "delay_s": dict(zip(SUBSKILLS, self.delay)),
+            "handling": {
+                s: {"noise": dict(zip(CHANNELS, h.noise)), "tau": h.tau, "delay": h.delay, "gain": h.gain, "lag": h.lag}
+                for s, h in zip(SUBSKILLS, self.handling)
+            },
             "weak": list(self.weak_subskills),
         }
 
@@ -115,14 +178,24 @@ def tracking_command(
     k: int,
     params: MultirotorParams = MultirotorParams(),
     gains: TrackingGains = TrackingGains(),
+    gain: np.ndarray | float = 1.0,
+    lag: np.ndarray | int = 0,
 ) -> np.ndarray:
-    """The noise-free, undelayed expert command (N, 4) for states (N, 12) at tick ``k`` of ``task``."""
-    ahead = task.at(k + int(round(gains.lead / DT)))
-    k = task.at(k)
+    """The noise-free, undelayed command (N, 4) for states (N, 12) at tick ``k`` of ``task``.
+
+    ``gain`` scales the correction (per row or for all) and ``lag`` (ticks, per row or for
+    all) delays the feed-forward; the defaults are the expert's tracker.
+    """
+    target = task.at(k)
+    plan = task.at(k - np.asarray(lag))
+    # Near the ground every pilot takes care: full correction, whatever its handling.
+    gain = np.where(-state[:, 2] < GROUND_MARGIN, 1.0, gain)
+    ahead = task.at(plan + int(round(gains.lead / DT)))
+    kp, kd = gains.kp * gain, gains.kd * np.sqrt(gain)
     accel = (
         task.acceleration[ahead]
-        + gains.kp * (task.position[k] - state[:, 0:3])
-        + gains.kd * (task.velocity[k] - state[:, 3:6])
+        + kp[:, None] * (task.position[target] - state[:, 0:3])
+        + kd[:, None] * (task.velocity[plan] - state[:, 3:6])
     )
     horizontal = np.hypot(accel[:, 0], accel[:, 1])
     over = horizontal > gains.max_horizontal_accel
@@ -130,7 +203,7 @@ def tracking_command(
     np.clip(accel[:, 2], -gains.max_vertical_accel, gains.max_vertical_accel, out=accel[:, 2])
     yaw = state[:, 8]
     roll, pitch, thrust = attitude_from_accel(accel, yaw, params)
-    yaw_rate = task.yaw_rate[k] + gains.k_yaw * wrap_angle(task.yaw[k] - yaw)
+    yaw_rate = task.yaw_rate[plan] + gains.k_yaw * wrap_angle(task.yaw[target] - yaw)
     return np.column_stack([roll, pitch, yaw_rate, thrust])
 
 
@@ -153,16 +226,22 @@ class Pilots:
         self.profiles, self.task, self.rng = tuple(profiles), task, rng
         self.params, self.gains = params, gains
         n = len(self.profiles)
-        # (N, sub-skill, channel) noise std and (N, sub-skill) delay in ticks.
-        self.noise_std = np.array([p.noise for p in self.profiles])[:, :, None] * NOISE_UNIT
-        self.delay_ticks = np.rint(np.array([p.delay for p in self.profiles]) / DT).astype(int)
+
+        def per(attribute):  # (N, sub-skill) array of one Handling field
+            return np.array([[getattr(h, attribute) for h in p.handling] for p in self.profiles])
+
+        # (N, sub-skill, channel) noise std; (N, sub-skill) delay and lag in ticks, gain, OU decay.
+        self.noise_std = per("noise") * NOISE_UNIT
+        self.delay_ticks = np.rint(per("delay") / DT).astype(int)
+        self.lag_ticks = np.rint(per("lag") / DT).astype(int)
+        self.gain = per("gain")
+        self.decay = np.exp(-DT / per("tau"))
         # Ring buffer of decided commands; before the first decision the pilot holds hover.
         hover = np.array([0.0, 0.0, 0.0, params.hover_thrust])
         self.decided = np.tile(hover, (self.delay_ticks.max() + 1, n, 1))
         self.noise = rng.standard_normal((n, CONTROL_DIM))  # unit OU state, stationary
         self.ticks = 0
         self._rows = np.arange(n)
-        self._decay = np.exp(-DT / NOISE_TAU)
         self._limits = np.array([params.max_tilt, params.max_tilt, params.max_yaw_rate])
 
     def command(self, state: np.ndarray, k: int) -> np.ndarray:
@@ -170,99 +249,16 @@ class Pilots:
         state = np.asarray(state, dtype=float)
         if state.shape != (len(self.profiles), 12):
             raise ValueError(f"expected states ({len(self.profiles)}, 12), got {state.shape}")
-        subskill = self.task.subskill[self.task.at(k)]
+        s = self.task.subskill[self.task.at(k)]
         slots = self.decided.shape[0]
-        self.decided[self.ticks % slots] = tracking_command(state, self.task, k, self.params, self.gains)
-        delayed = self.decided[(self.ticks - self.delay_ticks[:, subskill]) % slots, self._rows]
+        self.decided[self.ticks % slots] = tracking_command(
+            state, self.task, k, self.params, self.gains, self.gain[:, s], self.lag_ticks[:, s])
+        delayed = self.decided[(self.ticks - self.delay_ticks[:, s]) % slots, self._rows]
         self.ticks += 1
 
-        self.noise = self._decay * self.noise + np.sqrt(1.0 - self._decay**2) * self.rng.standard_normal(self.noise.shape)
-        u = delayed + self.noise * self.noise_std[:, subskill]
+        decay = self.decay[:, s, None]
+        self.noise = decay * self.noise + np.sqrt(1.0 - decay**2) * self.rng.standard_normal(self.noise.shape)
+        u = delayed + self.noise * self.noise_std[:, s]
         u[:, :3] = np.clip(u[:, :3], -self._limits, self._limits)
         u[:, 3] = np.clip(u[:, 3], 0.0, self.params.max_thrust)
         return u
-
-
-def _sample(rng: np.random.Generator, bounds: tuple[float, float]) -> tuple[float, ...]:
-    return tuple(float(v) for v in np.round(rng.uniform(*bounds, size=len(SUBSKILLS)), 3))
-
-
-@cache
-def _training_profiles() -> dict[str, tuple[PilotProfile, ...]]:
-    rng = np.random.default_rng(PROFILE_SEED)
-    sets = {}
-    for group, noise, delay in (("expert", EXPERT_NOISE, EXPERT_DELAY), ("novice", NOVICE_NOISE, NOVICE_DELAY)):
-        sets[group] = tuple(
-            PilotProfile(f"{group}-{i}", group, _sample(rng, noise), _sample(rng, delay)) for i in range(1, 7)
-        )
-    return sets
-
-
-def expert_profiles() -> tuple[PilotProfile, ...]:
-    """Six experts, each with its own noise and delay per sub-skill (drawn from the expert ranges)."""
-    return _training_profiles()["expert"]
-
-
-def novice_profiles() -> tuple[PilotProfile, ...]:
-    """Six novices, each with its own noise and delay per sub-skill (drawn from the novice ranges)."""
-    return _training_profiles()["novice"]
-
-
-@cache
-def progressive_profiles() -> tuple[PilotProfile, ...]:
-    """Ten proficiency levels: level 1 is novice-like, level 10 expert-like, all sub-skills alike.
-
-    Noise falls geometrically and delay linearly between the two, so each level is a
-    similar step of improvement.
-    """
-    (expert_noise, expert_delay), (novice_noise, novice_delay) = EXPERT_LIKE, NOVICE_LIKE
-    profiles = []
-    for level in range(1, 11):
-        f = (level - 1) / 9
-        noise = round(float(novice_noise ** (1 - f) * expert_noise**f), 3)
-        delay = round(float(novice_delay * (1 - f) + expert_delay * f), 3)
-        every = len(SUBSKILLS)
-        profiles.append(PilotProfile(f"progressive-{level}", "progressive", (noise,) * every, (delay,) * every, level))
-    return tuple(profiles)
-
-
-# Strong sub-skills of each uneven pilot; the others are weak. Every sub-skill is weak for
-# someone. uneven-2 is the paper's Fig. 4 pilot: good at hover, strafe and turn.
-UNEVEN_STRENGTHS = {
-    "uneven-1": ("hover", "ascend_descend"),
-    "uneven-2": ("hover", "strafe", "turn"),
-    "uneven-3": ("turn", "ascend_descend", "slow_stop"),
-}
-
-
-@cache
-def uneven_profiles() -> tuple[PilotProfile, ...]:
-    """Three pilots that fly their strong sub-skills expert-like and the rest novice-like."""
-    profiles = []
-    for name, strong in UNEVEN_STRENGTHS.items():
-        skills = [EXPERT_LIKE if s in strong else NOVICE_LIKE for s in SUBSKILLS]
-        profiles.append(PilotProfile(
-            name, "uneven",
-            tuple(float(noise) for noise, _ in skills), tuple(float(delay) for _, delay in skills),
-        ))
-    return tuple(profiles)
-
-
-def profile_sets() -> dict[str, tuple[PilotProfile, ...]]:
-    """Every profile set by group name: expert, novice, progressive, uneven."""
-    return {
-        "expert": expert_profiles(),
-        "novice": novice_profiles(),
-        "progressive": progressive_profiles(),
-        "uneven": uneven_profiles(),
-    }
-
-
-def get_profile(name: str) -> PilotProfile:
-    """The profile called ``name``, e.g. ``novice-2`` or ``progressive-7``."""
-    for profiles in profile_sets().values():
-        for profile in profiles:
-            if profile.name == name:
-                return profile
-    known = ", ".join(p.name for ps in profile_sets().values() for p in (ps[0], ps[-1]))
-    raise ValueError(f"unknown pilot profile {name!r} (known: {known}, and those between)")

@@ -52,7 +52,7 @@ __all__ = [
 HOVER, TURN, STRAFE, ASCEND_DESCEND, SLOW_STOP = range(len(SUBSKILLS))
 
 TASK_NAMES = ("A", "B", "C")
-TAKEOFF_ALTITUDE = 3.0  # m above the origin where every task starts, at rest, heading north
+TAKEOFF_ALTITUDE = 10.0  # m above the origin where every task starts, at rest, heading north
 RAMP = 1.2  # s, minimum-jerk ramp into and out of a constant-rate plateau
 STOP_RAMP = 0.6  # s, ramp into and out of a slow stop's constant deceleration
 

@@ -64,7 +64,8 @@ from tqdm import tqdm
 
 from copilot.rotations import wrap_angle
 from sim.dynamics import DT, MultirotorParams, hover_state, step
-from sim.pilots import Pilots, PilotProfile, profile_sets
+from sim.pilots import PilotProfile, Pilots
+from sim.profile_files import profile_sets
 from sim.tasks import SUBSKILLS, TASK_NAMES, Task, get_task
 
 __all__ = [
@@ -90,6 +91,9 @@ __all__ = [
     "subskill_index",
     "tracking_errors",
     "format_errors",
+    "format_against_paper",
+    "pooled_by_subskill",
+    "PAPER_NSC",
 ]
 
 log = logging.getLogger(__name__)
@@ -349,6 +353,7 @@ class RunError(RunIds):
     rmse: float
     rmse_by_subskill: dict[str, float]  # only the sub-skills the task contains
     min_altitude: float  # m, lowest point of the run (0 would be the ground)
+    peak: float  # m, largest position error of the run
 
 
 def tracking_errors(data: dict) -> list[RunError]:
@@ -363,6 +368,8 @@ def tracking_errors(data: dict) -> list[RunError]:
     run = values("run")
     ids, first, inverse = np.unique(run, return_index=True, return_inverse=True)
     squared = sum((values(s) - values(f"ref_{s}")) ** 2 for s in ("pn", "pe", "pd"))
+    peak = np.zeros(ids.size)
+    np.maximum.at(peak, inverse, np.sqrt(squared))
     subskill = subskill_index(values(TRUTH_COLUMN))
     cells = inverse * len(SUBSKILLS) + subskill
     size = ids.size * len(SUBSKILLS)
@@ -377,6 +384,7 @@ def tracking_errors(data: dict) -> list[RunError]:
             float(np.sqrt(sums[i].sum() / counts[i].sum())),
             {s: float(np.sqrt(sums[i, j] / counts[i, j])) for j, s in enumerate(SUBSKILLS) if counts[i, j]},
             float(lowest[i]),
+            float(peak[i]),
         )
         for i in range(ids.size)
     ]
@@ -385,7 +393,7 @@ def tracking_errors(data: dict) -> list[RunError]:
 def format_errors(errors: Sequence[RunError], by: str = "group") -> str:
     """A table of mean (std) position RMSE, m, per ``by`` (``group``, ``pilot`` or ``task``) and sub-skill."""
     keys = list(dict.fromkeys(getattr(e, by) for e in errors))
-    header = f"{by:<15}{'runs':>5}{'RMSE':>14}" + "".join(f"{s:>16}" for s in SUBSKILLS) + f"{'min alt':>9}"
+    header = f"{by:<15}{'runs':>5}{'RMSE':>14}" + "".join(f"{s:>16}" for s in SUBSKILLS) + f"{'peak':>7}{'min alt':>9}"
     lines = [header]
     for key in keys:
         mine = [e for e in errors if getattr(e, by) == key]
@@ -394,6 +402,31 @@ def format_errors(errors: Sequence[RunError], by: str = "group") -> str:
         for s in SUBSKILLS:
             per = np.array([e.rmse_by_subskill[s] for e in mine if s in e.rmse_by_subskill])
             cells.append(f"{per.mean():8.3f} ({per.std():.3f})" if per.size else f"{'-':>16}")
-        lowest = min(e.min_altitude for e in mine)
-        lines.append(f"{key:<15}{len(mine):>5}{rmse.mean():8.3f} ({rmse.std():.3f})" + "".join(f"{c:>16}" for c in cells) + f"{lowest:9.2f}")
+        lowest, peak = min(e.min_altitude for e in mine), max(e.peak for e in mine)
+        lines.append(f"{key:<15}{len(mine):>5}{rmse.mean():8.3f} ({rmse.std():.3f})" + "".join(f"{c:>16}" for c in cells)
+                     + f"{peak:7.2f}{lowest:9.2f}")
+    return "\n".join(lines)
+
+
+PAPER_NSC = {"hover": (1.72, 2.13), "turn": (1.84, 1.37), "strafe": (1.70, 1.67),
+             "ascend_descend": (3.11, 3.38), "slow_stop": (2.59, 2.64)}
+"""Paper Table 2, NSC rows: the uneven pilots' trajectory RMSE per sub-skill, m, mean and std."""
+
+
+def pooled_by_subskill(errors: Sequence[RunError]) -> dict[str, tuple[float, float]]:
+    """Mean and std over runs of the per-run RMSE in each sub-skill, all runs pooled (as Table 2 pools)."""
+    pooled = {}
+    for s in SUBSKILLS:
+        per = np.array([e.rmse_by_subskill[s] for e in errors if s in e.rmse_by_subskill])
+        if per.size:
+            pooled[s] = (float(per.mean()), float(per.std()))
+    return pooled
+
+
+def format_against_paper(errors: Sequence[RunError]) -> str:
+    """Pooled per-sub-skill RMSE next to the paper's NSC row, with the ratio."""
+    lines = [f"{'sub-skill':<16}{'ours, m':>16}{'paper NSC, m':>16}{'ours/paper':>12}"]
+    for s, (mean, std) in pooled_by_subskill(errors).items():
+        paper = PAPER_NSC[s]
+        lines.append(f"{s:<16}{mean:8.2f} +- {std:4.2f}{paper[0]:8.2f} +- {paper[1]:4.2f}{mean / paper[0]:12.2f}")
     return "\n".join(lines)
