@@ -1,0 +1,162 @@
+"""The decision core's pure parts: authority mappings, smoothed scores, the window, sessions, the blend."""
+
+import math
+
+import numpy as np
+import pytest
+
+from copilot.conventions import DT, SUBSKILLS
+from copilot.skills.authority import PaperAuthority, SmoothAuthority
+from copilot.skills.blend import VehicleSpec, blend
+from copilot.skills.scores import ScoreConfig, SmoothedScore, SubskillScores
+from copilot.skills.session import Sessions
+from copilot.skills.window import Window
+
+OFFBOARD = 6 << 16
+
+
+@pytest.mark.parametrize("score, alpha", [(None, 1.0), (0.0, 0.1), (0.3, 0.1), (0.31, 0.5), (0.7, 0.5), (0.71, 1.0)])
+def test_paper_mapping(score, alpha):
+    assert PaperAuthority().update(score, 0.0) == alpha
+
+
+def test_smooth_authority_hysteresis_dwell_and_slew():
+    a = SmoothAuthority(hysteresis=0.05, min_dwell_s=1.0, slew_per_s=1.0)
+    t = 0.0
+    assert a.update(0.2, t) == 1.0  # the level drops at once, alpha only slews
+    alphas = []
+    for _ in range(100):  # 2 s
+        t += DT
+        alphas.append(a.update(0.2, t))
+    assert max(abs(b - c) for b, c in zip(alphas, alphas[1:])) <= 1.0 * DT + 1e-12
+    assert alphas[-1] == pytest.approx(0.1) and a.level == 0
+    # Within the band round 0.3 the level holds; past it, and after the dwell, it rises.
+    for score in (0.32, 0.34, 0.28, 0.34):
+        t += DT
+        a.update(score, t)
+        assert a.level == 0
+    t += DT
+    a.update(0.36, t)
+    assert a.level == 1
+    t += 0.5
+    a.update(0.9, t)  # a second change within the dwell waits
+    assert a.level == 1
+    t += 0.6
+    a.update(0.9, t)
+    assert a.level == 2
+
+
+def test_smooth_authority_without_a_score_returns_to_full_authority():
+    a = SmoothAuthority(min_dwell_s=0.0, slew_per_s=2.0)
+    for i in range(50):
+        a.update(0.0, i * DT)
+    assert a.alpha == pytest.approx(0.1)
+    for i in range(50, 100):
+        alpha = a.update(None, i * DT)
+    assert alpha == 1.0
+
+
+def test_smoothing_is_an_ema_with_the_stated_time_constant():
+    s = SmoothedScore(tau_s=1.0)
+    assert s.update(0.8, DT) == 0.8  # the first tick seeds it
+    for _ in range(50):  # 1 s of zeros: e^-1 of the way left
+        s.update(0.0, DT)
+    assert s.value == pytest.approx(0.8 * math.exp(-1.0))
+
+
+def one_hot(z, p=0.95):
+    probs = np.full(len(SUBSKILLS), (1 - p) / (len(SUBSKILLS) - 1))
+    probs[z] = p
+    return probs
+
+
+def test_a_sub_skill_returned_to_resumes_its_own_score():
+    scores = SubskillScores(ScoreConfig(confidence="argmax"))
+    d = np.array([0.9, 0.1, 0.5, 0.5, 0.5])
+    t = 0.0
+    for _ in range(100):
+        t += DT
+        scores.update(one_hot(0), d, DT, t)
+    hover = scores.scores[0].value
+    for _ in range(100):
+        t += DT
+        scores.update(one_hot(1), d, DT, t)
+    assert scores.scores[0].value == hover and scores.scores[1].value == pytest.approx(0.1)
+    t += DT
+    z, _ = scores.update(one_hot(0), d, DT, t)
+    assert z == 0 and scores.scores[0].value == pytest.approx(0.9)
+
+
+def test_gate_holds_the_scores_when_the_classifier_is_unsure_or_just_switched():
+    gate = SubskillScores(ScoreConfig(confidence="gate", min_confidence=0.6, min_stable_s=0.2))
+    plain = SubskillScores(ScoreConfig(confidence="argmax"))
+    d = np.full(5, 0.05)  # a mismatched condition: D low everywhere
+    for scores in (gate, plain):
+        assert scores.update(one_hot(2, p=0.4), d, DT, 0.0) == (2, scores is plain)
+    assert gate.values() == [None] * 5 and plain.values()[2] == 0.05
+    t = 0.0
+    updated = []
+    for _ in range(20):  # a confident z: updated once it has held 0.2 s
+        t += DT
+        updated.append(gate.update(one_hot(3), d, DT, t)[1])
+    assert updated.index(True) == 10 and all(updated[10:])
+
+
+def test_weight_moves_each_score_by_its_probability():
+    scores = SubskillScores(ScoreConfig(confidence="weight", tau_s=1.0))
+    probs = np.array([0.5, 0.3, 0.2, 0.0, 0.0])
+    scores.update(probs, np.full(5, 0.5), DT, 0.0)  # seeds hover only (the argmax)
+    assert scores.values() == [0.5, None, None, None, None]
+    scores.update(probs, np.full(5, 1.0), DT, DT)
+    b = 1 - math.exp(-DT)
+    assert scores.values()[0] == pytest.approx(0.5 + 0.5 * b * 0.5)
+
+
+def test_window_before_and_after_full_oldest_first():
+    w = Window(4)
+    assert w.view().shape == (0, 16)
+    for i in range(3):
+        w.push(np.full(12, i), np.full(4, -i))
+    assert len(w) == 3 and w.view()[:, 0].tolist() == [0, 1, 2] and w.view()[:, 12].tolist() == [0, -1, -2]
+    for i in range(3, 10):
+        w.push(np.full(12, i), np.full(4, -i))
+    assert len(w) == 4 and w.view()[:, 0].tolist() == [6, 7, 8, 9] and w.view().flags.c_contiguous
+
+
+def test_session_starts_at_the_task_start_in_offboard_counts_ticks_and_ends():
+    start = np.array([0.0, 0.0, -3.0])
+    sessions = Sessions({"C": start}, {"C": 5})
+    x = np.zeros(12)
+    assert sessions.tick(0.0, x, True, OFFBOARD) is None  # nothing armed
+    sessions.arm("C", "ann")
+    assert sessions.tick(0.0, x, True, OFFBOARD) is None  # 3 m from the start
+    x[:3] = start + [0.5, 0.0, 0.5]
+    assert sessions.tick(0.0, x, False, OFFBOARD) is None  # disarmed
+    assert sessions.tick(0.0, x, True, OFFBOARD).k == 0
+    assert [sessions.tick(0.0, x, True, OFFBOARD).k for _ in range(4)] == [1, 2, 3, 4]
+    assert sessions.tick(0.0, x, True, OFFBOARD) is None and sessions.current.end_reason == "task complete"
+    assert sessions.tick(0.0, x, True, OFFBOARD) is None  # once per flight
+    sessions.tick(0.0, x, True, 4 << 16 | 6 << 24)  # LAND
+    assert sessions.tick(0.0, x, True, OFFBOARD).k == 0  # the next flight
+    assert sessions.tick(0.0, x, True, 4 << 16) is None
+    assert sessions.current.end_reason == "disarmed or left OFFBOARD"
+    with pytest.raises(ValueError, match="unknown task 'Z'"):
+        sessions.arm("Z")
+
+
+def test_blend_is_eq_12_inside_the_limits_and_reports_a_clip():
+    vehicle = VehicleSpec()
+    u_h, u_a = np.array([0.2, -0.1, 0.5, 10.0]), np.array([0.0, 0.1, 0.0, 14.0])
+    u, clipped = blend(0.25, u_h, u_a, vehicle)
+    np.testing.assert_allclose(u, 0.25 * u_h + 0.75 * u_a)
+    assert not clipped
+    u, clipped = blend(0.5, np.array([1.5, -1.5, 9.0, 80.0]), u_a, vehicle)
+    assert clipped and u[0] == vehicle.max_tilt and u[2] == vehicle.max_yaw_rate and u[3] == vehicle.max_thrust
+
+
+def test_vehicle_spec_is_the_simulators_vehicle():
+    from sim.dynamics import MultirotorParams
+
+    p, v = MultirotorParams(), VehicleSpec()
+    assert (v.mass, v.gravity, v.max_thrust, v.max_tilt, v.max_yaw_rate) == pytest.approx(
+        (p.mass, p.gravity, p.max_thrust, p.max_tilt, p.max_yaw_rate))
