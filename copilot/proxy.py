@@ -10,8 +10,11 @@ their own rates (MAVSDK at 20 Hz) while the co-pilot thinks in 50 Hz ticks.
 An assist runs in one worker thread under a per-tick time budget (or, if it declares itself
 ``inline``, cheap and non-blocking, directly on the event loop). If it raises, returns rubbish,
 is still busy with the previous tick, or misses the budget, the pilot's frame goes out
-unchanged within the budget and the fallback is recorded in ``core.fallbacks``. This module
-ships only ``PassThroughAssist``; the co-pilot's MPC assist plugs into the same seam.
+unchanged within the budget and the fallback is recorded in ``core.fallbacks``. An assist
+may answer with a bare command or with an ``Answer`` (the co-pilot's ``Decision``) that says
+why: its ``fallback`` reason is recorded like the runner's own, and the whole answer reaches
+``Proxy.on_answer``. This module ships ``PassThroughAssist``; the co-pilot
+(``copilot.skills.assist``) plugs into the same seam.
 """
 
 from __future__ import annotations
@@ -49,8 +52,15 @@ class Assist(Protocol):
     """True: ``command`` is cheap and never blocks, so it runs on the event loop (no thread
     hop); False: it runs in the worker thread, under the time budget."""
 
-    def command(self, tick: Tick) -> np.ndarray | None:
+    def command(self, tick: Tick) -> np.ndarray | Answer | None:
         """The command u (4,) to send for ``tick``, or ``None`` to leave the pilot's (send nothing on a timer tick)."""
+
+
+class Answer(Protocol):
+    """An assist's answer that says why: the command (None: the pilot's) and any fallback reason."""
+
+    u: np.ndarray | None
+    fallback: str | None
 
 
 class PassThroughAssist:
@@ -62,15 +72,16 @@ class PassThroughAssist:
         return None
 
 
-Answer = Callable[[Tick, "np.ndarray | None", "str | None"], None]
+Done = Callable[[Tick, "np.ndarray | None", "str | None", "Answer | None"], None]
 
 
 class AssistRunner:
-    """Asks the assist about each tick and answers ``done(tick, u, fallback)`` within ``budget_s``.
+    """Asks the assist about each tick and answers ``done(tick, u, fallback, answer)`` within ``budget_s``.
 
     A threaded assist runs in one worker thread; a timer on the loop answers "late" when the
     budget runs out, and a tick that finds the worker still busy is answered "busy" at once.
-    Whatever the assist raises becomes the fallback "raised: ...". ``done`` runs on the loop.
+    Whatever the assist raises becomes the fallback "raised: ...". ``answer`` is the assist's
+    ``Answer`` when it gave one in time (inline: also a late one, not used). ``done`` runs on the loop.
     """
 
     def __init__(self, assist: Assist, budget_s: float):
@@ -79,32 +90,35 @@ class AssistRunner:
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="assist")
         self._busy = False  # the worker is still inside assist.command (maybe a late one)
 
-    def _call(self, tick: Tick) -> tuple[np.ndarray | None, str | None]:
+    def _call(self, tick: Tick) -> tuple[np.ndarray | None, str | None, Answer | None]:
         try:
-            return self.assist.command(tick), None
+            result = self.assist.command(tick)
         except Exception as exc:  # the assist's own failure, recorded as data
-            return None, f"raised: {type(exc).__name__}: {exc}"
+            return None, f"raised: {type(exc).__name__}: {exc}", None
+        if hasattr(result, "fallback"):
+            return result.u, result.fallback, result
+        return result, None, None
 
-    def submit(self, tick: Tick, done: Answer) -> None:
+    def submit(self, tick: Tick, done: Done) -> None:
         if getattr(self.assist, "inline", False):
             start = time.perf_counter()
-            u, fallback = self._call(tick)
+            u, fallback, result = self._call(tick)
             if fallback is None and time.perf_counter() - start > self.budget_s:
                 u, fallback = None, "late"
-            done(tick, u, fallback)
+            done(tick, u, fallback, result)
             return
         if self._busy:
-            done(tick, None, "busy")
+            done(tick, None, "busy", None)
             return
         loop = asyncio.get_running_loop()
         answered = False
 
-        def answer(u, fallback) -> None:
+        def answer(u, fallback, result=None) -> None:
             nonlocal answered
             if not answered:
                 answered = True
                 deadline.cancel()
-                done(tick, u, fallback)
+                done(tick, u, fallback, result)
 
         def work() -> None:
             try:
@@ -164,6 +178,8 @@ class Proxy:
             record=self._record if self.tlog else None,
         )
         self._urls = dict(zip(pilot_names, config.pilots)) | {"vehicle": config.vehicle}
+        self.on_answer: Callable[[Tick, Answer | None, str | None], None] | None = None
+        """Called after each answered tick (on the loop), with the assist's ``Answer`` if any."""
 
     def _record(self, raw: bytes) -> None:
         self.tlog.write(raw, time.time())
@@ -189,10 +205,12 @@ class Proxy:
             else:
                 self.runner.submit(item, self._answered)
 
-    def _answered(self, tick: Tick, u, fallback: str | None) -> None:
+    def _answered(self, tick: Tick, u, fallback: str | None, answer=None) -> None:
         if fallback is not None:
             log.debug("assist fell back on %s tick: %s", tick.trigger, fallback)
         self._dispatch(self.core.finish(tick, u, time.monotonic(), fallback))
+        if self.on_answer is not None:
+            self.on_answer(tick, answer, fallback)
 
     async def run(self) -> None:
         """Tick at ``tick_hz``, expire UDP peers, log counters; returns only when cancelled."""

@@ -49,6 +49,9 @@ class Tick:
     x: np.ndarray | None  # (12,) latest state estimate, None before telemetry arrived
     pilot_age: float  # s since u_h arrived (0 for a pilot tick)
     trigger: str  # "pilot": a pilot frame to transform; "timer": the fixed-rate tick
+    x_age: float = float("inf")  # s since the older part of x was updated
+    armed: bool = False  # the vehicle's last heartbeat said armed
+    custom_mode: int | None = None  # and this mode (PX4: main mode in bits 16-23)
 
     # Both triggers come: a 50 Hz pilot gives a pilot tick per frame and timer ticks between
     # them, a 20 Hz one mostly timer ticks. An assist acting once per 20 ms can skip timer
@@ -163,7 +166,7 @@ class ProxyCore:
         if age > self.stale_after:
             self.ticks["stale"] += 1
             return []
-        self._pending = Tick(now, self._pilot_u, self.state.x, age, "timer")
+        self._pending = self._tick(now, self._pilot_u, self.state.x, age, "timer")
         self._pending_frame = self._pilot_frame
         return [self._pending]
 
@@ -218,9 +221,13 @@ class ProxyCore:
             self._emit_to_vehicle(frame, out)
             return
         self._pilot_frame, self._pilot_u, self._pilot_at = frame, u_h, now
-        self._pending = Tick(now, u_h, x, 0.0, "pilot")
+        self._pending = self._tick(now, u_h, x, 0.0, "pilot")
         self._pending_frame = frame
         out.append(self._pending)
+
+    def _tick(self, now: float, u_h: np.ndarray, x: np.ndarray | None, age: float, trigger: str) -> Tick:
+        state = self.state
+        return Tick(now, u_h, x, age, trigger, state.age(now), state.armed, state.custom_mode)
 
     def _encode(self, frame: Frame, u: np.ndarray, tick: Tick) -> bytes:
         yaw = None if tick.x is None else tick.x[8]

@@ -3,8 +3,9 @@
     x = [p_n, p_e, p_d, v_n, v_e, v_d, roll, pitch, yaw, p, q, r]   (design.md, SI, NED/FRD)
 
 ``LOCAL_POSITION_NED`` gives position and velocity, ``ATTITUDE`` the Euler angles and body
-rates. Only these frames are decoded (a handful of fields each); everything else the
-vehicle sends passes by untouched. ``x`` is ``None`` until both have been seen once.
+rates, the autopilot's ``HEARTBEAT`` whether it is armed and its mode (a co-pilot session
+needs OFFBOARD). Only these frames are decoded (a handful of fields each); everything else
+the vehicle sends passes by untouched. ``x`` is ``None`` until both parts have been seen once.
 """
 
 from __future__ import annotations
@@ -18,7 +19,12 @@ __all__ = ["StateEstimate", "STATE_MSGIDS"]
 
 LOCAL_POSITION_NED = msgid_of("LOCAL_POSITION_NED")
 ATTITUDE = msgid_of("ATTITUDE")
-STATE_MSGIDS = frozenset((LOCAL_POSITION_NED, ATTITUDE))
+HEARTBEAT = msgid_of("HEARTBEAT")
+STATE_MSGIDS = frozenset((LOCAL_POSITION_NED, ATTITUDE, HEARTBEAT))
+_X_PARTS = 2  # LOCAL_POSITION_NED and ATTITUDE
+_HEARTBEAT = field_reader(HEARTBEAT, ("custom_mode", "autopilot", "base_mode"))
+MAV_AUTOPILOT_INVALID = 8  # a heartbeat from a component that is not an autopilot (camera, GCS)
+MAV_MODE_FLAG_SAFETY_ARMED = 128
 
 _READERS = {  # msgid -> (where in x, reader of those fields)
     LOCAL_POSITION_NED: (slice(0, 6), field_reader(LOCAL_POSITION_NED, ("x", "y", "z", "vx", "vy", "vz"))),
@@ -33,11 +39,19 @@ class StateEstimate:
         self.sysid = sysid
         self._x = [0.0] * 12  # a list: slice assignment from a tuple is cheaper than numpy's
         self._seen: dict[int, float] = {}
+        self.armed = False
+        self.custom_mode: int | None = None  # PX4: main mode in bits 16-23, sub mode in 24-31
 
     def update(self, frame: Frame, now: float) -> bool:
         """Fold one telemetry frame in; returns whether it was one of ours."""
         if frame.msgid not in STATE_MSGIDS or frame.sysid != self.sysid:
             return False
+        if frame.msgid == HEARTBEAT:
+            custom_mode, autopilot, base_mode = _HEARTBEAT(frame.payload)
+            if autopilot == MAV_AUTOPILOT_INVALID:
+                return False
+            self.custom_mode, self.armed = custom_mode, bool(base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+            return True
         where, read = _READERS[frame.msgid]
         self._x[where] = read(frame.payload)
         self._seen[frame.msgid] = now
@@ -46,8 +60,8 @@ class StateEstimate:
     @property
     def x(self) -> np.ndarray | None:
         """A copy of x_k, or ``None`` before position and attitude have both arrived."""
-        return np.array(self._x) if len(self._seen) == len(STATE_MSGIDS) else None
+        return np.array(self._x) if len(self._seen) == _X_PARTS else None
 
     def age(self, now: float) -> float:
         """Seconds since the older of the two parts was updated (inf before both exist)."""
-        return now - min(self._seen.values()) if len(self._seen) == len(STATE_MSGIDS) else float("inf")
+        return now - min(self._seen.values()) if len(self._seen) == _X_PARTS else float("inf")
