@@ -141,6 +141,53 @@ def _cmd_train(sub) -> None:
     hsmm.add_argument("--no-figure", action="store_true", help="do not draw <out>/hsmm/labels.png")
     hsmm.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     hsmm.set_defaults(func=_train_hsmm)
+    for part, what in (
+        ("classifier", "the LSTM sub-skill classifier (paper II.C)"),
+        ("discriminator", "the conditional, unconditioned (SD-SC) and reference-aware discriminators (paper II.D)"),
+        ("all", "the classifier, the three discriminators and the expert distributions, into a model bundle"),
+    ):
+        action = actions.add_parser(
+            part, help=f"train {what}",
+            description=f"Train {what} on the HSMM-labelled expert and novice datasets, holding whole pilots "
+            "out, and print every figure on them (and on the progressive and uneven sets when labelled). "
+            "Writes per-epoch losses/metrics (CSV, JSON), loss curves and the confusion matrix (PNG) and "
+            "metrics.json to --out; `all` also writes the bundle (see trainer/train_skills.py).",
+        )
+        _skills_options(action)
+        action.set_defaults(func=_train_skills, part=part)
+
+
+def _skills_options(parser) -> None:
+    parser.add_argument("--data", default="data",
+                        help="folder with <dataset>.parquet and .labels.parquet (default: data/)")
+    parser.add_argument("--out", default="runs/skills", help="run folder (default: runs/skills)")
+    parser.add_argument("--bundle", default=None,
+                        help="where `all` writes the bundle (default: <out>/bundle; the shipped one is "
+                        "copilot/skills/default_bundle)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of weights and sampling (default: 0)")
+    parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="torch device (default: cpu)")
+    parser.add_argument("--threads", type=_count, default=2, help="torch CPU threads (default: 2)")
+    parser.add_argument("--holdout", nargs="+", default=None, metavar="PILOT",
+                        help="pilots held out of training (default: the last expert and last novice profile)")
+    parser.add_argument("--quick", action="store_true", help="smoke-test budget: a few short epochs (<= 3 min)")
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+
+
+def _train_skills(args) -> int:
+    from pathlib import Path
+
+    from trainer.train_skills import SkillsConfig, quick, train
+
+    config = SkillsConfig(
+        data=Path(args.data), out=Path(args.out), bundle=Path(args.bundle) if args.bundle else None,
+        seed=args.seed, device=args.device, threads=args.threads, holdout=tuple(args.holdout or ()),
+        progress=not args.no_progress)
+    try:
+        train(quick(config) if args.quick else config, args.part)
+    except (ValueError, FileNotFoundError) as error:
+        print(f"copilot train {args.part}: error: {error}", file=sys.stderr)
+        return 2
+    return 0
 
 
 def _train_hsmm(args) -> int:
@@ -170,6 +217,62 @@ def _train_hsmm(args) -> int:
     return 0
 
 
+
+
+def _train_hsmm(args) -> int:
+    import dataclasses
+    from pathlib import Path
+
+    from trainer.labels import DEFAULT_HSMM, SELECTION_GRID, LabelConfig, label_datasets
+
+    try:
+        select = () if args.select is None else tuple(
+            tuple(float(v) for v in c.split(",")) for c in args.select) or SELECTION_GRID
+        if any(len(c) != 2 for c in select):
+            raise ValueError("--select candidates are ALPHA0,BETA0 pairs")
+        hsmm = dataclasses.replace(
+            DEFAULT_HSMM, max_states=args.max_states, trunc=args.trunc, dur_alpha0=args.dur_prior[0],
+            dur_beta0=args.dur_prior[1], max_sweeps=args.max_sweeps, min_sweeps=args.min_sweeps, tol=args.tol)
+        extra = {"features": tuple(args.features)} if args.features else {}
+        config = LabelConfig(
+            data=Path(args.data), out=Path(args.out) if args.out else None, datasets=tuple(args.datasets),
+            smooth=args.smooth, stride=args.stride, seed=args.seed, chains=args.chains, hsmm=hsmm, select=select,
+            progress=not args.no_progress,
+            trace_every=args.trace_every, figure=not args.no_figure, **extra)
+        label_datasets(config)
+    except (ValueError, FileNotFoundError) as error:
+        print(f"copilot train hsmm: error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+@command
+def _cmd_bundle(sub) -> None:
+    parser = sub.add_parser("bundle", help="inspect a skill-model bundle")
+    actions = parser.add_subparsers(dest="bundle_command", required=True, metavar="ACTION")
+    show = actions.add_parser("show", help="check a bundle (format, names, hashes, shapes) and print its manifest "
+                              "and metrics", description="Load the bundle folder with every check the service "
+                              "applies and print its manifest, training config and metrics.")
+    show.add_argument("path", nargs="?", default=None, help="bundle folder (default: the one shipped in the package)")
+    show.set_defaults(func=_bundle_show)
+
+
+def _bundle_show(args) -> int:
+    from copilot.skills.bundle import BundleError, describe, load_bundle
+    from trainer.skill_report import format_report
+
+    try:
+        bundle = load_bundle(args.path)
+        print(describe(bundle))
+        if bundle.manifest.get("metrics"):
+            print(format_report(bundle.manifest["metrics"]))
+    except BundleError as error:
+        print(f"copilot bundle show: error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+@command
 @command
 def _cmd_pilot(sub) -> None:
     parser = sub.add_parser(

@@ -1,0 +1,329 @@
+"""The model bundle: one folder with everything the online co-pilot needs, and its checked loader.
+
+Layout (``FORMAT_VERSION`` 1)::
+
+    manifest.json             format and package versions, sub-skill names, window, feature and
+                              error names, normalisation statistics, thresholds and authority set,
+                              model shapes, training config and seed, metrics, sha256 of each file
+    classifier.safetensors    SubskillClassifier (LSTM)
+    conditional.safetensors   Discriminator: MD-SC, [x, u] + one-hot sub-skill
+    unconditioned.safetensors Discriminator: SD-SC, [x, u]
+    reference.safetensors     Discriminator: ours, [x, u] + tracking error + one-hot sub-skill
+    expert.npz                per task T: T_mean (T, 3), T_cov (T, 3, 3), T_yaw (T,)
+
+Loading never runs code: weights are safetensors, arrays are ``.npz`` read with
+``allow_pickle=False``, the manifest is JSON. :func:`load_bundle` checks the format version,
+the names against :mod:`copilot.conventions`, every file's hash and every tensor's shape, and
+raises :class:`BundleError` saying what is wrong.
+
+Inference: the classifier runs in torch (one LSTM call over the window from a zero state, as
+it was trained); the discriminators run a numpy forward (:mod:`copilot.skills.mlp`), a few
+microseconds per tick. Set ``torch.set_num_threads(1)`` in a latency-bound service.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+
+from copilot.conventions import AUTHORITY_LEVELS, FEATURE_DIM, SCORE_THRESHOLDS, SUBSKILLS, WINDOW
+from copilot.skills.features import ERROR_NAMES, FEATURE_NAMES, Normaliser
+from copilot.skills.mlp import NumpyMlp
+from copilot.skills.models import ClassifierShape, Discriminator, DiscriminatorShape, SubskillClassifier
+
+__all__ = [
+    "FORMAT_VERSION", "DEFAULT_BUNDLE", "DISCRIMINATORS", "BundleError", "ExpertDistribution", "Bundle",
+    "load_bundle", "save_bundle", "describe", "window_probabilities", "softmax",
+]
+
+FORMAT_VERSION = 1
+DEFAULT_BUNDLE = Path(__file__).with_name("default_bundle")
+MANIFEST = "manifest.json"
+EXPERT_FILE = "expert.npz"
+CLASSIFIER_FILE = "classifier.safetensors"
+
+DISCRIMINATORS = {
+    "conditional": DiscriminatorShape(FEATURE_DIM, len(SUBSKILLS)),
+    "unconditioned": DiscriminatorShape(FEATURE_DIM, 0),
+    "reference": DiscriminatorShape(FEATURE_DIM + len(ERROR_NAMES), len(SUBSKILLS)),
+}
+"""The three discriminators a bundle holds, by name (file ``<name>.safetensors``), and their inputs."""
+
+
+class BundleError(ValueError):
+    """A bundle folder that is missing, incomplete, corrupt or of another format."""
+
+
+@dataclass(frozen=True)
+class ExpertDistribution:
+    """One task's expert distribution per 50 Hz tick, as ``copilot.assist.mpc.Mpc`` takes it."""
+
+    mean: np.ndarray  # (T, 3) m NED, mean position of the expert runs
+    cov: np.ndarray  # (T, 3, 3) m^2, their covariance, eigenvalues clipped
+    yaw: np.ndarray  # (T,) rad, circular mean heading
+
+    def __post_init__(self):
+        t = len(self.mean)
+        if self.mean.shape != (t, 3) or self.cov.shape != (t, 3, 3) or self.yaw.shape != (t,) or t == 0:
+            raise BundleError(f"expert distribution shapes mean {self.mean.shape}, cov {self.cov.shape}, "
+                              f"yaw {self.yaw.shape}: expected (T, 3), (T, 3, 3), (T,) with T >= 1")
+        if not all(np.all(np.isfinite(a)) for a in (self.mean, self.cov, self.yaw)):
+            raise BundleError("expert distribution holds non-finite values")
+
+
+@dataclass
+class Bundle:
+    """Trained skill models with their normalisation; the online calls of the bundle contract."""
+
+    manifest: dict
+    classifier: SubskillClassifier | None  # None only in the trainer's partial bundle of one stage
+    discriminators: dict[str, Discriminator]
+    features: Normaliser
+    errors: Normaliser
+    expert: dict[str, ExpertDistribution]
+    _forward: dict[str, NumpyMlp] = field(init=False, repr=False)
+
+    def __post_init__(self):
+        if self.classifier is not None:
+            self.classifier.eval()
+        self._forward = {name: NumpyMlp.from_module(d.net) for name, d in self.discriminators.items()}
+        self._conditions = np.eye(len(SUBSKILLS))
+
+    @property
+    def window(self) -> int:
+        return int(self.manifest["window"])
+
+    @property
+    def subskills(self) -> tuple[str, ...]:
+        return tuple(self.manifest["subskills"])
+
+    # --- the classifier
+    def classify(self, window: np.ndarray) -> np.ndarray:
+        """(5,) sub-skill probabilities after the last tick of ``window`` (n, 16) raw ``[x, u]``, oldest first."""
+        window = np.asarray(window)
+        if window.ndim != 2 or window.shape[1] != FEATURE_DIM or not 1 <= len(window) <= self.window:
+            raise ValueError(f"window must be (n, {FEATURE_DIM}) with 1 <= n <= {self.window}; got {window.shape}")
+        return self.classify_windows(window[None])[0]
+
+    def classify_windows(self, windows: np.ndarray) -> np.ndarray:
+        """(B, 5) probabilities for a batch of equal-length windows (B, n, 16)."""
+        return window_probabilities(self.classifier, self.features, windows)
+
+    # --- the discriminators, one tick
+    def score_conditional(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """(5,) MD-SC score of this tick under each sub-skill, in [0, 1]."""
+        return self._under_each("conditional", self.features(np.concatenate([x, u])))
+
+    def score_unconditioned(self, x: np.ndarray, u: np.ndarray) -> float:
+        """The SD-SC score of this tick, in [0, 1]."""
+        return float(self._forward["unconditioned"](self.features(np.concatenate([x, u]))[None])[0])
+
+    def score_reference(self, x: np.ndarray, u: np.ndarray, error: np.ndarray) -> np.ndarray:
+        """(5,) reference-aware score under each sub-skill; ``error`` (7,) as :func:`features.tracking_error`."""
+        inputs = np.concatenate([self.features(np.concatenate([x, u])), self.errors(error)])
+        return self._under_each("reference", inputs)
+
+    def _under_each(self, name: str, inputs: np.ndarray) -> np.ndarray:
+        rows = np.hstack([np.broadcast_to(inputs, (len(SUBSKILLS), inputs.size)), self._conditions])
+        return self._forward[name](rows)
+
+    # --- the discriminators, many ticks (evaluation)
+    def score_ticks(self, name: str, xu: np.ndarray, subskill: np.ndarray | None = None,
+                    error: np.ndarray | None = None) -> np.ndarray:
+        """(N,) scores of discriminator ``name`` on raw ``xu`` (N, 16), sub-skill indices (N,), errors (N, 7)."""
+        inputs = [self.features(xu)]
+        if DISCRIMINATORS[name].inputs > FEATURE_DIM:
+            inputs.append(self.errors(error))
+        if DISCRIMINATORS[name].conditions:
+            inputs.append(self._conditions[subskill])
+        return self._forward[name](np.hstack(inputs))
+
+
+def softmax(logits: np.ndarray) -> np.ndarray:
+    """Row-wise softmax in float64."""
+    logits = np.asarray(logits, dtype=np.float64)
+    p = np.exp(logits - logits.max(axis=-1, keepdims=True))
+    return p / p.sum(axis=-1, keepdims=True)
+
+
+def window_probabilities(classifier: SubskillClassifier, features: Normaliser, windows: np.ndarray) -> np.ndarray:
+    """(B, 5) sub-skill probabilities after the last tick of raw windows (B, n, 16), each from a zero state."""
+    with torch.inference_mode():
+        return softmax(classifier.last_logits(torch.from_numpy(features(windows))).numpy())
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def package_version() -> str:
+    try:
+        return version("skill-copilot")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def save_bundle(folder: str | Path, classifier: SubskillClassifier, discriminators: dict[str, Discriminator],
+                features: Normaliser, errors: Normaliser, expert: dict[str, ExpertDistribution],
+                training: dict, metrics: dict) -> Path:
+    """Write a bundle folder (created or overwritten) and return its path."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    if set(discriminators) != set(DISCRIMINATORS):
+        raise ValueError(f"a bundle holds discriminators {sorted(DISCRIMINATORS)}; got {sorted(discriminators)}")
+    tensors = {CLASSIFIER_FILE: classifier.state_dict()}
+    tensors.update({f"{name}.safetensors": d.state_dict() for name, d in discriminators.items()})
+    for name, state in tensors.items():
+        save_file({k: v.detach().contiguous() for k, v in state.items()}, str(folder / name))
+    np.savez_compressed(folder / EXPERT_FILE, **{f"{task}_{part}": getattr(dist, part)
+                                                 for task, dist in expert.items() for part in ("mean", "cov", "yaw")})
+    files = sorted([*tensors, EXPERT_FILE])
+    manifest = {
+        "format_version": FORMAT_VERSION,
+        "package_version": package_version(),
+        "subskills": list(SUBSKILLS),
+        "window": WINDOW,
+        "features": list(FEATURE_NAMES),
+        "errors": list(ERROR_NAMES),
+        "normalisation": {"features": features.as_dict(), "errors": errors.as_dict()},
+        "score_thresholds": list(SCORE_THRESHOLDS),
+        "authority_levels": list(AUTHORITY_LEVELS),
+        "models": {"classifier": classifier.shape.as_dict(),
+                   **{name: d.shape.as_dict() for name, d in discriminators.items()}},
+        "tasks": sorted(expert),
+        "training": training,
+        "metrics": metrics,
+        "files": {name: _sha256(folder / name) for name in files},
+    }
+    (folder / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
+    return folder
+
+
+def describe(bundle: Bundle) -> str:
+    """The manifest in words: versions, names, models, tasks, training config and files."""
+    m = bundle.manifest
+    models = ", ".join(f"{name} {shape}" for name, shape in m["models"].items())
+    lines = [
+        f"bundle format {m['format_version']}, package {m['package_version']}",
+        f"sub-skills: {', '.join(m['subskills'])}; window {m['window']} ticks",
+        f"features: {' '.join(m['features'])}; errors: {' '.join(m['errors'])}",
+        f"thresholds {m['score_thresholds']}, authority levels {m['authority_levels']}",
+        f"models: {models}",
+        f"expert distributions: " + ", ".join(f"{t} ({len(d.mean)} ticks)" for t, d in bundle.expert.items()),
+        f"training: {json.dumps(m.get('training', {}))}",
+        "files: " + ", ".join(f"{name} {digest[:12]}" for name, digest in m["files"].items()),
+    ]
+    return "\n".join(lines)
+
+
+def _expect(manifest: dict, key: str, expected) -> None:
+    if manifest.get(key) != expected:
+        raise BundleError(f"manifest {key!r} is {manifest.get(key)!r}; this package expects {expected!r}")
+
+
+def read_manifest(folder: str | Path) -> dict:
+    """The manifest of a bundle folder, with its format checked (not yet its files)."""
+    path = Path(folder) / MANIFEST
+    if not path.is_file():
+        raise BundleError(f"{folder}: no {MANIFEST} (not a model bundle)")
+    try:
+        manifest = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise BundleError(f"{path}: not valid JSON ({error})") from None
+    if not isinstance(manifest, dict):
+        raise BundleError(f"{path}: expected a JSON object")
+    _expect(manifest, "format_version", FORMAT_VERSION)
+    _expect(manifest, "subskills", list(SUBSKILLS))
+    _expect(manifest, "window", WINDOW)
+    _expect(manifest, "features", list(FEATURE_NAMES))
+    _expect(manifest, "errors", list(ERROR_NAMES))
+    return manifest
+
+
+def _check_files(folder: Path, manifest: dict) -> None:
+    files = manifest.get("files")
+    expected = {CLASSIFIER_FILE, EXPERT_FILE, *(f"{name}.safetensors" for name in DISCRIMINATORS)}
+    if not isinstance(files, dict) or not expected <= set(files):
+        raise BundleError(f"manifest 'files' must list {sorted(expected)}")
+    for name, digest in files.items():
+        path = folder / name
+        if not path.is_file():
+            raise BundleError(f"{folder}: missing file {name}")
+        if _sha256(path) != digest:
+            raise BundleError(f"{path}: sha256 does not match the manifest (corrupt or changed file)")
+
+
+def _load_weights(module: torch.nn.Module, path: Path) -> None:
+    try:
+        tensors = load_file(str(path))
+    except Exception as error:  # safetensors raises its own SafetensorError and OSError variants
+        raise BundleError(f"{path}: unreadable safetensors file ({error})") from None
+    expected = {k: tuple(v.shape) for k, v in module.state_dict().items()}
+    found = {k: tuple(v.shape) for k, v in tensors.items()}
+    if found != expected:
+        wrong = sorted(k for k in expected.keys() | found.keys() if expected.get(k) != found.get(k))
+        raise BundleError(f"{path}: tensors do not match the model: "
+                          + ", ".join(f"{k} {found.get(k)} (expected {expected.get(k)})" for k in wrong))
+    module.load_state_dict(tensors)
+
+
+def _load_expert(path: Path, tasks: list[str]) -> dict[str, ExpertDistribution]:
+    try:
+        with np.load(path, allow_pickle=False) as arrays:
+            return {task: ExpertDistribution(*(np.asarray(arrays[f"{task}_{part}"], dtype=np.float64)
+                                               for part in ("mean", "cov", "yaw"))) for task in tasks}
+    except KeyError as error:
+        raise BundleError(f"{path}: missing array {error}") from None
+    except (OSError, ValueError) as error:
+        raise BundleError(f"{path}: unreadable ({error})") from None
+
+
+def _shapes(manifest: dict) -> tuple[ClassifierShape, dict[str, DiscriminatorShape]]:
+    models = manifest.get("models", {})
+    try:
+        classifier = ClassifierShape(**models["classifier"])
+        discriminators = {name: DiscriminatorShape.from_dict(models[name]) for name in DISCRIMINATORS}
+    except (KeyError, TypeError, ValueError) as error:
+        raise BundleError(f"manifest 'models' is incomplete or malformed ({error!r})") from None
+    if (classifier.inputs, classifier.classes) != (FEATURE_DIM, len(SUBSKILLS)):
+        raise BundleError(f"classifier maps {classifier.inputs} features to {classifier.classes} classes; "
+                          f"expected {FEATURE_DIM} -> {len(SUBSKILLS)}")
+    for name, shape in discriminators.items():
+        want = DISCRIMINATORS[name]
+        if (shape.inputs, shape.conditions) != (want.inputs, want.conditions):
+            raise BundleError(f"discriminator {name!r} takes {shape.inputs} inputs + {shape.conditions} "
+                              f"conditions; expected {want.inputs} + {want.conditions}")
+    return classifier, discriminators
+
+
+def load_bundle(path: str | Path | None = None) -> Bundle:
+    """Load and check a bundle folder; None loads the default bundle shipped in the package."""
+    folder = DEFAULT_BUNDLE if path is None else Path(path)
+    if not folder.is_dir():
+        raise BundleError(f"{folder}: not a folder (a model bundle is a folder with {MANIFEST})")
+    manifest = read_manifest(folder)
+    _check_files(folder, manifest)
+    classifier_shape, shapes = _shapes(manifest)
+    try:
+        norm = manifest["normalisation"]
+        features = Normaliser.from_dict(norm["features"], FEATURE_DIM)
+        errors = Normaliser.from_dict(norm["errors"], len(ERROR_NAMES))
+    except (KeyError, TypeError, ValueError) as error:
+        raise BundleError(f"manifest 'normalisation' is malformed ({error})") from None
+    classifier = SubskillClassifier(classifier_shape)
+    _load_weights(classifier, folder / CLASSIFIER_FILE)
+    discriminators = {name: Discriminator(shape) for name, shape in shapes.items()}
+    for name, module in discriminators.items():
+        _load_weights(module, folder / f"{name}.safetensors")
+    tasks = manifest.get("tasks")
+    if not isinstance(tasks, list) or not tasks:
+        raise BundleError("manifest 'tasks' must list the expert distributions' tasks")
+    expert = _load_expert(folder / EXPERT_FILE, tasks)
+    return Bundle(manifest, classifier, discriminators, features, errors, expert)

@@ -1,0 +1,115 @@
+"""Train the skill discriminators (paper II.D, III.B, III.D) on HSMM-labelled expert and novice ticks.
+
+Loss, eq. (11): ``10 L_I + 1 L_CA + w_wd L_WD + 5 L_GP`` (:mod:`trainer.skill_losses`). The paper
+gives no ``w_wd``; we take 1e-4: ``||Phi||^2`` of a fresh 256-128-64 MLP is ~100, so the term
+starts near 1% of the loss and acts like a mild Adam weight decay. The three variants
+(:data:`copilot.skills.bundle.DISCRIMINATORS`):
+
+* ``conditional`` (MD-SC): normalised ``[x, u]`` + one-hot HSMM sub-skill, all four terms;
+* ``unconditioned`` (SD-SC): ``[x, u]`` only, without L_CA (there is no condition to mismatch);
+* ``reference`` (ours): ``[x, u]`` + normalised tracking error + one-hot sub-skill, all four terms.
+
+Batches are balanced (:func:`trainer.skill_data.balanced_indices`): half expert, half novice,
+each half spread equally over the sub-skills, so 0.5 is neutral under every sub-skill. The
+gradient penalty and the mismatched pairs use the batch's expert half.
+
+Strided ticks: consecutive 50 Hz ticks are nearly identical, so an *epoch* is as many balanced
+samples as every ``tick_stride``-th training tick (about 41 k at 25), drawn from all ticks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm import tqdm
+
+from copilot.conventions import SUBSKILLS
+from copilot.skills.bundle import DISCRIMINATORS
+from copilot.skills.models import Discriminator
+from trainer.run_log import RunLog
+from trainer.skill_data import balanced_indices
+from trainer.skill_losses import condition_aware_loss, gradient_penalty, identity_loss, weight_norm, wrong_subskills
+from trainer.skill_metrics import auc
+
+__all__ = ["DiscriminatorConfig", "train_discriminator", "model_inputs"]
+
+
+@dataclass
+class DiscriminatorConfig:
+    """How each discriminator trains (paper III.B: 200 epochs, batch 256, Adam 1e-4, weights 10/1/5)."""
+
+    epochs: int = 200
+    """training epochs (paper: 200); an epoch is the training ticks / ``tick_stride`` samples"""
+    batch: int = 256
+    """samples per Adam step, balanced per class and sub-skill"""
+    lr: float = 1e-4
+    """Adam learning rate"""
+    tick_stride: int = 25
+    """epoch size: one sample per this many training ticks (0.5 s at 50 Hz)"""
+    w_identity: float = 10.0
+    """omega_i, weight of L_I (eq. 7)"""
+    w_condition: float = 1.0
+    """omega_ca, weight of L_CA (eq. 8); unused by the unconditioned discriminator"""
+    w_weight_decay: float = 1e-4
+    """omega_wd, weight of L_WD = ||Phi||^2 (eq. 9); the paper gives none"""
+    w_gradient: float = 5.0
+    """omega_gp, weight of L_GP (eq. 10)"""
+
+
+def model_inputs(kind: str, xu: np.ndarray, error: np.ndarray) -> np.ndarray:
+    """The continuous inputs of discriminator ``kind`` from normalised ``xu`` (N, 16) and ``error`` (N, 7)."""
+    return np.hstack([xu, error]) if DISCRIMINATORS[kind].inputs > xu.shape[1] else xu
+
+
+def train_discriminator(kind: str, config: DiscriminatorConfig, train: dict[str, np.ndarray],
+                        holdout: dict[str, np.ndarray], log: RunLog, rng: np.random.Generator,
+                        device: torch.device = torch.device("cpu"), progress: bool = True) -> Discriminator:
+    """Fit discriminator ``kind`` on normalised tick arrays ``train`` (``inputs``, ``label``, ``expert``)."""
+    shape = DISCRIMINATORS[kind]
+    conditioned = shape.conditions > 0
+    model = Discriminator(shape).to(device)
+    optimiser = torch.optim.Adam(model.parameters(), lr=config.lr)
+    generator = torch.Generator().manual_seed(int(rng.integers(2**31)))
+    inputs = torch.from_numpy(train["inputs"]).to(device)
+    labels = torch.from_numpy(train["label"].astype(np.int64)).to(device)
+    expert = torch.from_numpy(train["expert"]).to(device)
+    held_inputs = torch.from_numpy(holdout["inputs"]).to(device)
+    held_condition = F.one_hot(torch.from_numpy(holdout["label"].astype(np.int64)), len(SUBSKILLS)).float().to(device)
+
+    def condition(z: torch.Tensor) -> torch.Tensor | None:
+        return F.one_hot(z, len(SUBSKILLS)).float() if conditioned else None
+
+    steps = max(1, len(labels) // config.tick_stride // config.batch)
+    bar = tqdm(range(config.epochs), desc=f"discriminator {kind}", unit="epoch", disable=not progress)
+    for epoch in bar:
+        model.train()
+        sums = dict.fromkeys(("identity", "condition_aware", "weight_norm", "gradient_penalty", "total"), 0.0)
+        for _ in range(steps):
+            index = torch.from_numpy(balanced_indices(train["expert"], train["label"], config.batch, rng)).to(device)
+            x, z, is_expert = inputs[index], labels[index], expert[index]
+            ex, ez, nx, nz = x[is_expert], z[is_expert], x[~is_expert], z[~is_expert]
+            terms = {
+                "identity": identity_loss(model.logit(ex, condition(ez)), model.logit(nx, condition(nz))),
+                "condition_aware": (condition_aware_loss(model.logit(ex, condition(wrong_subskills(ez, len(SUBSKILLS), generator))))
+                                    if conditioned else torch.zeros((), device=device)),
+                "weight_norm": weight_norm(model),
+                "gradient_penalty": gradient_penalty(lambda v: model(v, condition(ez)), ex),
+            }
+            total = (config.w_identity * terms["identity"] + config.w_condition * terms["condition_aware"]
+                     + config.w_weight_decay * terms["weight_norm"] + config.w_gradient * terms["gradient_penalty"])
+            optimiser.zero_grad()
+            total.backward()
+            optimiser.step()
+            for name, value in (*terms.items(), ("total", total)):
+                sums[name] += value.item() / steps
+        model.eval()
+        with torch.no_grad():
+            score = model(held_inputs, held_condition if conditioned else None).cpu().numpy()
+        row = {f"losses/{name}": value for name, value in sums.items()}
+        row["metrics/holdout_auc"] = auc(score[holdout["expert"]], score[~holdout["expert"]])
+        log.log(epoch + 1, **row)
+        bar.set_postfix(loss=f"{sums['total']:.3f}", auc=f"{row['metrics/holdout_auc']:.3f}")
+    return model.cpu().eval()
