@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.pilots import expert_profiles
+from sim.profile_files import profile_sets
 from sim.tasks import get_task
 from trainer.datasets import GenerateConfig, fly, generate
 
@@ -24,7 +24,7 @@ TARGET_S = 180.0
 def main() -> None:
     task = get_task("C")
     start = time.perf_counter()
-    fly(expert_profiles()[:1], np.zeros(1, int), task, np.random.default_rng(0))
+    fly(profile_sets()["expert"][:1], np.zeros(1, int), task, np.random.default_rng(0))
     single = len(task) / (time.perf_counter() - start)
 
     with tempfile.TemporaryDirectory() as folder:

@@ -19,8 +19,8 @@ vehicle can follow. A slow stop decelerates steadily (its deceleration eased in 
 the cruise speed to zero, so a strafe that ends in a slow stop leaves at its cruise speed.
 
 Every task starts at rest at the takeoff point: ``TAKEOFF_ALTITUDE`` metres above the origin
-(NED ``(0, 0, -3)``), heading north. Nothing in a task goes lower, so noisy novices keep clear
-of the ground; climbing there from the ground is the flying client's job (``copilot pilot``
+(NED ``(0, 0, -10)``), heading north. Nothing in a task goes lower, so novices erring by metres
+(the paper's scale) keep clear of the ground; climbing there from the ground is the flying client's job (``copilot pilot``
 does it before the task starts). Headings stay within +-135 degrees, so the state's yaw, wrapped
 to [-pi, pi), never jumps during a task.
 
@@ -341,8 +341,8 @@ _FACTORIES = {"A": _task_a, "B": _task_b, "C": _task_c}
 
 @cache
 def takeoff() -> Task:
-    """From the ground at the origin up to the tasks' start, for a client that begins landed (9 s)."""
-    return _Builder("takeoff", "Takeoff", altitude=0.0).hover(1.0).climb(TAKEOFF_ALTITUDE, 5.0).hover(3.0).build()
+    """From the ground at the origin up to the tasks' start, for a client that begins landed (12 s)."""
+    return _Builder("takeoff", "Takeoff", altitude=0.0).hover(1.0).climb(TAKEOFF_ALTITUDE, 8.0).hover(3.0).build()
 
 
 @cache

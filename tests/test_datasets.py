@@ -8,7 +8,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from sim.dynamics import DT, MultirotorParams, step
-from sim.pilots import profile_sets
+from sim.profile_files import profile_sets
 from copilot import cli
 from sim.tasks import SUBSKILLS, TASK_NAMES, get_task
 from trainer.datasets import (
@@ -129,3 +129,25 @@ def test_cli_generates_and_prints_the_sanity_table(tmp_path):
     )
     assert (tmp_path / "uneven.parquet").exists()
     assert "uneven-2" in result.stdout and "generated 3 runs" in result.stdout
+
+
+def test_the_pilots_err_at_the_papers_scale():
+    """The README's scale figures on a small set (2 runs per pilot per task, seed 0), with margins."""
+    import tempfile
+    from pathlib import Path
+
+    from trainer.datasets import PAPER_NSC, pooled_by_subskill
+
+    with tempfile.TemporaryDirectory() as folder:
+        results = generate(GenerateConfig(out=Path(folder), runs=2, progress=False))
+    errors = {name: e for name, (_, e) in results.items()}
+    expert = np.mean([e.rmse for e in errors["expert"]])
+    novice = np.mean([e.rmse for e in errors["novice"]])
+    assert expert <= 0.15 and 1.0 <= novice <= 3.5, (expert, novice)
+    for s, (mean, _) in pooled_by_subskill(errors["uneven"]).items():
+        assert 0.5 <= mean / PAPER_NSC[s][0] <= 2.0, (s, mean, PAPER_NSC[s])
+    levels = [np.mean([e.rmse for e in errors["progressive"] if e.level == level]) for level in range(1, 11)]
+    assert all(a > b for a, b in zip(levels, levels[1:])), levels
+    assert levels[0] > 0.8 * novice and levels[-1] < 1.2 * expert
+    everyone = [e for runs in errors.values() for e in runs]
+    assert max(e.peak for e in everyone) < 15.0 and min(e.min_altitude for e in everyone) > 0.5

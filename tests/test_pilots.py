@@ -1,5 +1,6 @@
-"""Synthetic pilots: the tracker, its per-sub-skill noise and delay, the profile sets, and the
-pilot flying over MAVLink (in memory against the vehicle, and over real UDP against `copilot sim`)."""
+"""Synthetic pilots: the tracker, its per-sub-skill handling (noise, delay, gain, lag), the profile sets,
+where each weakness shows, and the pilot flying over MAVLink (in memory against the vehicle, and over
+real UDP against `copilot sim`)."""
 
 import re
 import subprocess
@@ -11,29 +12,25 @@ from ports import free_udp_port
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim.dynamics import DT, MultirotorParams, hover_state, step
-from sim.pilots import (
-    EXPERT_LIKE,
-    NOISE_UNIT,
-    NOVICE_LIKE,
-    PilotProfile,
-    Pilots,
-    expert_profiles,
-    get_profile,
-    novice_profiles,
-    profile_sets,
-    progressive_profiles,
-    tracking_command,
-    uneven_profiles,
-)
 from sim.pilot_session import Phase, PilotSession
+from sim.pilots import CHANNELS, NOISE_UNIT, SUBSKILL_CHANNELS, Handling, PilotProfile, Pilots, tracking_command
+from sim.profile_files import get_profile, profile_sets
 from sim.tasks import SUBSKILLS, get_task
 from sim.vehicle import FlightMode, Vehicle
+from trainer.pilot_report import measure
 
 PARAMS = MultirotorParams()
+EXPERT_LIKE, NOVICE_LIKE = get_profile("progressive-10"), get_profile("progressive-1")
 
 
-def _uniform(name, noise, delay):
-    return PilotProfile(name, "test", (noise,) * len(SUBSKILLS), (delay,) * len(SUBSKILLS))
+def _uniform(name, noise, delay, **handling):
+    return PilotProfile(name, "test", (Handling((noise,) * 4, delay=delay, **handling),) * len(SUBSKILLS))
+
+
+def _weak_in(name, weak):
+    """Expert-like everywhere but novice-like in the sub-skills ``weak``."""
+    return PilotProfile(name, "test", tuple(
+        (NOVICE_LIKE if s in weak else EXPERT_LIKE).of(s) for s in SUBSKILLS))
 
 
 def _fly(profiles, task, seed=0):
@@ -48,14 +45,6 @@ def _fly(profiles, task, seed=0):
     return error
 
 
-def _rmse_by_subskill(error, task, columns):
-    """Mean over ``columns`` of the per-run RMSE within each sub-skill's segments."""
-    return {
-        s: float(np.sqrt((error[task.subskill == i][:, columns] ** 2).mean(axis=0)).mean())
-        for i, s in enumerate(SUBSKILLS) if (task.subskill == i).any()
-    }
-
-
 @pytest.mark.parametrize("name", ["B", "C"])  # A, the simplest, is flown over MAVLink below
 def test_nominal_tracker_follows_every_task_closely(name):
     task = get_task(name)
@@ -66,65 +55,47 @@ def test_nominal_tracker_follows_every_task_closely(name):
 
 def test_novices_err_clearly_more_than_experts():
     task = get_task("C")
-    experts, novices = expert_profiles(), novice_profiles()
+    experts, novices = profile_sets()["expert"], profile_sets()["novice"]
     error = _fly(experts + novices, task, seed=3)
     rmse = np.sqrt((error**2).mean(axis=0))
     expert, novice = rmse[: len(experts)], rmse[len(experts):]
     print(f"\ntask C position RMSE, m: experts {np.round(expert, 3)}  novices {np.round(novice, 3)}")
-    assert expert.max() < 0.2
-    assert novice.min() > 2.0 * expert.max()
-    assert novice.mean() > 4.0 * expert.mean()
+    assert expert.max() < 0.15
+    assert novice.min() > 5.0 * expert.max()
 
 
-def _error_increase(weak_profiles, task, repeats=3):
-    """Per profile and sub-skill: RMSE above an expert-like baseline flown alongside, m."""
-    base = _uniform("base", *EXPERT_LIKE)
-    profiles = [p for p in (base, *weak_profiles) for _ in range(repeats)]
-    error = _fly(profiles, task, seed=7)
-    baseline = _rmse_by_subskill(error, task, slice(0, repeats))
-    increase = {}
-    for i, profile in enumerate(weak_profiles, start=1):
-        mine = _rmse_by_subskill(error, task, slice(i * repeats, (i + 1) * repeats))
-        increase[profile.name] = {s: mine[s] - baseline[s] for s in mine}
-    return baseline, increase
-
-
-def _print_table(title, baseline, increase):
-    print(f"\n{title}\n{'':<22}" + "".join(f"{s:>15}" for s in baseline))
-    print(f"{'expert-like RMSE':<22}" + "".join(f"{v:15.3f}" for v in baseline.values()))
-    for name, row in increase.items():
-        print(f"{name + ' +':<22}" + "".join(f"{v:15.3f}" for v in row.values()))
+def _print_signature(title, signature):
+    print(f"\n{title}\n{'':<16}" + "".join(f"{s:>15}" for s in SUBSKILLS))
+    for i, p in enumerate(signature.profiles):
+        print(f"{p.name + ' RMSE':<16}" + "".join(f"{v:15.2f}" for v in signature.rmse[i]))
 
 
 def test_a_weak_subskill_raises_the_error_in_its_own_segments_most():
-    task = get_task("C")  # holds all five sub-skills
-    (expert_noise, expert_delay), (novice_noise, novice_delay) = EXPERT_LIKE, NOVICE_LIKE
-    weak = [
-        PilotProfile(
-            f"weak-{s}", "test",
-            tuple(novice_noise if other == s else expert_noise for other in SUBSKILLS),
-            tuple(novice_delay if other == s else expert_delay for other in SUBSKILLS),
-        )
-        for s in SUBSKILLS
-    ]
-    baseline, increase = _error_increase(weak, task)
-    _print_table("task C: position RMSE increase over expert-like, m, per segment sub-skill", baseline, increase)
-    for s in SUBSKILLS:
-        row = increase[f"weak-{s}"]
-        assert max(row, key=row.get) == s, f"weak-{s} raised the error most in another sub-skill: {row}"
-        assert row[s] > 0.15
+    profiles = [EXPERT_LIKE] + [_weak_in(f"weak-{s}", {s}) for s in SUBSKILLS]
+    signature = measure(profiles, tasks=("C",), repeats=3, seed=7)  # C holds all five sub-skills
+    _print_signature("task C: position RMSE, m, per segment sub-skill", signature)
+    increase = signature.rmse[1:] - signature.rmse[0]
+    for i, s in enumerate(SUBSKILLS):
+        # The error a weak segment leaves carries into the next one for a second or two (a hover's
+        # drift into the turn that follows it), so the own sub-skill must be among the top two.
+        assert i in np.argsort(increase[i])[-2:], f"weak-{s} raised other sub-skills' error more: {increase[i]}"
+        assert increase[i, i] > 0.5
 
 
-def test_uneven_pilots_err_more_in_their_weak_subskills():
-    task = get_task("C")
-    profiles = uneven_profiles()
-    baseline, increase = _error_increase(profiles, task)
-    _print_table("task C: uneven pilots, position RMSE increase over expert-like, m", baseline, increase)
-    for profile in profiles:
-        weak = [s for s, noise in zip(SUBSKILLS, profile.noise) if noise > EXPERT_LIKE[0]]
-        strong = [s for s in SUBSKILLS if s not in weak]
-        row = increase[profile.name]
-        assert min(row[s] for s in weak) > np.mean([row[s] for s in strong]), profile.name
+def test_uneven_pilots_are_noisiest_and_err_most_in_their_weak_subskills_channels():
+    uneven = profile_sets()["uneven"]
+    signature = measure((EXPERT_LIKE, *uneven), repeats=2, seed=5)
+    _print_signature("uneven pilots: position RMSE, m", signature)
+    relative = signature.relative_noise(0)
+    for row, profile in enumerate(uneven, start=1):
+        weak = profile.weak_subskills
+        strong = [SUBSKILLS.index(s) for s in SUBSKILLS if s not in weak]
+        for s in weak:
+            own = [CHANNELS.index(c) for c in SUBSKILL_CHANNELS[s]]
+            noisiest = relative[row, SUBSKILLS.index(s), own].max()
+            assert noisiest > relative[row][np.ix_(strong, own)].max(), (profile.name, s)
+        rmse = signature.rmse[row]
+        assert min(rmse[SUBSKILLS.index(s)] for s in weak) > rmse[strong].mean(), profile.name
 
 
 def test_delay_holds_back_the_decided_command():
@@ -132,7 +103,7 @@ def test_delay_holds_back_the_decided_command():
     delay_ticks = 5
     pilots = Pilots([_uniform("slow", 0.0, delay_ticks * DT)] * 2, task, np.random.default_rng(0))
     rng = np.random.default_rng(1)
-    states = [hover_state(2, altitude=3.0) + rng.normal(scale=0.3, size=(2, 12)) for _ in range(20)]
+    states = [hover_state(2, altitude=10.0) + rng.normal(scale=0.3, size=(2, 12)) for _ in range(20)]
     for k, state in enumerate(states):
         u = pilots.command(state, k)
         if k < delay_ticks:
@@ -142,23 +113,40 @@ def test_delay_holds_back_the_decided_command():
             assert np.allclose(u, tracking_command(states[k - delay_ticks], task, k - delay_ticks))
 
 
-def test_noise_level_follows_the_current_subskill():
+def test_gain_softens_the_correction_and_lag_delays_the_plan():
+    task = get_task("C")
+    k = next(s for s in task.segments if s.subskill == "slow_stop").start + 20
+    state = hover_state(1, altitude=10.0)
+    state[0, :3] = task.position[k] + [1.0, 0.0, 0.0]  # 1 m past the reference, at rest
+    full, soft = tracking_command(state, task, k), tracking_command(state, task, k, gain=np.array([0.25]))
+    assert abs(soft[0, 1]) < abs(full[0, 1])  # a softer pitch back towards the reference
+    late = tracking_command(state, task, k, lag=np.array([25]))
+    np.testing.assert_allclose(late, tracking_command(state, task, k, lag=25))
+    assert not np.allclose(late, full)
+    # Near the ground the correction is the expert's whatever the handling.
+    low = hover_state(1, altitude=2.0)
+    np.testing.assert_allclose(tracking_command(low, task, k, gain=np.array([0.1])), tracking_command(low, task, k))
+
+
+def test_noise_level_follows_the_current_subskill_and_channel():
     task = get_task("C")
     strafe = next(s for s in task.segments if s.subskill == "strafe")
     hover = next(s for s in task.segments if s.subskill == "hover")
-    noise = tuple(4.0 if s == "strafe" else 1.0 for s in SUBSKILLS)
+    loud = Handling((4.0, 3.0, 1.0, 2.0), tau=0.3, delay=0.0)
+    calm = Handling((1.0, 1.0, 1.0, 1.0), tau=0.3, delay=0.0)
     n = 4000
-    pilots = Pilots([PilotProfile("p", "test", noise, (0.0,) * 5)] * n, task, np.random.default_rng(2))
-    state = hover_state(n, altitude=3.0)
-    for k, expected in ((hover.start, 1.0), (strafe.start + 10, 4.0)):
+    profile = PilotProfile("p", "test", tuple(loud if s == "strafe" else calm for s in SUBSKILLS))
+    pilots = Pilots([profile] * n, task, np.random.default_rng(2))
+    state = hover_state(n, altitude=10.0)
+    for k, handling in ((hover.start, calm), (strafe.start + 10, loud)):
         deviation = pilots.command(state, k) - tracking_command(state, task, k)
-        assert np.allclose(deviation.std(axis=0), expected * NOISE_UNIT, rtol=0.06)
+        assert np.allclose(deviation.std(axis=0), np.array(handling.noise) * NOISE_UNIT, rtol=0.06)
 
 
 def test_same_seed_same_pilot_other_seed_other():
     task = get_task("B")
-    profiles = list(novice_profiles()[:2])
-    state = hover_state(2, altitude=3.0)
+    profiles = list(profile_sets()["novice"][:2])
+    state = hover_state(2, altitude=10.0)
 
     def commands(seed):
         pilots = Pilots(profiles, task, np.random.default_rng(seed))
@@ -170,7 +158,7 @@ def test_same_seed_same_pilot_other_seed_other():
 
 def test_commands_stay_inside_the_vehicle_limits():
     pilots = Pilots([_uniform("wild", 200.0, 0.0)] * 50, get_task("A"), np.random.default_rng(0))
-    u = np.vstack([pilots.command(hover_state(50, altitude=3.0), k) for k in range(20)])
+    u = np.vstack([pilots.command(hover_state(50, altitude=10.0), k) for k in range(20)])
     assert np.abs(u[:, :2]).max() <= PARAMS.max_tilt and np.abs(u[:, 2]).max() <= PARAMS.max_yaw_rate
     assert u[:, 3].min() >= 0.0 and u[:, 3].max() <= PARAMS.max_thrust
 
@@ -180,27 +168,31 @@ def test_profile_sets_follow_the_paper():
     assert {name: len(p) for name, p in sets.items()} == {"expert": 6, "novice": 6, "progressive": 10, "uneven": 3}
     names = [p.name for ps in sets.values() for p in ps]
     assert len(set(names)) == len(names)
-    # Pilots differ per sub-skill, and every novice is worse than every expert everywhere.
-    assert len({p.noise for p in expert_profiles()}) == 6 and len(set(expert_profiles()[0].delay)) > 1
-    assert min(min(p.noise) for p in novice_profiles()) > max(max(p.noise) for p in expert_profiles())
-    assert min(min(p.delay) for p in novice_profiles()) > max(max(p.delay) for p in expert_profiles())
-    levels = progressive_profiles()
+    # Pilots differ per sub-skill; experts are weak nowhere, novices everywhere.
+    assert len({p.handling for p in sets["expert"]}) == 6 and len({h.delay for h in sets["expert"][0].handling}) > 1
+    assert all(p.weak_subskills == () for p in sets["expert"])
+    assert all(p.weak_subskills == SUBSKILLS for p in sets["novice"])
+    levels = sets["progressive"]
     assert [p.level for p in levels] == list(range(1, 11))
-    assert all(a.noise[0] > b.noise[0] and a.delay[0] > b.delay[0] for a, b in zip(levels, levels[1:]))
+    for s in SUBSKILLS:
+        noise = [max(p.of(s).noise) for p in levels]
+        assert all(a > b for a, b in zip(noise, noise[1:])), s
     # Each uneven pilot is strong somewhere and weak somewhere; every sub-skill is weak for someone.
-    weak = [{s for s, v in zip(SUBSKILLS, p.noise) if v > EXPERT_LIKE[0]} for p in uneven_profiles()]
+    weak = [set(p.weak_subskills) for p in sets["uneven"]]
     assert all(0 < len(w) < len(SUBSKILLS) for w in weak) and set().union(*weak) == set(SUBSKILLS)
-    assert get_profile("novice-2") is novice_profiles()[1]
+    assert get_profile("uneven-2").weak_subskills == ("ascend_descend", "slow_stop")  # paper Fig. 4, pilot 2
+    assert get_profile("novice-2") is sets["novice"][1]
 
 
 def test_bad_profiles_and_states_are_refused():
     with pytest.raises(ValueError, match="unknown pilot profile"):
         get_profile("novice-7")
-    with pytest.raises(ValueError, match="5 finite values"):
-        PilotProfile("bad", "test", (1.0,) * 4, (0.1,) * 5)
-    with pytest.raises(ValueError, match="5 finite values"):
-        PilotProfile("bad", "test", (1.0, 1.0, float("nan"), 1.0, 1.0), (0.1,) * 5)
-    pilots = Pilots(expert_profiles()[:2], get_task("A"), np.random.default_rng(0))
+    with pytest.raises(ValueError, match="a handling for each of 5"):
+        PilotProfile("bad", "test", (Handling(),) * 4)
+    with pytest.raises(ValueError, match=r"turn\.noise\.yaw_rate: must be finite"):
+        PilotProfile("bad", "test", tuple(Handling((1, 1, float("nan"), 1)) if s == "turn" else Handling()
+                                          for s in SUBSKILLS))
+    pilots = Pilots(profile_sets()["expert"][:2], get_task("A"), np.random.default_rng(0))
     with pytest.raises(ValueError, match="expected states"):
         pilots.command(hover_state(3), 0)
 

@@ -14,6 +14,10 @@ progressive ``progressive-1..10``, level 1..10 (10)        evaluation, paper Fig
 uneven      ``uneven-1..3`` (6)                            evaluation, paper Table 2
 =========== ============================================= ==========================
 
+The profiles are ``sim/profiles/<dataset>.toml``. A user's own file (``GenerateConfig.profiles``,
+``copilot data generate --profiles FILE``) adds a dataset per group it names (10 runs per pilot),
+flown the same way; a profile of the same name as a shipped one replaces it.
+
 File format: one Parquet file per dataset, ``<out>/<dataset>.parquet`` (written as
 ``.parquet.partial`` and renamed when complete, so a file that exists is whole), one row per
 run and tick (50 Hz), sorted by ``run`` then ``step``. pandas (``pd.read_parquet``), polars and
@@ -53,6 +57,7 @@ from __future__ import annotations
 
 import json
 import logging
+import zlib
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -100,7 +105,7 @@ log = logging.getLogger(__name__)
 
 SCHEMA_VERSION = 1
 DATASETS = ("expert", "novice", "progressive", "uneven")
-RUNS_PER_PILOT = {"expert": 10, "novice": 10, "progressive": 10, "uneven": 6}  # paper III.C
+RUNS_PER_PILOT = {"expert": 10, "novice": 10, "progressive": 10, "uneven": 6}  # paper III.C; others 10
 
 ID_COLUMNS = ("run", "pilot", "group", "level", "task", "repeat", "step", "time")
 STATE_COLUMNS = ("pn", "pe", "pd", "vn", "ve", "vd", "roll", "pitch", "yaw", "p", "q", "r")
@@ -132,7 +137,9 @@ class GenerateConfig:
     seed: int = 0
     """seed of every run's noise; the same seed gives the same files"""
     datasets: tuple[str, ...] = DATASETS
-    """which datasets to write"""
+    """which datasets to write: shipped sets or groups of ``profiles``"""
+    profiles: tuple[PilotProfile, ...] = ()
+    """a user's own profiles (``--profiles FILE``): each group is a dataset; same names replace shipped ones"""
     tasks: tuple[str, ...] = TASK_NAMES
     """which tasks every pilot flies"""
     runs: int | None = None
@@ -224,23 +231,29 @@ def _to_table(columns: dict, schema: pa.Schema) -> pa.Table:
     return pa.Table.from_arrays([array(f) for f in schema], schema=schema)
 
 
-def _runs_plan(dataset: str, runs: int | None) -> tuple[list[PilotProfile], np.ndarray]:
+def _runs_plan(pilots: Sequence[PilotProfile], dataset: str, runs: int | None) -> tuple[list[PilotProfile], np.ndarray]:
     """Every run of a dataset on one task: the profile and repetition index of each."""
-    repeats = runs if runs is not None else RUNS_PER_PILOT[dataset]
-    profiles = [p for p in profile_sets()[dataset] for _ in range(repeats)]
-    return profiles, np.tile(np.arange(repeats), len(profile_sets()[dataset]))
+    repeats = runs if runs is not None else RUNS_PER_PILOT.get(dataset, 10)
+    profiles = [p for p in pilots for _ in range(repeats)]
+    return profiles, np.tile(np.arange(repeats), len(pilots))
+
+
+def _stream(dataset: str) -> int:
+    """A dataset's random stream: the shipped sets by position, a user's group by its name."""
+    return DATASETS.index(dataset) if dataset in DATASETS else len(DATASETS) + zlib.crc32(dataset.encode())
 
 
 def generate(config: GenerateConfig) -> dict[str, tuple[Path, list[RunError]]]:
     """Write every configured dataset; returns its path and per-run tracking errors."""
-    unknown = sorted(set(config.datasets) - set(DATASETS))
+    sets = profile_sets(config.profiles)
+    unknown = sorted(set(config.datasets) - set(sets))
     if unknown:
-        raise ValueError(f"unknown dataset(s) {unknown}; choose from {', '.join(DATASETS)}")
+        raise ValueError(f"unknown dataset(s) {unknown}; choose from {', '.join(sets)}")
     if config.runs is not None and config.runs < 1:
         raise ValueError(f"runs must be at least 1, got {config.runs}")
     tasks = [get_task(name) for name in config.tasks]
     config.out.mkdir(parents=True, exist_ok=True)
-    plans = {name: _runs_plan(name, config.runs) for name in config.datasets}
+    plans = {name: _runs_plan(sets[name], name, config.runs) for name in config.datasets}
     total = sum(len(task) for task in tasks) * len(plans)
     results = {}
     with tqdm(total=total, unit="tick", desc="flying", disable=not config.progress) as progress:
@@ -248,7 +261,7 @@ def generate(config: GenerateConfig) -> dict[str, tuple[Path, list[RunError]]]:
             metadata = {
                 "schema_version": SCHEMA_VERSION, "dataset": name, "seed": config.seed, "dt": DT,
                 "subskills": list(SUBSKILLS), "tasks": [t.name for t in tasks],
-                "profiles": [p.as_dict() for p in profile_sets()[name]],
+                "profiles": [p.as_dict() for p in sets[name]],
             }
             schema = _schema(metadata)
             path = config.out / f"{name}.parquet"
@@ -257,7 +270,7 @@ def generate(config: GenerateConfig) -> dict[str, tuple[Path, list[RunError]]]:
             with pq.ParquetWriter(partial, schema, compression="zstd") as writer:
                 for task in tasks:
                     progress.set_postfix_str(f"{name} {task.name}")
-                    rng = np.random.default_rng([config.seed, DATASETS.index(name), TASK_NAMES.index(task.name)])
+                    rng = np.random.default_rng([config.seed, _stream(name), TASK_NAMES.index(task.name)])
                     flight = fly(profiles, repeats, task, rng, config.params, progress)
                     columns = _columns(flight, first_run=len(errors))
                     errors += tracking_errors(columns)
