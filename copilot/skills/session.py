@@ -6,8 +6,8 @@ vehicle is armed, in OFFBOARD and within ``start_radius`` of the task's start (t
 distribution's first mean), and from then ``k`` counts 50 Hz ticks. It **ends** at the task's
 end (k reaches T), or when the vehicle disarms or leaves OFFBOARD (a landing switches PX4 to
 LAND). An armed session starts once per flight: after it ends it waits for the vehicle to
-leave OFFBOARD before it can start again. ``begin`` starts one at once (offline evaluation,
-where no vehicle reports its mode).
+leave OFFBOARD before it can start again. ``arm(..., immediate=True)`` starts it on the next
+tick wherever the vehicle is (offline evaluation, where no vehicle reports its mode).
 
 Known limit: a pilot that takes off to the start and holds there before flying the task
 (``copilot pilot`` holds 3 s) starts the clock when it arrives, so k leads the pilot's own
@@ -37,6 +37,7 @@ class Session:
     trainee: str
     length: int  # T, ticks of the task's expert distribution
     state: str = "armed"  # armed -> active -> ended
+    immediate: bool = False  # start on the next tick, whatever the vehicle does
     k: int | None = None
     started_at: float | None = None
     ended_at: float | None = None
@@ -57,18 +58,11 @@ class Sessions:
     current: Session | None = None
     _left_offboard: bool = field(default=True, repr=False)
 
-    def arm(self, task: str, trainee: str = "") -> Session:
+    def arm(self, task: str, trainee: str = "", immediate: bool = False) -> Session:
         if task not in self.starts:
             raise ValueError(f"unknown task {task!r}; the bundle has {', '.join(sorted(self.starts))}")
-        self.current = Session(task, trainee, self.lengths[task])
+        self.current = Session(task, trainee, self.lengths[task], immediate=immediate)
         return self.current
-
-    def begin(self, task: str, trainee: str = "", now: float = 0.0) -> Session:
-        """Arm and start at once, k = 0 (offline: no vehicle to wait for)."""
-        session = self.arm(task, trainee)
-        session.state, session.k, session.started_at = "active", 0, now
-        self._left_offboard = False
-        return session
 
     def clear(self) -> None:
         self.current = None
@@ -90,9 +84,9 @@ class Sessions:
                 self._end(s, now, "disarmed or left OFFBOARD")
             elif s.k >= s.length:
                 self._end(s, now, "task complete")
-        elif s.state != "active" and flying and self._left_offboard and x is not None \
-                and np.linalg.norm(x[:3] - self.starts[s.task]) <= self.start_radius:
-            s.state, s.k, s.started_at, s.end_reason = "active", 0, now, None
+        elif s.immediate or (flying and self._left_offboard and x is not None
+                             and np.linalg.norm(x[:3] - self.starts[s.task]) <= self.start_radius):
+            s.state, s.k, s.started_at, s.end_reason, s.immediate = "active", 0, now, None, False
             self._left_offboard = False
         return s if s.state == "active" else None
 

@@ -1,0 +1,57 @@
+"""The co-pilot in the proxy's assist seam: ``Tick`` in, ``Decision`` out.
+
+The decision core steps on the proxy's fixed 50 Hz timer tick, exactly once a tick, with the
+latest pilot command (zero-order hold for a slower pilot): so the window has no holes and no
+doubles whatever rate the pilot streams at or whether an answer came late. On that tick it
+sends a command of its own only where the pilot left a gap (``pilot_age`` over 1.25 ticks:
+a 20 Hz MAVSDK app) and the co-pilot assists; a 50 Hz pilot's frames are never duplicated.
+
+A pilot frame is transformed with the last step's alpha and u_a (``blend_latest``): no solver
+on the pilot's path, so the frame waits microseconds, not an MPC solve. It runs inline on the
+event loop; the step (classifier, discriminators, MPC: a few ms) too, bounded by the MPC's
+time limit, below the proxy's 10 ms budget. A step over the budget still counts as observed;
+its command is dropped and the fallback "late" recorded.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from copilot.conventions import DT
+from copilot.mavlink.core import Tick
+from copilot.skills.decision import Decision, DecisionCore
+
+__all__ = ["CopilotAnswer", "CopilotAssist"]
+
+GAP = 1.25 * DT  # s; a held pilot command older than this is filled in on the timer tick
+
+
+@dataclass(frozen=True, slots=True)
+class CopilotAnswer:
+    """The seam's ``Answer``: the command (None: the pilot's, or nothing on a timer tick) and why not."""
+
+    u: np.ndarray | None
+    fallback: str | None
+
+
+class CopilotAssist:
+    """``on_step(decision, seconds)`` sees every step and its wall time (the API's histogram, the record)."""
+
+    inline = True
+
+    def __init__(self, core: DecisionCore, on_step: Callable[[Decision, float], None] | None = None):
+        self.core, self.on_step = core, on_step
+
+    def command(self, tick: Tick) -> CopilotAnswer:
+        if tick.trigger == "pilot":
+            return CopilotAnswer(*self.core.blend_latest(tick.u_h, tick.x_age))
+        start = time.perf_counter()
+        decision = self.core.step(tick.now, tick.x, tick.u_h, tick.x_age, tick.armed, tick.custom_mode)
+        if self.on_step is not None:
+            self.on_step(decision, time.perf_counter() - start)
+        # A fresh pilot frame of this tick went out (blended) already: send nothing more.
+        return CopilotAnswer(None if tick.pilot_age < GAP else decision.u, decision.fallback)

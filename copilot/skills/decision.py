@@ -1,0 +1,264 @@
+"""The decision core: one 50 Hz tick of (time, x, u_h) in, one ``Decision`` out (design.md, "one tick").
+
+The proxy drives it online (``copilot.skills.assist``); evaluation drives it offline, so what
+is evaluated is what ships. It is sans-IO: time is passed in, nothing blocks, nothing raises
+on input. Per tick, ``step(now, x, u_h)``:
+
+1. push ``[x, u_h]`` into the window (the pilot's own command, ``window.py``);
+2. the session clock advances (``session.py``); without an active session alpha is 1;
+3. once the window holds ``min_window`` ticks (1 s), the classifier gives p(z | window) and
+   z = argmax, every ``classify_every`` ticks (the LSTM over 150 ticks is most of a step's
+   cost; z is held between); before that there is no z and no MD-SC score, so alpha stays 1;
+4. the discriminators score the tick: MD-SC under each sub-skill, SD-SC unconditioned, and,
+   in a session, the reference-aware D on the tracking error; the smoothed scores are
+   updated (``scores.py``: per sub-skill under the confidence rule, and one global);
+5. the mode picks the score and alpha: ``nsc`` 1; ``fixed:A`` A; ``sd-sc`` the authority
+   mapping of the global score; ``md-sc`` of z's score; ``md-sc-ref`` of z's reference-aware
+   score (outside a session, of the paper's MD-SC score);
+6. alpha = 1 ends here: ``u`` is None, the pilot's frame goes out as it came;
+7. else the MPC on the session's task expert distribution at tick k gives u_a, and
+   ``u = alpha u_h + (1 - alpha) u_a``, clipped into the vehicle's limits (``blend.py``).
+
+Never worse than no co-pilot. Each of these leaves ``u`` None (the pilot's command) and is
+counted in ``counts`` by reason: ``no_telemetry`` (no state yet), ``stale_telemetry`` (x
+older than ``stale_after_s``), ``mpc_failed: <status>``, ``non_finite_assist``. ``clipped``
+counts blends the limits changed (that command is still sent).
+
+``blend_latest(u_h, x_age)`` re-blends a newer pilot command with the last step's alpha and
+u_a: the proxy transforms each pilot frame with it, at no solver cost, while ``step`` runs on
+the proxy's 50 Hz tick, exactly once per tick (``assist.py``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+from copilot.assist.mpc import Mpc, MpcConfig
+from copilot.conventions import DT, MODES, SUBSKILLS
+from copilot.skills.authority import AUTHORITIES
+from copilot.skills.blend import VehicleSpec, blend
+from copilot.skills.features import tracking_error
+from copilot.skills.scores import ScoreConfig, SmoothedScore, SubskillScores
+from copilot.skills.session import Session, Sessions
+from copilot.skills.window import Window
+
+__all__ = ["ALL_MODES", "Decision", "DecisionConfig", "DecisionCore", "parse_mode"]
+
+REFERENCE_MODE = "md-sc-ref"
+ALL_MODES = (*MODES, REFERENCE_MODE, "fixed:ALPHA")
+"""Modes ``--mode`` takes: the paper's three, the reference-aware one, and a fixed alpha."""
+
+
+def parse_mode(text: str) -> str:
+    """``text`` as a mode name (``fixed:0.50`` normalised), or ValueError saying what is allowed."""
+    if text in MODES or text == REFERENCE_MODE:
+        return text
+    if text.startswith("fixed:"):
+        try:
+            alpha = float(text[6:])
+        except ValueError:
+            alpha = math.nan
+        if 0.0 <= alpha <= 1.0:
+            return f"fixed:{alpha:g}"
+    raise ValueError(f"unknown mode {text!r}; choose one of {', '.join(ALL_MODES)} (ALPHA in [0, 1])")
+
+
+@dataclass(frozen=True)
+class DecisionConfig:
+    mode: str = "md-sc"
+    """nsc, sd-sc, md-sc, md-sc-ref or fixed:ALPHA."""
+    authority: str = "paper"
+    """paper (the step mapping) or smooth (hysteresis, dwell, slew); evaluation picks the default."""
+    scores: ScoreConfig = ScoreConfig()
+    """Smoothing and confidence rule of the scores."""
+    min_window: int = 50
+    """Ticks in the window before the classifier is asked (1 s)."""
+    classify_every: int = 5
+    """Ticks between classifier calls (10 Hz); the discriminators score every tick."""
+    stale_after_s: float = 0.2
+    """s; older telemetry means pass-through."""
+    start_radius: float = 1.0
+    """m from the task's start within which a session starts."""
+    mpc: MpcConfig = MpcConfig(time_limit=0.006)
+    """The MPC's tuning; its time limit stays below the proxy's 10 ms per-tick budget."""
+
+    def __post_init__(self):
+        object.__setattr__(self, "mode", parse_mode(self.mode))
+        if self.authority not in AUTHORITIES:
+            raise ValueError(f"authority must be one of {', '.join(AUTHORITIES)}; got {self.authority!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class Decision:
+    """One tick's decision. ``u`` None: the pilot's command goes out unchanged."""
+
+    t: float
+    u: np.ndarray | None
+    x: np.ndarray | None
+    u_h: np.ndarray
+    u_a: np.ndarray | None
+    alpha: float
+    subskill: str | None
+    confidence: float | None  # the classifier's probability of ``subskill``
+    scores: tuple[float | None, ...]  # smoothed score per sub-skill (reference-aware ones in md-sc-ref)
+    score: float | None  # the score alpha came from
+    mode: str
+    k: int | None  # session tick, None outside a session
+    mpc_status: str | None = None
+    fallback: str | None = None
+    clipped: bool = False
+
+    @property
+    def assistance(self) -> float:
+        return 1.0 - self.alpha
+
+
+class DecisionCore:
+    """See the module docstring. ``bundle`` None is allowed only in mode nsc (no scores then).
+
+    ``mpcs`` (task -> object with ``solve(x, k)`` and ``reset()``) replaces the MPCs built from
+    the bundle's expert distributions: tests inject failing ones.
+    """
+
+    def __init__(self, bundle, config: DecisionConfig = DecisionConfig(), vehicle: VehicleSpec = VehicleSpec(),
+                 mpcs: dict | None = None):
+        if bundle is None and config.mode != "nsc":
+            raise ValueError(f"mode {config.mode} needs a model bundle (only nsc runs without one)")
+        self.bundle, self.config, self.vehicle = bundle, config, vehicle
+        expert = {} if bundle is None else bundle.expert
+        self.mpcs = mpcs if mpcs is not None else {
+            task: Mpc(vehicle, e.mean, e.cov, e.yaw, config.mpc) for task, e in expert.items()}
+        self.references = {task: reference_of(e) for task, e in expert.items()}
+        self.sessions = Sessions({t: e.mean[0] for t, e in expert.items()}, {t: len(e.mean) for t, e in expert.items()},
+                                 config.start_radius)
+        self.window = Window(config.min_window if bundle is None else bundle.window)
+        self.subskill_scores = SubskillScores(config.scores)
+        self.reference_scores = SubskillScores(config.scores)
+        self.global_score = SmoothedScore(config.scores.tau_s)
+        self.authority = AUTHORITIES[config.authority]()
+        self.counts: Counter[str] = Counter()
+        self.last: Decision | None = None
+        self._mode = config.mode
+        self._last_now: float | None = None
+        self._probs: np.ndarray | None = None
+
+    # -- control (API, CLI) ---------------------------------------------------------------
+    @property
+    def mode(self) -> str:
+        return self._mode
+
+    def set_mode(self, mode: str) -> str:
+        mode = parse_mode(mode)
+        if self.bundle is None and mode != "nsc":
+            raise ValueError("no model bundle loaded: only nsc is available")
+        if mode != self._mode:
+            self._mode = mode
+            self.authority.reset()
+        return mode
+
+    def start_session(self, task: str, trainee: str = "", immediate: bool = False) -> Session:
+        """Arm a session (it starts at the task's start); ``immediate``: on the next step (offline)."""
+        session = self.sessions.arm(task, trainee, immediate)
+        self.mpcs[task].reset()
+        self.authority.reset()
+        return session
+
+    def stop_session(self) -> None:
+        self.sessions.clear()
+        self.authority.reset()
+
+    # -- the tick ---------------------------------------------------------------------------
+    def step(self, now: float, x: np.ndarray | None, u_h: np.ndarray, x_age: float = 0.0,
+             armed: bool | None = None, custom_mode: int | None = None) -> Decision:
+        """One 50 Hz tick (module docstring). ``armed`` None: no vehicle status (offline)."""
+        dt = DT if self._last_now is None else min(max(now - self._last_now, 0.0), 1.0)
+        self._last_now = now
+        self.counts["ticks"] += 1
+        if x is None:
+            return self._decide(now, x, u_h, 1.0, None, None, None, fallback="no_telemetry")
+        self.window.push(x, u_h)
+        session = self.sessions.tick(now, x, armed, custom_mode)
+        z, score = self._score(now, dt, x, u_h, session)
+        mode = self._mode
+        if session is None or mode == "nsc":
+            alpha = 1.0
+        elif mode.startswith("fixed:"):
+            alpha = float(mode[6:])
+        else:
+            alpha = self.authority.update(score, now)
+        if alpha >= 1.0:
+            return self._decide(now, x, u_h, 1.0, z, score, session)
+        if x_age > self.config.stale_after_s:
+            return self._decide(now, x, u_h, alpha, z, score, session, fallback="stale_telemetry")
+        result = self.mpcs[session.task].solve(x, session.k)
+        u_a = np.asarray(result.command, dtype=float)
+        if not result.ok:
+            return self._decide(now, x, u_h, alpha, z, score, session, u_a, result.status, f"mpc_failed: {result.status}")
+        if u_a.shape != (4,) or not np.isfinite(u_a).all():
+            return self._decide(now, x, u_h, alpha, z, score, session, None, result.status, "non_finite_assist")
+        u, clipped = blend(alpha, u_h, u_a, self.vehicle)
+        return self._decide(now, x, u_h, alpha, z, score, session, u_a, result.status, u=u, clipped=clipped)
+
+    def blend_latest(self, u_h: np.ndarray, x_age: float) -> tuple[np.ndarray | None, str | None]:
+        """A newer pilot command blended with the last step's alpha and u_a: (u or None, fallback)."""
+        last = self.last
+        if last is None or last.u is None:  # pass-through, or the step fell back (counted there)
+            return None, None
+        if x_age > self.config.stale_after_s:
+            self.counts["stale_telemetry"] += 1
+            return None, "stale_telemetry"
+        u, clipped = blend(last.alpha, u_h, last.u_a, self.vehicle)
+        self.counts["clipped"] += clipped
+        return u, None
+
+    # -- inside -------------------------------------------------------------------------------
+    def _score(self, now: float, dt: float, x: np.ndarray, u_h: np.ndarray, session: Session | None):
+        """Classify, score and smooth; (z index or None, the score the mode's alpha comes from)."""
+        bundle = self.bundle
+        if bundle is None:
+            return None, None
+        self.global_score.update(bundle.score_unconditioned(x, u_h), dt)
+        z, reference_z = None, None
+        if len(self.window) >= self.config.min_window:
+            if self._probs is None or self.counts["ticks"] % self.config.classify_every == 0:
+                self._probs = bundle.classify(self.window.view())
+            probs = self._probs
+            z, _ = self.subskill_scores.update(probs, bundle.score_conditional(x, u_h), dt, now)
+            if session is not None:
+                error = tracking_error(x, self.references[session.task][min(session.k, session.length - 1)])
+                reference_z, _ = self.reference_scores.update(probs, bundle.score_reference(x, u_h, error), dt, now)
+        if self._mode == "sd-sc":
+            return z, self.global_score.value
+        if self._mode == REFERENCE_MODE and reference_z is not None:
+            return z, self.reference_scores.scores[reference_z].value
+        return z, None if z is None else self.subskill_scores.scores[z].value
+
+    def _decide(self, now, x, u_h, alpha, z, score, session, u_a=None, mpc_status=None, fallback=None, u=None,
+                clipped=False) -> Decision:
+        if fallback is not None:
+            self.counts[fallback.split(":")[0]] += 1
+        self.counts["clipped"] += clipped
+        scores = self.reference_scores if self._mode == REFERENCE_MODE and session is not None else self.subskill_scores
+        decision = Decision(
+            t=now, u=u, x=x, u_h=u_h, u_a=u_a, alpha=alpha,
+            subskill=None if z is None else SUBSKILLS[z],
+            confidence=None if z is None else float(self._probs[z]),
+            scores=tuple(scores.values()), score=score, mode=self._mode,
+            k=None if session is None else session.k, mpc_status=mpc_status, fallback=fallback, clipped=clipped,
+        )
+        self.last = decision
+        return decision
+
+
+def reference_of(expert) -> np.ndarray:
+    """(T, 7) ``[p, v, yaw]`` per tick from an expert distribution: its mean, the mean's rate, its yaw.
+
+    The bundle carries no task reference, so the reference-aware D sees the error from the
+    expert mean, which the expert runs track closely.
+    """
+    velocity = np.gradient(expert.mean, DT, axis=0) if len(expert.mean) > 1 else np.zeros_like(expert.mean)
+    return np.hstack([expert.mean, velocity, expert.yaw[:, None]])
