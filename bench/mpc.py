@@ -39,7 +39,8 @@ from tqdm import tqdm  # noqa: E402
 
 from copilot.assist.mpc import ACCEPTED_STATUSES, Mpc, MpcConfig, prediction_matrices, solver_settings  # noqa: E402
 from copilot.assist.thrust_map import attitude_from_accel  # noqa: E402
-from sim.dynamics import DT, MultirotorParams, hover_state, step  # noqa: E402
+from sim.dynamics import DT, MultirotorParams, hover_state  # noqa: E402
+from sim.rollout import rollout  # noqa: E402
 from sim.tasks import get_task  # noqa: E402
 
 VEHICLE = MultirotorParams()
@@ -124,11 +125,11 @@ def fly(case: str, compare: bool) -> dict:
     mean, cov, yaw = tracking_case() if case == "tracking" else saturated_case()
     mpc = Mpc(VEHICLE, mean, cov, yaw=yaw, config=MpcConfig())
     condensed = CondensedMpc(mpc) if compare else None
-    x = hover_state()
-    x[0, :3] = mean[0]
     record = {key: [] for key in ("wall", "cpu", "condensed_wall", "condensed_cpu", "iterations", "on_box")}
     fallbacks, condensed_failures, gaps = Counter(), 0, []
-    for k in range(len(mean)):
+
+    def assist(k: int, x: np.ndarray) -> np.ndarray:
+        nonlocal condensed_failures
         result, wall, cpu = timed(mpc.solve, x[0], k)
         record["wall"].append(wall)
         record["cpu"].append(cpu)
@@ -142,7 +143,11 @@ def fly(case: str, compare: bool) -> dict:
             condensed_failures += not ok
             if ok and result.ok:
                 gaps.append(float(np.abs(accel - result.accel).max()))
-        x = step(x, result.command[None], DT, VEHICLE)
+        return result.command[None]
+
+    start = hover_state()
+    start[0, :3] = mean[0]
+    rollout(start, assist, len(mean), VEHICLE)
     run = {key: np.array(values) for key, values in record.items()}
     run.update(ticks=len(mean), fallbacks=+fallbacks, condensed_failures=condensed_failures, gaps=np.array(gaps))
     return run

@@ -21,6 +21,7 @@ from copilot.assist.mpc import (
 )
 from copilot.assist.thrust_map import accel_from_attitude
 from sim.dynamics import DT, MultirotorParams, hover_state, step
+from sim.rollout import rollout
 from sim.tasks import TASK_NAMES, get_task
 
 V = MultirotorParams()
@@ -301,12 +302,13 @@ def test_heading_controller_is_proportional_with_feed_forward_and_wraps():
 
 def fly(mpc: Mpc, start: np.ndarray, ticks: int) -> tuple[np.ndarray, list]:
     """Closed loop with the real simulator; returns positions (ticks, 3) and the results."""
-    x, positions, results = start[None], [], []
-    for k in range(ticks):
-        positions.append(x[0, :3])
+    results = []
+
+    def assist(k, x):
         results.append(mpc.solve(x[0], k))
-        x = step(x, results[-1].command[None], DT, V)
-    return np.array(positions), results
+        return results[-1].command[None]
+
+    return rollout(start, assist, ticks, V).states[0, :, :3], results
 
 
 def helix(t: np.ndarray) -> np.ndarray:

@@ -11,10 +11,11 @@ import pytest
 from ports import free_udp_port
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim.dynamics import DT, MultirotorParams, hover_state, step
+from sim.dynamics import DT, MultirotorParams, hover_state
 from sim.pilot_session import Phase, PilotSession
 from sim.pilots import CHANNELS, NOISE_UNIT, SUBSKILL_CHANNELS, Handling, PilotProfile, Pilots, tracking_command
 from sim.profile_files import get_profile, profile_sets
+from sim.rollout import rollout, start_state
 from sim.tasks import SUBSKILLS, get_task
 from sim.vehicle import FlightMode, Vehicle
 from trainer.pilot_report import measure
@@ -35,14 +36,9 @@ def _weak_in(name, weak):
 
 def _fly(profiles, task, seed=0):
     """Closed loop of ``Pilots`` on the simulator; per-vehicle position error at each tick (T, N)."""
-    x = hover_state(len(profiles), yaw=task.yaw[0])
-    x[:, :3] = task.position[0]
     pilots = Pilots(profiles, task, np.random.default_rng(seed))
-    error = np.empty((len(task), len(profiles)))
-    for k in range(len(task)):
-        error[k] = np.linalg.norm(x[:, :3] - task.position[k], axis=1)
-        x = step(x, pilots.command(x, k), DT, PARAMS)
-    return error
+    trace = rollout(start_state(task, len(profiles)), lambda k, x: pilots.command(x, k), len(task))
+    return np.linalg.norm(trace.states[:, :, :3] - task.position, axis=2).T
 
 
 @pytest.mark.parametrize("name", ["B", "C"])  # A, the simplest, is flown over MAVLink below

@@ -68,9 +68,10 @@ import pyarrow.parquet as pq
 from tqdm import tqdm
 
 from copilot.rotations import wrap_angle
-from sim.dynamics import DT, MultirotorParams, hover_state, step
+from sim.dynamics import DT, MultirotorParams
 from sim.pilots import PilotProfile, Pilots
 from sim.profile_files import profile_sets
+from sim.rollout import rollout, start_state
 from sim.tasks import SUBSKILLS, TASK_NAMES, Task, get_task
 
 __all__ = [
@@ -170,21 +171,9 @@ def fly(
     progress: tqdm | None = None,
 ) -> Flight:
     """Fly ``profiles[i]`` on ``task`` from rest at its start, all at once, for the task's length."""
-    n, ticks = len(profiles), len(task)
-    x = hover_state(n, yaw=task.yaw[0])
-    x[:, 0:3] = task.position[0]
     pilots = Pilots(profiles, task, rng, params)
-    states = np.empty((n, ticks, 12))
-    controls = np.empty((n, ticks, 4))
-    for k in range(ticks):
-        u = pilots.command(x, k)
-        states[:, k], controls[:, k] = x, u
-        x = step(x, u, DT, params)
-        if progress is not None and k % 100 == 99:
-            progress.update(100)
-    if progress is not None:
-        progress.update(ticks % 100)
-    return Flight(task, tuple(profiles), np.asarray(repeats), states, controls)
+    trace = rollout(start_state(task, len(profiles)), lambda k, x: pilots.command(x, k), len(task), params, progress)
+    return Flight(task, tuple(profiles), np.asarray(repeats), trace.states, trace.controls)
 
 
 def _columns(flight: Flight, first_run: int) -> dict[str, np.ndarray | pa.Array]:
