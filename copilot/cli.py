@@ -385,7 +385,8 @@ def _cmd_proxy(sub) -> None:
         "proxy",
         help="run the MAVLink proxy between pilots (GCS, MAVSDK, scripts) and a vehicle",
         description="Forward MAVLink between pilot-side links and one vehicle link, unchanged except "
-        "SET_ATTITUDE_TARGET, which passes the assist seam (pass-through for now). Defaults follow PX4 "
+        "SET_ATTITUDE_TARGET, which the co-pilot blends with its MPC assist at the authority the skill "
+        "scores give (--mode). Serves the REST API (--api). Defaults follow PX4 "
         "SITL: QGroundControl (UDP 14550) and MAVSDK apps (UDP 14540) need no configuration, and the "
         "vehicle is the built-in simulator started with `copilot sim --link udpout:127.0.0.1:14580`.",
     )
@@ -400,17 +401,18 @@ def _cmd_proxy(sub) -> None:
 def _cmd_demo(sub) -> None:
     parser = sub.add_parser(
         "demo",
-        help="start the simulator and the proxy together and print how to connect",
-        description="Run the built-in simulated PX4 quadrotor behind the MAVLink proxy in one process. "
-        "Connect QGroundControl, MAVProxy or a MAVSDK app as printed; Ctrl-C stops.",
+        help="start the simulator, the proxy, the co-pilot and its API together and print how to connect",
+        description="Run the built-in simulated PX4 quadrotor behind the MAVLink co-pilot (md-sc, the shipped "
+        "bundle, a session armed on task C) and its REST API in one process. Fly it with "
+        "`copilot pilot`, QGroundControl, MAVProxy or a MAVSDK app as printed; Ctrl-C stops.",
     )
-    _proxy_options(parser)
+    _proxy_options(parser, default_task="C")
     parser.add_argument("--speed", type=_positive, default=1.0,
                         help="simulated seconds per wall second (default: 1, real time)")
     parser.set_defaults(func=_demo)
 
 
-def _proxy_options(parser) -> None:
+def _proxy_options(parser, default_task: str | None = None) -> None:
     parser.add_argument("--pilot", action="append", type=_link, metavar="URL",
                         help="a pilot-side connection string (udpin:, udpout:, tcpin:, tcp:HOST:PORT), repeatable "
                         "(default: udpout:127.0.0.1:14550 and udpout:127.0.0.1:14540, where QGroundControl "
@@ -423,6 +425,35 @@ def _proxy_options(parser) -> None:
     parser.add_argument("--signing-key", type=_signing_key, default=None, metavar="HEX",
                         help="MAVLink 2 signing secret as 64 hex digits, to re-sign signed frames the "
                         "proxy changes (default: none; such frames go out unchanged)")
+    copilot = parser.add_argument_group("co-pilot")
+    copilot.add_argument("--mode", type=_mode, default="md-sc",
+                         help="nsc (no shared control), sd-sc, md-sc, md-sc-ref (reference-aware D) or "
+                         "fixed:ALPHA (default: md-sc)")
+    copilot.add_argument("--bundle", metavar="PATH", default=None,
+                         help="model bundle folder (default: the one shipped in the package)")
+    copilot.add_argument("--authority", choices=("paper", "smooth"), default="paper",
+                         help="score -> alpha: the paper's step map, or with hysteresis, dwell and slew (default: paper)")
+    copilot.add_argument("--confidence", choices=("gate", "weight", "argmax"), default="gate",
+                         help="how classifier uncertainty enters the scores (default: gate)")
+    copilot.add_argument("--task", choices=TASKS, default=default_task,
+                         help="arm a session on this task at start-up (default: "
+                         + (f"{default_task})" if default_task else "none; POST /session arms one)"))
+    copilot.add_argument("--trainee", default="", help="the trainee's name for that session")
+    copilot.add_argument("--api", default="127.0.0.1:8000", metavar="HOST:PORT",
+                         help="REST API listener (default: 127.0.0.1:8000; port 0 picks one)")
+    copilot.add_argument("--api-token", default=None, metavar="TOKEN",
+                         help="Bearer token the API requires; needed for a non-loopback --api")
+    copilot.add_argument("--record", metavar="DIR", default=None,
+                         help="write one row per decision to DIR/decisions-<time>.parquet")
+
+
+def _mode(text: str) -> str:
+    from copilot.skills.decision import parse_mode
+
+    try:
+        return parse_mode(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 def _proxy_config(args):
@@ -437,24 +468,34 @@ def _proxy_config(args):
     return config
 
 
-def _proxy(args) -> int:
+def _copilot_options(args):
+    from pathlib import Path
+
+    from copilot.service import CopilotOptions
+
+    return CopilotOptions(
+        mode=args.mode, bundle=Path(args.bundle) if args.bundle else None, authority=args.authority,
+        confidence=args.confidence, task=args.task, trainee=args.trainee, api=args.api, api_token=args.api_token,
+        record=Path(args.record) if args.record else None)
+
+
+def _proxy(args, builtin_vehicle: bool = False) -> int:
     import asyncio
 
     from copilot.links import until_signalled
-    from copilot.proxy import serve
+    from copilot.service import serve
 
-    asyncio.run(until_signalled(serve(_proxy_config(args))))
+    try:
+        asyncio.run(until_signalled(serve(_proxy_config(args), _copilot_options(args), builtin_vehicle,
+                                          speed=getattr(args, "speed", 1.0))))
+    except (ValueError, OSError) as error:  # a bad bundle, API address or busy port: say so, no traceback
+        print(f"copilot {args.command}: error: {error}", file=sys.stderr)
+        return 2
     return 0
 
 
 def _demo(args) -> int:
-    import asyncio
-
-    from copilot.links import until_signalled
-    from copilot.proxy import run_demo
-
-    asyncio.run(until_signalled(run_demo(_proxy_config(args), speed=args.speed)))
-    return 0
+    return _proxy(args, builtin_vehicle=True)
 
 
 def _link(text: str) -> str:

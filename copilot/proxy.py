@@ -11,10 +11,10 @@ An assist runs in one worker thread under a per-tick time budget (or, if it decl
 ``inline``, cheap and non-blocking, directly on the event loop). If it raises, returns rubbish,
 is still busy with the previous tick, or misses the budget, the pilot's frame goes out
 unchanged within the budget and the fallback is recorded in ``core.fallbacks``. An assist
-may answer with a bare command or with an ``Answer`` (the co-pilot's ``Decision``) that says
-why: its ``fallback`` reason is recorded like the runner's own, and the whole answer reaches
-``Proxy.on_answer``. This module ships ``PassThroughAssist``; the co-pilot
-(``copilot.skills.assist``) plugs into the same seam.
+may answer with a bare command or with an ``Answer`` that says why not: its ``fallback``
+reason (a failed MPC solve, say) is recorded like the runner's own. This module ships
+``PassThroughAssist``; the co-pilot (``copilot.skills.assist``, composed with the API in
+``copilot.service``) plugs into the same seam.
 """
 
 from __future__ import annotations
@@ -72,16 +72,16 @@ class PassThroughAssist:
         return None
 
 
-Done = Callable[[Tick, "np.ndarray | None", "str | None", "Answer | None"], None]
+Done = Callable[[Tick, "np.ndarray | None", "str | None"], None]
 
 
 class AssistRunner:
-    """Asks the assist about each tick and answers ``done(tick, u, fallback, answer)`` within ``budget_s``.
+    """Asks the assist about each tick and answers ``done(tick, u, fallback)`` within ``budget_s``.
 
     A threaded assist runs in one worker thread; a timer on the loop answers "late" when the
     budget runs out, and a tick that finds the worker still busy is answered "busy" at once.
-    Whatever the assist raises becomes the fallback "raised: ...". ``answer`` is the assist's
-    ``Answer`` when it gave one in time (inline: also a late one, not used). ``done`` runs on the loop.
+    Whatever the assist raises becomes the fallback "raised: ..."; an ``Answer`` is unpacked
+    into its command and fallback. ``done`` runs on the loop.
     """
 
     def __init__(self, assist: Assist, budget_s: float):
@@ -90,35 +90,35 @@ class AssistRunner:
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="assist")
         self._busy = False  # the worker is still inside assist.command (maybe a late one)
 
-    def _call(self, tick: Tick) -> tuple[np.ndarray | None, str | None, Answer | None]:
+    def _call(self, tick: Tick) -> tuple[np.ndarray | None, str | None]:
         try:
             result = self.assist.command(tick)
         except Exception as exc:  # the assist's own failure, recorded as data
-            return None, f"raised: {type(exc).__name__}: {exc}", None
+            return None, f"raised: {type(exc).__name__}: {exc}"
         if hasattr(result, "fallback"):
-            return result.u, result.fallback, result
-        return result, None, None
+            return result.u, result.fallback
+        return result, None
 
     def submit(self, tick: Tick, done: Done) -> None:
         if getattr(self.assist, "inline", False):
             start = time.perf_counter()
-            u, fallback, result = self._call(tick)
+            u, fallback = self._call(tick)
             if fallback is None and time.perf_counter() - start > self.budget_s:
                 u, fallback = None, "late"
-            done(tick, u, fallback, result)
+            done(tick, u, fallback)
             return
         if self._busy:
-            done(tick, None, "busy", None)
+            done(tick, None, "busy")
             return
         loop = asyncio.get_running_loop()
         answered = False
 
-        def answer(u, fallback, result=None) -> None:
+        def answer(u, fallback) -> None:
             nonlocal answered
             if not answered:
                 answered = True
                 deadline.cancel()
-                done(tick, u, fallback, result)
+                done(tick, u, fallback)
 
         def work() -> None:
             try:
@@ -177,15 +177,13 @@ class Proxy:
             signing_key=config.signing_key,
             record=self._record if self.tlog else None,
         )
-        self._urls = dict(zip(pilot_names, config.pilots)) | {"vehicle": config.vehicle}
-        self.on_answer: Callable[[Tick, Answer | None, str | None], None] | None = None
-        """Called after each answered tick (on the loop), with the assist's ``Answer`` if any."""
+        self.urls = dict(zip(pilot_names, config.pilots)) | {"vehicle": config.vehicle}
 
     def _record(self, raw: bytes) -> None:
         self.tlog.write(raw, time.time())
 
     async def start(self) -> None:
-        for name, url in self._urls.items():
+        for name, url in self.urls.items():
             link = await open_link(url, self._on_receive, name)
             link.on_peer_gone = self._on_peer_gone
             self.links[name] = link
@@ -205,12 +203,10 @@ class Proxy:
             else:
                 self.runner.submit(item, self._answered)
 
-    def _answered(self, tick: Tick, u, fallback: str | None, answer=None) -> None:
+    def _answered(self, tick: Tick, u, fallback: str | None) -> None:
         if fallback is not None:
             log.debug("assist fell back on %s tick: %s", tick.trigger, fallback)
         self._dispatch(self.core.finish(tick, u, time.monotonic(), fallback))
-        if self.on_answer is not None:
-            self.on_answer(tick, answer, fallback)
 
     async def run(self) -> None:
         """Tick at ``tick_hz``, expire UDP peers, log counters; returns only when cancelled."""
@@ -255,48 +251,3 @@ class Proxy:
         self.runner.close()
         if self.tlog:
             self.tlog.close()
-
-
-async def serve(config: ProxyConfig, assist: Assist | None = None) -> None:
-    """Run a proxy until cancelled (``copilot proxy``)."""
-    await Proxy(config, assist).run()
-
-
-async def run_demo(config: ProxyConfig, speed: float = 1.0, announce=print) -> None:
-    """The built-in simulator behind a proxy, in one process, until cancelled (``copilot demo``).
-
-    ``config.vehicle`` is replaced: the simulator sends to a loopback port the proxy listens on.
-    """
-    from sim.dynamics import MultirotorParams
-    from sim.endpoint import run_vehicle
-
-    params = MultirotorParams()
-    config.vehicle, config.max_thrust = "udpin:127.0.0.1:0", params.max_thrust
-    proxy = Proxy(config)
-    await proxy.start()
-    port = proxy.links["vehicle"].address[1]
-    announce(demo_banner(config))
-    sim = asyncio.create_task(run_vehicle([f"udpout:127.0.0.1:{port}"], speed=speed, params=params))
-    try:
-        await proxy.run()
-    finally:
-        sim.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await sim
-
-
-def demo_banner(config: ProxyConfig) -> str:
-    lines = ["skill-copilot demo: a simulated PX4 quadrotor (system 1) behind the MAVLink proxy.", "Pilot links:"]
-    lines += [f"  {url}" for url in config.pilots]
-    if list(config.pilots) == list(DEFAULT_PILOTS):
-        lines += [
-            "Connect with:",
-            "  QGroundControl  just start it (it listens on UDP 14550)",
-            "  MAVProxy        mavproxy.py --master=udpin:127.0.0.1:14550",
-            '  MAVSDK-Python   await Mavsdk(config).add_any_connection("udpin://0.0.0.0:14540")  (mavsdk.asyncio)',
-            '  pymavlink       mavutil.mavlink_connection("udpin:0.0.0.0:14540")',
-        ]
-    if config.tlog:
-        lines.append(f"Recording the session to {config.tlog}")
-    lines.append("Ctrl-C stops.")
-    return "\n".join(lines)

@@ -182,3 +182,31 @@ def test_through_the_proxy_core_alpha_one_sends_the_pilot_bytes_and_a_blend_re_e
     # The first frame met the last nsc step; each later one is re-encoded; none was inserted.
     assert len(sent) == 10 and sent[0] == commands[0] and all(a != b for a, b in zip(sent[1:], commands[1:]))
     assert not proxy.fallback_counts
+
+
+def fly(bundle, mode: str, profile: str, ticks: int = 1000, seed: int = 3):
+    """A synthetic pilot on task C in closed loop with the real simulator, through the decision core."""
+    from sim.pilots import Pilots
+    from sim.profile_files import get_profile
+    from sim.rollout import rollout, start_state
+    from sim.tasks import get_task
+
+    task = get_task("C")
+    core = DecisionCore(bundle, DecisionConfig(mode=mode))
+    core.start_session("C", immediate=True)
+    pilots = Pilots([get_profile(profile)], task, np.random.default_rng(seed))
+
+    def copilot(k, x):
+        u_h = pilots.command(x, k)
+        d = core.step(k * DT, x[0], u_h[0])
+        return u_h if d.u is None else d.u[None]
+
+    trace = rollout(start_state(task), copilot, ticks)
+    return float(np.sqrt(np.mean(np.sum((trace.states[0, :, :3] - task.position[:ticks]) ** 2, axis=1)))), core
+
+
+def test_assistance_lowers_a_novices_tracking_error_in_closed_loop(bundle):
+    alone, _ = fly(bundle, "nsc", "novice-2")
+    assisted, core = fly(bundle, "fixed:0.1", "novice-2")
+    assert assisted < 0.5 * alone, (assisted, alone)
+    assert core.counts["mpc_failed"] <= 5  # a solve may hit its time limit on a busy machine

@@ -239,7 +239,7 @@ def test_cli_proxy_forwards_and_closes_its_tlog_on_sigterm(tmp_path, udp_socket)
     tlog = tmp_path / "cli.tlog"
     process = subprocess.Popen(
         [sys.executable, "-m", "copilot.cli", "proxy", "--vehicle", f"udpin:127.0.0.1:{vehicle_port}",
-         "--pilot", f"udpin:127.0.0.1:{pilot_port}", "--tlog", str(tlog), "--stats-every", "0.2"],
+         "--pilot", f"udpin:127.0.0.1:{pilot_port}", "--tlog", str(tlog), "--stats-every", "0.2", "--api", "127.0.0.1:0"],
         stderr=subprocess.PIPE, text=True,
     )
     try:

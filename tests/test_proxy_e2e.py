@@ -198,7 +198,7 @@ def test_copilot_demo_serves_the_sim_and_says_how_to_connect(tmp_path):
     port = free_udp_port()
     process = subprocess.Popen(
         [sys.executable, "-m", "copilot.cli", "demo", "--pilot", f"udpin:127.0.0.1:{port}", "--stats-every", "0",
-         "--tlog", str(tmp_path / "demo.tlog")],
+         "--tlog", str(tmp_path / "demo.tlog"), "--api", "127.0.0.1:0"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     try:
@@ -217,4 +217,5 @@ def test_copilot_demo_serves_the_sim_and_says_how_to_connect(tmp_path):
         out, err = process.communicate(timeout=10)
     assert process.returncode == 0, err
     assert "simulated PX4 quadrotor" in out and f"udpin:127.0.0.1:{port}" in out and "Ctrl-C" in out
+    assert "mode md-sc" in out and "task C" in out and "/skills" in out and "/docs" in out
     assert (tmp_path / "demo.tlog").stat().st_size > 0

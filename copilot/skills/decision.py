@@ -1,8 +1,10 @@
 """The decision core: one 50 Hz tick of (time, x, u_h) in, one ``Decision`` out (design.md, "one tick").
 
 The proxy drives it online (``copilot.skills.assist``); evaluation drives it offline, so what
-is evaluated is what ships. It is sans-IO: time is passed in, nothing blocks, nothing raises
-on input. Per tick, ``step(now, x, u_h)``:
+is evaluated is what ships. It is sans-IO: nothing blocks, nothing raises on input. Its clock
+is its ticks: each ``step`` is one tick of ``DT``, so smoothing, dwell and slew mean the same
+in real time, at a sped-up simulator's rate or replaying a dataset; ``now`` only stamps the
+``Decision``. Per tick, ``step(now, x, u_h)``:
 
 1. push ``[x, u_h]`` into the window (the pilot's own command, ``window.py``);
 2. the session clock advances (``session.py``); without an active session alpha is 1;
@@ -143,7 +145,6 @@ class DecisionCore:
         self.counts: Counter[str] = Counter()
         self.last: Decision | None = None
         self._mode = config.mode
-        self._last_now: float | None = None
         self._probs: np.ndarray | None = None
 
     # -- control (API, CLI) ---------------------------------------------------------------
@@ -175,21 +176,20 @@ class DecisionCore:
     def step(self, now: float, x: np.ndarray | None, u_h: np.ndarray, x_age: float = 0.0,
              armed: bool | None = None, custom_mode: int | None = None) -> Decision:
         """One 50 Hz tick (module docstring). ``armed`` None: no vehicle status (offline)."""
-        dt = DT if self._last_now is None else min(max(now - self._last_now, 0.0), 1.0)
-        self._last_now = now
+        clock = self.counts["ticks"] * DT  # the core's own time, s
         self.counts["ticks"] += 1
         if x is None:
             return self._decide(now, x, u_h, 1.0, None, None, None, fallback="no_telemetry")
         self.window.push(x, u_h)
         session = self.sessions.tick(now, x, armed, custom_mode)
-        z, score = self._score(now, dt, x, u_h, session)
+        z, score = self._score(clock, x, u_h, session)
         mode = self._mode
         if session is None or mode == "nsc":
             alpha = 1.0
         elif mode.startswith("fixed:"):
             alpha = float(mode[6:])
         else:
-            alpha = self.authority.update(score, now)
+            alpha = self.authority.update(score, clock)
         if alpha >= 1.0:
             return self._decide(now, x, u_h, 1.0, z, score, session)
         if x_age > self.config.stale_after_s:
@@ -216,21 +216,21 @@ class DecisionCore:
         return u, None
 
     # -- inside -------------------------------------------------------------------------------
-    def _score(self, now: float, dt: float, x: np.ndarray, u_h: np.ndarray, session: Session | None):
+    def _score(self, clock: float, x: np.ndarray, u_h: np.ndarray, session: Session | None):
         """Classify, score and smooth; (z index or None, the score the mode's alpha comes from)."""
         bundle = self.bundle
         if bundle is None:
             return None, None
-        self.global_score.update(bundle.score_unconditioned(x, u_h), dt)
+        self.global_score.update(bundle.score_unconditioned(x, u_h), DT)
         z, reference_z = None, None
         if len(self.window) >= self.config.min_window:
             if self._probs is None or self.counts["ticks"] % self.config.classify_every == 0:
                 self._probs = bundle.classify(self.window.view())
             probs = self._probs
-            z, _ = self.subskill_scores.update(probs, bundle.score_conditional(x, u_h), dt, now)
+            z, _ = self.subskill_scores.update(probs, bundle.score_conditional(x, u_h), DT, clock)
             if session is not None:
                 error = tracking_error(x, self.references[session.task][min(session.k, session.length - 1)])
-                reference_z, _ = self.reference_scores.update(probs, bundle.score_reference(x, u_h, error), dt, now)
+                reference_z, _ = self.reference_scores.update(probs, bundle.score_reference(x, u_h, error), DT, clock)
         if self._mode == "sd-sc":
             return z, self.global_score.value
         if self._mode == REFERENCE_MODE and reference_z is not None:

@@ -1,0 +1,297 @@
+"""The co-pilot's REST API: live skills, the session, the mode, health and metrics.
+
+``CopilotState`` is what the API reads and changes, a plain object over the decision core and
+the proxy's core, tested without sockets. ``make_app`` is the thin FastAPI adapter and
+``ApiServer`` runs it on uvicorn inside the proxy's own asyncio loop, so every handler runs
+between two proxy callbacks and needs no lock. Bad requests get a 4xx with a reason and
+never touch the flight.
+
+    GET  /skills            sub-skill, confidence, scores, alpha, assistance, session, t
+    GET  /session           the session (or null); POST|PUT {"task", "trainee"} arms one; DELETE ends it
+    GET  /mode              the mode; PUT {"mode": "sd-sc"} changes it
+    GET  /health            links, telemetry age, fallbacks by reason, bundle id and metrics
+    GET  /metrics           Prometheus text: ticks, fallbacks, decision latency, frames per link
+    WS   /stream            /skills at 20 Hz
+    GET  /docs              OpenAPI
+
+A listener on a non-loopback address needs a Bearer token (``--api-token``); every route then
+asks for it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import hashlib
+import ipaddress
+import json
+import math
+import time
+from bisect import bisect_left
+
+from fastapi import Body, Depends, FastAPI, HTTPException, WebSocket, WebSocketDisconnect
+from fastapi.requests import HTTPConnection
+from fastapi.responses import JSONResponse, PlainTextResponse
+
+from copilot.conventions import SUBSKILLS
+from copilot.skills.decision import ALL_MODES, DecisionCore
+
+__all__ = ["ApiError", "ApiServer", "CopilotState", "LatencyHistogram", "make_app", "parse_api_address"]
+
+STREAM_HZ = 20.0
+
+
+class ApiError(Exception):
+    """A request the co-pilot refuses; ``status`` is the HTTP status to answer with."""
+
+    def __init__(self, status: int, reason: str):
+        super().__init__(reason)
+        self.status, self.reason = status, reason
+
+
+class LatencyHistogram:
+    """Cumulative Prometheus histogram of durations, s."""
+
+    BUCKETS = (0.0005, 0.001, 0.002, 0.003, 0.005, 0.0075, 0.01, 0.02, 0.05)
+
+    def __init__(self):
+        self.counts = [0] * (len(self.BUCKETS) + 1)
+        self.total = 0.0
+
+    def observe(self, seconds: float) -> None:
+        self.counts[bisect_left(self.BUCKETS, seconds)] += 1
+        self.total += seconds
+
+    def prometheus(self, name: str) -> list[str]:
+        lines, running = [f"# TYPE {name} histogram"], 0
+        for bound, count in zip((*self.BUCKETS, math.inf), self.counts):
+            running += count
+            le = "+Inf" if bound == math.inf else f"{bound:g}"
+            lines.append(f'{name}_bucket{{le="{le}"}} {running}')
+        return [*lines, f"{name}_sum {self.total:.6f}", f"{name}_count {running}"]
+
+
+def bundle_id(manifest: dict | None) -> str | None:
+    """A short content id of a bundle: the first 12 hex digits of its manifest's sha256."""
+    if manifest is None:
+        return None
+    return hashlib.sha256(json.dumps(manifest, sort_keys=True).encode()).hexdigest()[:12]
+
+
+class CopilotState:
+    """The API's view of one co-pilot: ``core`` (decision core), ``proxy`` (its ``Proxy``, optional)."""
+
+    def __init__(self, core: DecisionCore, proxy=None, latency: LatencyHistogram | None = None,
+                 clock=time.monotonic):
+        self.core, self.proxy, self.clock = core, proxy, clock
+        self.latency = latency or LatencyHistogram()
+        manifest = None if core.bundle is None else core.bundle.manifest
+        self.bundle = {"id": bundle_id(manifest), "metrics": None if manifest is None else manifest.get("metrics")}
+
+    # -- reads --------------------------------------------------------------------------------
+    def skills(self) -> dict:
+        d, session = self.core.last, self.core.sessions.current
+        active = session is not None and session.state == "active"
+        scores = (None,) * len(SUBSKILLS) if d is None else d.scores
+        note = None if active else "no active session: scoring only, no assistance"
+        if self.core.mode == "nsc":
+            note = "mode nsc: no assistance"
+        return {
+            "t": None if d is None else d.t,
+            "subskill": None if d is None else d.subskill,
+            "confidence": None if d is None else d.confidence,
+            "mode": self.core.mode,
+            "alpha": 1.0 if d is None else d.alpha,
+            "assistance": 0.0 if d is None else d.assistance,
+            "score": None if d is None else d.score,
+            "scores": dict(zip(SUBSKILLS, scores)),
+            "session": None if session is None else session.as_dict(),
+            "fallback": None if d is None else d.fallback,
+            "mpc_status": None if d is None else d.mpc_status,
+            "note": note,
+        }
+
+    def session(self) -> dict | None:
+        session = self.core.sessions.current
+        return None if session is None else session.as_dict()
+
+    def mode(self) -> dict:
+        return {"mode": self.core.mode, "modes": list(ALL_MODES)}
+
+    def health(self) -> dict:
+        now = self.clock()
+        links, fallbacks, age = {}, {}, None
+        if self.proxy is not None:
+            core = self.proxy.core
+            for name, c in core.counters.items():
+                links[name] = {"url": self.proxy.urls.get(name), "frames_in": c.frames_in, "frames_out": c.frames_out,
+                               "parse_errors": c.parse_errors, "drops": c.drops}
+            fallbacks = dict(core.fallback_counts)
+            age = core.state.age(now)
+        stale = age is None or age > self.core.config.stale_after_s
+        return {
+            "status": "no_telemetry" if stale else "ok",
+            "links": links,
+            "telemetry_age_s": None if age is None or math.isinf(age) else age,
+            "fallbacks": fallbacks,
+            "decision_counts": dict(self.core.counts),
+            "bundle": self.bundle,
+            "mode": self.core.mode,
+        }
+
+    def metrics(self) -> str:
+        lines = ["# TYPE copilot_decisions_total counter", f"copilot_decisions_total {self.core.counts['ticks']}"]
+        lines.append("# TYPE copilot_decision_events_total counter")
+        lines += [f'copilot_decision_events_total{{event="{k}"}} {v}' for k, v in sorted(self.core.counts.items())
+                  if k != "ticks"]
+        lines += self.latency.prometheus("copilot_decision_latency_seconds")
+        d = self.core.last
+        lines += ["# TYPE copilot_alpha gauge", f"copilot_alpha {1.0 if d is None else d.alpha}"]
+        if self.proxy is not None:
+            core = self.proxy.core
+            lines.append("# TYPE copilot_ticks_total counter")
+            lines += [f'copilot_ticks_total{{trigger="{k}"}} {v}' for k, v in sorted(core.ticks.items())]
+            lines.append("# TYPE copilot_fallbacks_total counter")
+            lines += [f'copilot_fallbacks_total{{reason="{k}"}} {v}' for k, v in sorted(core.fallback_counts.items())]
+            lines.append("# TYPE copilot_frames_total counter")
+            for name, c in core.counters.items():
+                lines.append(f'copilot_frames_total{{link="{name}",direction="in"}} {c.frames_in}')
+                lines.append(f'copilot_frames_total{{link="{name}",direction="out"}} {c.frames_out}')
+        return "\n".join(lines) + "\n"
+
+    # -- changes --------------------------------------------------------------------------------
+    def start_session(self, body: dict) -> dict:
+        task, trainee = body.get("task"), body.get("trainee", "")
+        if not isinstance(task, str) or not isinstance(trainee, str):
+            raise ApiError(422, 'expected {"task": "A" | "B" | "C", "trainee": "name"}')
+        try:
+            return self.core.start_session(task, trainee).as_dict()
+        except (ValueError, KeyError) as error:
+            raise ApiError(400, str(error)) from None
+
+    def stop_session(self) -> dict | None:
+        ended = self.session()
+        self.core.stop_session()
+        return ended
+
+    def set_mode(self, body: dict) -> dict:
+        mode = body.get("mode")
+        if not isinstance(mode, str):
+            raise ApiError(422, 'expected {"mode": "<mode>"}')
+        try:
+            self.core.set_mode(mode)
+        except ValueError as error:
+            raise ApiError(400, str(error)) from None
+        return self.mode()
+
+
+def make_app(state: CopilotState, token: str | None = None):
+    """The FastAPI app over ``state``; with ``token`` every route needs ``Authorization: Bearer <token>``."""
+
+    def authorised(connection: HTTPConnection) -> None:
+        if token is not None and connection.headers.get("authorization") != f"Bearer {token}":
+            raise HTTPException(401, "missing or wrong bearer token", headers={"WWW-Authenticate": "Bearer"})
+
+    app = FastAPI(title="skill-copilot", summary="Live sub-skill scores and authority of the MAVLink co-pilot",
+                  dependencies=[Depends(authorised)])
+
+    @app.exception_handler(ApiError)
+    async def refused(request, error: ApiError):
+        return JSONResponse({"detail": error.reason}, status_code=error.status)
+
+    @app.get("/skills")
+    def skills() -> dict:
+        return state.skills()
+
+    @app.get("/session")
+    def get_session() -> dict:
+        return {"session": state.session()}
+
+    @app.post("/session", status_code=201)
+    @app.put("/session", status_code=201)
+    def start_session(body: dict = Body(..., examples=[{"task": "C", "trainee": "ann"}])) -> dict:
+        return {"session": state.start_session(body)}
+
+    @app.delete("/session")
+    def stop_session() -> dict:
+        return {"session": state.stop_session()}
+
+    @app.get("/mode")
+    def get_mode() -> dict:
+        return state.mode()
+
+    @app.put("/mode")
+    def put_mode(body: dict = Body(..., examples=[{"mode": "sd-sc"}])) -> dict:
+        return state.set_mode(body)
+
+    @app.get("/health")
+    def health() -> dict:
+        return state.health()
+
+    @app.get("/metrics", response_class=PlainTextResponse)
+    def metrics() -> str:
+        return state.metrics()
+
+    @app.websocket("/stream")
+    async def stream(websocket: WebSocket) -> None:
+        await websocket.accept()
+        with contextlib.suppress(WebSocketDisconnect):
+            while True:
+                await websocket.send_json(state.skills())
+                await asyncio.sleep(1.0 / STREAM_HZ)
+
+    return app
+
+
+def parse_api_address(text: str, token: str | None) -> tuple[str, int]:
+    """``HOST:PORT`` of the API listener; a non-loopback host without a token is refused."""
+    host, colon, port = text.rpartition(":")
+    try:
+        if not colon:
+            raise ValueError
+        number = int(port)
+        if not 0 <= number <= 65535:
+            raise ValueError
+    except ValueError:
+        raise ValueError(f"--api wants HOST:PORT, got {text!r}") from None
+    host = host.strip("[]") or "127.0.0.1"
+    loopback = host == "localhost"
+    with contextlib.suppress(ValueError):
+        loopback = loopback or ipaddress.ip_address(host).is_loopback
+    if not loopback and not token:
+        raise ValueError(f"--api {text} listens beyond this machine: give --api-token to require a Bearer token")
+    return host, number
+
+
+class ApiServer:
+    """uvicorn serving ``app`` in the running loop: ``await start()``, ``port``, ``await stop()``."""
+
+    def __init__(self, app, host: str, port: int):
+        import uvicorn
+
+        class Server(uvicorn.Server):
+            @contextlib.contextmanager
+            def capture_signals(self):  # the proxy's runner owns SIGINT and SIGTERM
+                yield
+
+        self.server = Server(uvicorn.Config(app, host=host, port=port, log_level="warning", lifespan="off",
+                                            ws="websockets-sansio"))
+        self._task: asyncio.Task | None = None
+
+    async def start(self) -> None:
+        self._task = asyncio.create_task(self.server.serve())
+        while not self.server.started:
+            if self._task.done():
+                self._task.result()  # raises why it could not start (address in use, ...)
+                raise OSError("the API server stopped before it started")
+            await asyncio.sleep(0.01)
+
+    @property
+    def port(self) -> int:
+        return self.server.servers[0].sockets[0].getsockname()[1]
+
+    async def stop(self) -> None:
+        if self._task is not None:
+            self.server.should_exit = True
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._task
