@@ -203,6 +203,10 @@ class Proxy:
             else:
                 self.runner.submit(item, self._answered)
 
+    def announce(self, text: str) -> None:
+        """Tell every pilot link ``text`` (a STATUSTEXT, see ``ProxyCore.announce``)."""
+        self._dispatch(self.core.announce(text))
+
     def _answered(self, tick: Tick, u, fallback: str | None) -> None:
         if fallback is not None:
             log.debug("assist fell back on %s tick: %s", tick.trigger, fallback)

@@ -2,9 +2,9 @@
 
 ``build_core`` loads the bundle and makes the decision core, before any socket opens, so a
 missing or invalid bundle is a clear error at start-up (``--mode nsc`` runs without one).
-``serve`` composes the rest: the ``Proxy`` with the co-pilot in its assist seam, the API on
-uvicorn in the same loop, the decision record, and for the demo the built-in simulator (the
-one place ``copilot`` imports ``sim``).
+``Copilot`` composes the rest: the ``Proxy`` with the co-pilot in its assist seam, the API on
+uvicorn in the same loop, the decision record, the ground-station announcements, and for the
+demo the built-in simulator (the one place ``copilot`` imports ``sim``).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from pathlib import Path
 
 from copilot.proxy import DEFAULT_PILOTS, Proxy, ProxyConfig
 
-__all__ = ["CopilotOptions", "build_core", "serve", "banner"]
+__all__ = ["Copilot", "CopilotOptions", "build_core", "serve", "banner"]
 
 log = logging.getLogger(__name__)
 
@@ -69,62 +69,99 @@ def build_core(options: CopilotOptions, vehicle):
         log.warning("no skill scores (mode nsc without a bundle): %s", error)
         bundle = None
     core = DecisionCore(bundle, config, vehicle)
+    core.warm_up()
     if options.task is not None:
         core.start_session(options.task, options.trainee)
     return core
 
 
-async def serve(config: ProxyConfig, options: CopilotOptions, builtin_vehicle: bool = False, speed: float = 1.0,
-                announce=print) -> None:
-    """Run the co-pilot until cancelled; ``builtin_vehicle``: the simulator too, in this loop (the demo)."""
-    from copilot.api import ApiServer, CopilotState, make_app, parse_api_address
-    from copilot.skills.assist import CopilotAssist
-    from copilot.skills.blend import VehicleSpec
+class Copilot:
+    """The service's parts, composed; ``await start()``, then ``await run()`` until cancelled.
 
-    host, port = parse_api_address(options.api, options.api_token)
-    vehicle = VehicleSpec(max_thrust=config.max_thrust)
-    if builtin_vehicle:
-        from sim.dynamics import MultirotorParams
+    ``builtin_vehicle``: the simulator runs in this loop too, ``speed`` times real time (the
+    demo); the proxy then ticks ``speed`` times faster, so the decision core still steps once
+    per simulated 50 Hz tick.
+    """
 
-        params = MultirotorParams()
-        vehicle = VehicleSpec(params.mass, params.gravity, params.max_thrust, params.max_tilt, params.max_yaw_rate)
-        config.vehicle, config.max_thrust = "udpin:127.0.0.1:0", params.max_thrust
-    core = build_core(options, vehicle)
-    state = CopilotState(core)
-    recorder = None
-    if options.record is not None:
-        from copilot.skills.record import DecisionRecorder
+    def __init__(self, config: ProxyConfig, options: CopilotOptions, builtin_vehicle: bool = False,
+                 speed: float = 1.0):
+        from copilot.api import ApiServer, CopilotState, make_app, parse_api_address
+        from copilot.skills.announce import Announcer
+        from copilot.skills.assist import CopilotAssist
+        from copilot.skills.blend import VehicleSpec
 
-        recorder = DecisionRecorder(options.record)
-
-    def on_step(decision, seconds: float) -> None:
-        state.latency.observe(seconds)
-        if recorder is not None:
-            recorder.write(decision)
-
-    proxy = Proxy(config, CopilotAssist(core, on_step))
-    state.proxy = proxy
-    api = ApiServer(make_app(state, options.api_token), host, port)
-    tasks = []
-    try:
-        await proxy.start()
-        await api.start()
+        host, port = parse_api_address(options.api, options.api_token)
+        self.config, self.options, self.speed, self.params = config, options, speed, None
+        vehicle = VehicleSpec(max_thrust=config.max_thrust)
         if builtin_vehicle:
+            from sim.dynamics import MultirotorParams
+
+            self.params = p = MultirotorParams()
+            vehicle = VehicleSpec(p.mass, p.gravity, p.max_thrust, p.max_tilt, p.max_yaw_rate)
+            config.vehicle, config.max_thrust, config.tick_hz = "udpin:127.0.0.1:0", p.max_thrust, 50.0 * speed
+        self.core = build_core(options, vehicle)
+        self.state = CopilotState(self.core)
+        self.announcer = Announcer()
+        self.recorder = None
+        if options.record is not None:
+            from copilot.skills.record import DecisionRecorder
+
+            self.recorder = DecisionRecorder(options.record)
+        self.proxy = Proxy(config, CopilotAssist(self.core, self._on_step, config.budget_s))
+        self.state.proxy = self.proxy
+        self.api = ApiServer(make_app(self.state, options.api_token), host, port)
+        self._host = host
+        self._sim: asyncio.Task | None = None
+
+    def _on_step(self, decision, seconds: float) -> None:
+        self.state.latency.observe(seconds)
+        if self.recorder is not None:
+            self.recorder.write(decision)
+        if (text := self.announcer.update(decision)) is not None:
+            self.proxy.announce(text)
+
+    @property
+    def api_url(self) -> str:
+        return f"http://{self._host}:{self.api.port}"
+
+    async def start(self) -> None:
+        await self.proxy.start()
+        await self.api.start()
+        if self.params is not None:
             from sim.endpoint import run_vehicle
 
-            link = f"udpout:127.0.0.1:{proxy.links['vehicle'].address[1]}"
-            tasks.append(asyncio.create_task(run_vehicle([link], speed=speed, params=params)))
-        announce(banner(config, options, f"http://{host}:{api.port}", builtin_vehicle))
-        await proxy.run()
-    finally:
-        for task in tasks:
-            task.cancel()
+            link = f"udpout:127.0.0.1:{self.proxy.links['vehicle'].address[1]}"
+            self._sim = asyncio.create_task(run_vehicle([link], speed=self.speed, params=self.params))
+
+    async def run(self) -> None:
+        try:
+            await self.proxy.run()
+        finally:
+            await self.close()
+
+    async def close(self) -> None:
+        """Stop everything; safe to call again."""
+        if self._sim is not None:
+            self._sim.cancel()
             with contextlib.suppress(asyncio.CancelledError):
-                await task
-        await api.stop()
-        proxy.close()  # idempotent: after run() closed it, or after a failed start
-        if recorder is not None:
-            recorder.close()
+                await self._sim
+        await self.api.stop()
+        self.proxy.close()
+        if self.recorder is not None:
+            self.recorder.close()
+            self.recorder = None
+
+
+async def serve(config: ProxyConfig, options: CopilotOptions, builtin_vehicle: bool = False, speed: float = 1.0,
+                announce=print) -> None:
+    """Run the co-pilot until cancelled (``copilot proxy``; ``copilot demo`` with the built-in vehicle)."""
+    copilot = Copilot(config, options, builtin_vehicle, speed)
+    try:
+        await copilot.start()
+        announce(banner(config, copilot.options, copilot.api_url, builtin_vehicle))
+        await copilot.run()
+    finally:
+        await copilot.close()
 
 
 def banner(config: ProxyConfig, options: CopilotOptions, api_url: str, builtin_vehicle: bool) -> str:

@@ -160,3 +160,17 @@ def test_vehicle_spec_is_the_simulators_vehicle():
     p, v = MultirotorParams(), VehicleSpec()
     assert (v.mass, v.gravity, v.max_thrust, v.max_tilt, v.max_yaw_rate) == pytest.approx(
         (p.mass, p.gravity, p.max_thrust, p.max_tilt, p.max_yaw_rate))
+
+
+def test_announcements_say_each_change_at_most_every_interval():
+    from types import SimpleNamespace
+
+    from copilot.skills.announce import Announcer
+
+    said = Announcer(min_interval_s=2.0)
+    d = lambda t, z, alpha: SimpleNamespace(t=t, subskill=z, assistance=1 - alpha)  # noqa: E731
+    assert said.update(d(0.0, None, 1.0)) is None  # nothing known yet
+    assert said.update(d(0.1, "hover", 1.0)) == "co-pilot: hover, no assistance"
+    assert said.update(d(0.2, "turn", 0.5)) is None  # too soon
+    assert said.update(d(2.2, "turn", 0.5)) == "co-pilot: turn, assistance 50%"
+    assert said.update(d(5.0, "turn", 0.5)) is None  # no change

@@ -141,3 +141,15 @@ def test_malformed_input_is_counted_never_raised():
     assert sent(out) == [hb]
     counters = core.counters["pilot"]
     assert counters.parse_errors >= 1 and counters.garbage_bytes >= len(bad) and counters.frames_in == 1
+
+
+def test_announce_sends_a_statustext_to_every_pilot_that_pymavlink_reads():
+    from pymavlink.dialects.v20 import common
+
+    core = ProxyCore(["gcs", "app"], "vehicle", max_thrust=MAX_THRUST)
+    out = core.announce("co-pilot: turn, assistance 50%")
+    assert sorted(item.endpoint for item in out) == ["app", "gcs"] and out[0].data == out[1].data
+    msg = common.MAVLink(None).parse_char(out[0].data)
+    assert msg.get_type() == "STATUSTEXT" and msg.text == "co-pilot: turn, assistance 50%"
+    assert (msg.get_srcSystem(), msg.get_srcComponent(), msg.severity) == (1, 191, 6)
+    assert parse_frame(core.announce("x" * 80)[0].data).seq == 1

@@ -14,6 +14,9 @@ While a pilot tick is out, later frames to the vehicle wait behind it, so the ve
 every pilot stream in order. Commands the timer inserts take the next sequence number of the
 pilot they speak for, and that pilot's later frames to the vehicle are renumbered after them
 (CRC recomputed, signatures redone with the key; without it they go out unchanged).
+
+``announce(text)`` makes a STATUSTEXT of the proxy's own (the vehicle's system id, component
+``ANNOUNCE_COMPID``) for every pilot link: a ground station shows it as a vehicle message.
 """
 
 from __future__ import annotations
@@ -26,13 +29,17 @@ from typing import NamedTuple
 import numpy as np
 
 from .attitude import SET_ATTITUDE_TARGET, decode_attitude_target, encode_attitude_target
-from .dialect import CRC_EXTRA
+from .dialect import CRC_EXTRA, msgid_of, spec
 from .framing import Frame, FrameDropped, FrameParser, with_crc
 from .routing import Router, frame_target
 from .signing import check_key, resign
 from .state import STATE_MSGIDS, StateEstimate
 
-__all__ = ["ProxyCore", "Transmit", "Tick", "Fallback", "EndpointCounters"]
+__all__ = ["ANNOUNCE_COMPID", "ProxyCore", "Transmit", "Tick", "Fallback", "EndpointCounters"]
+
+ANNOUNCE_COMPID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER: the co-pilot speaks as the vehicle's companion
+_STATUSTEXT = spec(msgid_of("STATUSTEXT"))
+MAV_SEVERITY_INFO = 6
 
 
 class Transmit(NamedTuple):  # a tuple: made for every frame forwarded, so it must be cheap
@@ -113,6 +120,7 @@ class ProxyCore:
         self._pilot_at = -math.inf
         self._seq_offset: dict[tuple[int, int], int] = {}
         self._last_seq: dict[tuple[int, int], int] = {}
+        self._announce_seq = 0
 
     # -- input ---------------------------------------------------------------------------
     def receive(self, endpoint: str, data: bytes, now: float, peer=None, stream: bool = False) -> list:
@@ -157,6 +165,20 @@ class ProxyCore:
 
     def send_failed(self, endpoint: str) -> None:
         self.counters[endpoint].drops += 1
+
+    def announce(self, text: str, severity: int = MAV_SEVERITY_INFO) -> list:
+        """A MAVLink 2 STATUSTEXT (text cut to 50 bytes) to every pilot link."""
+        payload = bytes([severity]) + text.encode("ascii", "replace")[:50].ljust(50, b"\0")
+        header = bytes([0xFD, len(payload), 0, 0, self._announce_seq, self.state.sysid, ANNOUNCE_COMPID,
+                        _STATUSTEXT.msgid & 0xFF, 0, 0])
+        self._announce_seq = (self._announce_seq + 1) & 0xFF
+        raw = bytes(with_crc(bytearray(header + payload + bytes(2)), len(header), len(payload), _STATUSTEXT.crc_extra))
+        if self._record is not None:
+            self._record(raw)
+        out: list = []
+        for pilot in sorted(self.pilots):
+            self._send(pilot, raw, out)
+        return out
 
     def timer(self, now: float) -> list:
         """The fixed-rate tick: a ``Tick`` for the assist, or nothing."""

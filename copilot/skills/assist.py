@@ -9,8 +9,9 @@ a 20 Hz MAVSDK app) and the co-pilot assists; a 50 Hz pilot's frames are never d
 A pilot frame is transformed with the last step's alpha and u_a (``blend_latest``): no solver
 on the pilot's path, so the frame waits microseconds, not an MPC solve. It runs inline on the
 event loop; the step (classifier, discriminators, MPC: a few ms) too, bounded by the MPC's
-time limit, below the proxy's 10 ms budget. A step over the budget still counts as observed;
-its command is dropped and the fallback "late" recorded.
+time limit, below the proxy's 10 ms budget. A step over ``budget_s`` still counts as observed,
+but its command is dropped (the runner records "late") and the pilot frames after it go out
+unchanged until a step makes the budget again: a late answer is never used.
 """
 
 from __future__ import annotations
@@ -43,15 +44,21 @@ class CopilotAssist:
 
     inline = True
 
-    def __init__(self, core: DecisionCore, on_step: Callable[[Decision, float], None] | None = None):
-        self.core, self.on_step = core, on_step
+    def __init__(self, core: DecisionCore, on_step: Callable[[Decision, float], None] | None = None,
+                 budget_s: float = 0.010):
+        self.core, self.on_step, self.budget_s = core, on_step, budget_s
+        self._in_time = True  # the last step made the budget
 
     def command(self, tick: Tick) -> CopilotAnswer:
         if tick.trigger == "pilot":
+            if not self._in_time:
+                return CopilotAnswer(None, "late")
             return CopilotAnswer(*self.core.blend_latest(tick.u_h, tick.x_age))
         start = time.perf_counter()
         decision = self.core.step(tick.now, tick.x, tick.u_h, tick.x_age, tick.armed, tick.custom_mode)
+        elapsed = time.perf_counter() - start
+        self._in_time = elapsed <= self.budget_s or decision.u is None
         if self.on_step is not None:
-            self.on_step(decision, time.perf_counter() - start)
+            self.on_step(decision, elapsed)
         # A fresh pilot frame of this tick went out (blended) already: send nothing more.
         return CopilotAnswer(None if tick.pilot_age < GAP else decision.u, decision.fallback)

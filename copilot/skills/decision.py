@@ -147,6 +147,16 @@ class DecisionCore:
         self._mode = config.mode
         self._probs: np.ndarray | None = None
 
+    def warm_up(self) -> None:
+        """Run the classifier and each MPC once, so the first real ticks do not pay for first calls."""
+        if self.bundle is not None:
+            self.bundle.classify(np.zeros((self.window.length, 16)))
+        for task, mpc in self.mpcs.items():
+            x = np.zeros(12)
+            x[:3] = self.sessions.starts[task]
+            mpc.solve(x, 0)
+            mpc.reset()
+
     # -- control (API, CLI) ---------------------------------------------------------------
     @property
     def mode(self) -> str:
