@@ -1,0 +1,65 @@
+"""Evaluation: the closed loop through the shipped decision core, the Table 2 arithmetic, and a tiny campaign."""
+
+import dataclasses
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from copilot.skills.bundle import load_bundle
+from sim.profile_files import get_profile
+from sim.tasks import get_task
+from trainer.eval_campaign import Job, RunRecord, fly_job
+from trainer.eval_report import summarise, table2
+from trainer.evaluate import EvalConfig, evaluate
+
+
+@pytest.fixture(scope="module")
+def bundle():
+    return load_bundle()
+
+
+def test_every_variant_of_a_run_meets_the_same_hand(bundle):
+    job = Job("uneven", get_profile("uneven-2"), "A", 0, ("nsc", "fixed-test", "nsc"))
+    with pytest.raises(KeyError):
+        fly_job(job, bundle)  # an unknown variant is refused, not flown as something else
+    nsc, again = fly_job(dataclasses.replace(job, variants=("nsc", "nsc")), bundle)
+    np.testing.assert_array_equal(nsc.error, again.error)  # same seed, same pilot noise, same flight
+    assert (nsc.alpha == 1.0).all() and np.isnan(nsc.score).all()
+    other = fly_job(dataclasses.replace(job, run=1, variants=("nsc",)), bundle)[0]
+    assert not np.allclose(other.error, nsc.error)
+
+
+def _record(variant, error, alpha, task="A", run=0):
+    job = Job("uneven", get_profile("uneven-1"), task, run, (variant,))
+    ticks = len(get_task(task))
+    return RunRecord(job, variant, np.full(ticks, error), np.full(ticks, alpha), np.full(ticks, np.nan),
+                     np.full(ticks, -1, np.int8), {})
+
+
+def test_table2_reports_runs_reductions_and_assistance():
+    records = [_record("nsc", 2.0, 1.0), _record("nsc", 4.0, 1.0, run=1),
+               _record("md-sc", 1.0, 0.5), _record("md-sc", 2.0, 0.1, run=1)]
+    table = table2(records, ("nsc", "md-sc"))
+    assert set(table) == {"hover", "strafe"}  # task A's sub-skills
+    nsc, md = table["hover"]["nsc"], table["hover"]["md-sc"]
+    assert (nsc.rmse, nsc.rmse_std, nsc.reduction, nsc.assistance) == (3.0, 1.0, None, 0.0)
+    assert md.rmse == 1.5 and md.reduction == pytest.approx(50.0) and md.assistance == pytest.approx(0.7)
+    assert md.runs == 2 and md.tick_std == pytest.approx(0.5)
+    summary = summarise(records[2])
+    assert summary.rmse_by == {"hover": 1.0, "strafe": 1.0} and summary.switches_per_min == 0.0
+
+
+def test_a_tiny_campaign_writes_the_report_and_results(tmp_path):
+    config = EvalConfig(out=tmp_path, tasks=("A",), runs={"progressive": 1, "uneven": 1}, levels=(1, 10),
+                        variants=("nsc", "md-sc"), workers=1, progress=False, fig4=("A", "uneven-2", 0))
+    report = evaluate(config)
+    text = report.read_text()
+    for heading in ("paper Fig. 3", "paper Table 2", "paper Fig. 4", "switches per minute"):
+        assert heading in text
+    for figure in ("progressive_fig3.png", "uneven_fig4.png", "uneven_assistance.png"):
+        assert (tmp_path / figure).stat().st_size > 10_000
+    runs = pq.read_table(tmp_path / "runs.parquet").to_pydict()
+    assert len(runs["run"]) == 2 * 2 + 3 * 2  # progressive 2 levels x 2 variants, uneven 3 pilots x 2
+    ticks = pq.read_table(tmp_path / "ticks.parquet", columns=["alpha"])
+    assert ticks.num_rows == len(runs["run"]) * len(get_task("A"))

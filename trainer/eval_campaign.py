@@ -1,0 +1,183 @@
+"""Evaluation campaigns (paper III.C-III.D): synthetic pilots flying in closed loop through the shipped decision core.
+
+One job is one run of a pilot profile on a task, flown once per *variant* (NSC, SD-SC,
+MD-SC, ...) side by side: one simulated vehicle per variant, each tick the pilot's command for
+that vehicle going through its own :class:`copilot.skills.decision.DecisionCore` (the object
+the proxy drives online) and the blended command, or the pilot's own when the core passes it
+through, going to the simulator (:func:`sim.rollout.rollout`). The pilot reacts to each
+assisted state. Its hand noise comes from ``(seed, profile, task, run)`` only and is the same
+draw on every vehicle, so every variant of a run meets the same hand, and NSC is the shadow
+"no autonomous correction" flight of paper Fig. 3. NSC passes every command through, so its
+core runs without the models (a session would not change it).
+
+Jobs run in a process pool (one bundle per worker, torch on one thread) and come back as
+:class:`RunRecord` arrays; :mod:`trainer.eval_report` turns them into tables and figures.
+"""
+
+from __future__ import annotations
+
+import os
+import zlib
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from copilot.conventions import DT, SUBSKILLS
+from sim.pilots import PilotProfile, Pilots
+from sim.rollout import rollout, start_state
+from sim.tasks import TASK_NAMES, get_task
+
+__all__ = ["VARIANTS", "Job", "RunRecord", "fly_job", "plan", "run_jobs"]
+
+VARIANTS: dict[str, dict] = {
+    "nsc": {"mode": "nsc"},
+    "sd-sc": {"mode": "sd-sc"},
+    "md-sc": {"mode": "md-sc"},
+    "md-sc-smooth": {"mode": "md-sc", "authority": "smooth"},
+    "md-sc-argmax": {"mode": "md-sc", "confidence": "argmax"},
+    "md-sc-ref": {"mode": "md-sc-ref"},
+}
+"""Decision-core configurations by name: DecisionConfig fields, ``confidence`` for its ScoreConfig."""
+
+
+@dataclass(frozen=True)
+class Job:
+    """One run to fly: who, which task, which repetition, through which variants."""
+
+    scenario: str  # "progressive", "uneven", or a user's group
+    profile: PilotProfile
+    task: str
+    run: int
+    variants: tuple[str, ...]
+    seed: int = 0
+
+    def pilot_seed(self) -> list[int]:
+        """The pilot's noise stream: the same for every variant of this run."""
+        return [self.seed, zlib.crc32(self.profile.name.encode()), TASK_NAMES.index(self.task), self.run]
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """What one job produced, per tick (T) of its task."""
+
+    job: Job
+    variant: str
+    error: np.ndarray  # (T,) m, position error of the flown (assisted) state
+    alpha: np.ndarray  # (T,) the pilot's authority
+    score: np.ndarray  # (T,) the score alpha came from (NaN where none)
+    subskill: np.ndarray  # (T,) int8 predicted sub-skill index, -1 before the first
+    counts: dict  # the core's fallback counters
+
+
+def plan(scenario: str, profiles: Sequence[PilotProfile], tasks: Iterable[str], runs: int,
+         variants: Iterable[str], seed: int = 0) -> list[Job]:
+    """Every (profile, task, run) of a scenario, each flown under every variant."""
+    variants = tuple(variants)
+    unknown = sorted(set(variants) - set(VARIANTS))
+    if unknown:
+        raise ValueError(f"unknown variant(s) {unknown}; choose from {', '.join(VARIANTS)}")
+    return [Job(scenario, p, t, r, variants, seed) for p in profiles for t in tasks for r in range(runs)]
+
+
+def _config(variant: str):
+    from copilot.skills.decision import DecisionConfig
+    from copilot.skills.scores import ScoreConfig
+
+    fields = dict(VARIANTS[variant])
+    confidence = fields.pop("confidence", None)
+    if confidence is not None:
+        fields["scores"] = ScoreConfig(confidence=confidence)
+    return DecisionConfig(**fields)
+
+
+class _SameHand:
+    """A random source whose every row draws the same numbers: one pilot's hand on N vehicles."""
+
+    def __init__(self, rng: np.random.Generator):
+        self.rng = rng
+
+    def standard_normal(self, shape: tuple[int, int]) -> np.ndarray:
+        return np.repeat(self.rng.standard_normal((1, *shape[1:])), shape[0], axis=0)
+
+
+def fly_job(job: Job, bundle) -> list[RunRecord]:
+    """Fly one job under each of its variants, each through a fresh decision core on ``bundle``."""
+    from copilot.skills.decision import DecisionCore
+
+    task, n = get_task(job.task), len(job.variants)
+    ticks = len(task)
+    pilots = Pilots([job.profile] * n, task, _SameHand(np.random.default_rng(job.pilot_seed())))
+    cores = []
+    for variant in job.variants:
+        passive = VARIANTS[variant]["mode"] == "nsc"
+        core = DecisionCore(None if passive else bundle, _config(variant))
+        if not passive:
+            core.start_session(job.task, immediate=True)
+        cores.append(core)
+    alpha, score = np.ones((n, ticks)), np.full((n, ticks), np.nan)
+    subskill = np.full((n, ticks), -1, dtype=np.int8)
+
+    def controller(k: int, x: np.ndarray) -> np.ndarray:
+        u = pilots.command(x, k)
+        for i, core in enumerate(cores):
+            d = core.step(k * DT, x[i], u[i])
+            alpha[i, k] = d.alpha
+            if d.score is not None:
+                score[i, k] = d.score
+            if d.subskill is not None:
+                subskill[i, k] = SUBSKILLS.index(d.subskill)
+            if d.u is not None:
+                u[i] = d.u
+        return u
+
+    trace = rollout(start_state(task, n), controller, ticks)
+    error = np.linalg.norm(trace.states[:, :, :3] - task.position, axis=2)
+    return [RunRecord(job, v, error[i], alpha[i], score[i], subskill[i], dict(cores[i].counts))
+            for i, v in enumerate(job.variants)]
+
+
+_worker_bundle = None
+
+
+def _init_worker(bundle_path: str | None) -> None:
+    global _worker_bundle
+    import torch
+
+    from copilot.skills.bundle import load_bundle
+
+    torch.set_num_threads(1)
+    _worker_bundle = load_bundle(bundle_path)
+
+
+def _fly_in_worker(job: Job) -> list[RunRecord]:
+    return fly_job(job, _worker_bundle)
+
+
+def run_jobs(jobs: Sequence[Job], bundle_path: str | Path | None = None, workers: int | None = None,
+             progress: bool = True) -> list[RunRecord]:
+    """Fly every job, ``workers`` processes at once (default: every core); results in job order."""
+    from tqdm import tqdm
+
+    workers = workers or os.cpu_count() or 1
+    path = None if bundle_path is None else str(bundle_path)
+    total = sum(len(get_task(j.task)) * len(j.variants) for j in jobs)
+    records: list[RunRecord] = []
+    with tqdm(total=total, unit="vehicle-tick", unit_scale=True, desc="evaluating", disable=not progress,
+              smoothing=0.05) as bar:
+        if workers == 1:
+            _init_worker(path)
+            results = map(_fly_in_worker, jobs)
+        else:
+            pool = ProcessPoolExecutor(min(workers, len(jobs)), initializer=_init_worker, initargs=(path,))
+            results = pool.map(_fly_in_worker, jobs, chunksize=1)
+        try:
+            for flown in results:
+                records += flown
+                bar.update(sum(len(r.error) for r in flown))
+        finally:
+            if workers != 1:
+                pool.shutdown(cancel_futures=True)
+    return records

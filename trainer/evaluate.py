@@ -1,0 +1,170 @@
+"""`copilot eval`: the paper's two scenarios through the shipped decision core, written up as a report.
+
+Reads top to bottom: config, plan the jobs, fly them (:mod:`trainer.eval_campaign`), reduce
+them (:mod:`trainer.eval_report`), draw (:mod:`trainer.eval_figures`), write ``report.md``,
+the PNGs and the Parquet results into ``out``.
+
+* progressive (paper Fig. 3): ``progressive-1..10`` x ``runs`` (10) x tasks A, B, C under
+  MD-SC, with NSC as the shadow flight of the same seeds;
+* uneven (paper Table 2, Fig. 4): ``uneven-1..3`` x ``runs`` (6) x tasks A, B, C under every
+  variant: NSC, SD-SC, MD-SC, MD-SC with our smoothed authority, with the paper's argmax
+  confidence rule, and with the reference-aware discriminator.
+
+The models were trained on the expert and novice sets only; these profiles are never tuned on.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from copilot.conventions import SUBSKILLS
+from sim.pilots import PilotProfile
+from sim.profile_files import profile_sets
+from sim.tasks import TASK_NAMES
+from trainer.eval_campaign import VARIANTS, RunRecord, plan, run_jobs
+from trainer.eval_figures import (
+    plot_assistance_by_profile,
+    plot_error_vs_assistance,
+    plot_online_run,
+    plot_progression,
+)
+from trainer.eval_report import format_table2, progression, summarise, table2, write_parquet
+
+__all__ = ["EvalConfig", "SCENARIOS", "evaluate"]
+
+SCENARIOS = ("progressive", "uneven")
+PROGRESSIVE_VARIANTS = ("nsc", "md-sc")
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """What ``copilot eval`` runs."""
+
+    scenarios: tuple[str, ...] = SCENARIOS
+    """progressive (Fig. 3), uneven (Table 2, Fig. 4), or both"""
+    out: Path = Path("runs/eval")
+    """folder for report.md, the figures and the Parquet results"""
+    bundle: Path | None = None
+    """model bundle (default: the one shipped in the package)"""
+    variants: tuple[str, ...] = tuple(VARIANTS)
+    """decision-core variants the uneven scenario compares (NSC always flies too)"""
+    runs: dict[str, int] = field(default_factory=lambda: {"progressive": 10, "uneven": 6})
+    """runs per profile per task (paper III.C)"""
+    tasks: tuple[str, ...] = TASK_NAMES
+    """tasks flown"""
+    profiles: tuple[PilotProfile, ...] = ()
+    """a user's own profiles: each group is evaluated like the uneven scenario"""
+    seed: int = 0
+    """seed of the pilots' noise"""
+    workers: int | None = None
+    """processes (default: every core)"""
+    progress: bool = True
+    """show a progress bar"""
+    levels: tuple[int, ...] | None = None
+    """progressive levels flown (default: all ten)"""
+    fig4: tuple[str, str, int] = ("C", "uneven-2", 1)
+    """task, profile and run (0-based) of the Fig. 4 demonstration (paper: C, pilot 2, run 2)"""
+
+
+def _jobs(config: EvalConfig):
+    sets = profile_sets(config.profiles)
+    variants = ("nsc",) + tuple(v for v in config.variants if v != "nsc")
+    jobs = []
+    for scenario in config.scenarios:
+        chosen = PROGRESSIVE_VARIANTS if scenario == "progressive" else variants
+        profiles = [p for p in sets[scenario] if scenario != "progressive" or config.levels is None
+                    or p.level in config.levels]
+        jobs += plan(scenario, profiles, config.tasks, config.runs.get(scenario, 6), chosen, config.seed)
+    for group in dict.fromkeys(p.group for p in config.profiles):
+        jobs += plan(group, sets[group], config.tasks, config.runs.get("uneven", 6), variants, config.seed)
+    return jobs, variants
+
+
+def _uneven_section(name: str, records: Sequence[RunRecord], variants, out: Path, config: EvalConfig) -> list[str]:
+    summaries = [summarise(r) for r in records]
+    mine = [r for r in records if r.job.scenario == name]
+    lines = [f"## {name}: error and assistance per sub-skill (paper Table 2)", ""]
+    for title, tasks in (("task C alone", ("C",)), ("all tasks pooled", None)):
+        if tasks and not set(tasks) & set(config.tasks):
+            continue
+        lines += [f"### {title}", "", format_table2(table2(mine, variants, tasks), paper=name == "uneven"), ""]
+    weak = {p: next(r.job.profile.weak_subskills for r in mine if r.job.profile.name == p)
+            for p in dict.fromkeys(r.job.profile.name for r in mine)}
+    figure = plot_assistance_by_profile(out / f"{name}_assistance.png", summaries, weak)
+    lines += ["### Where the assistance went", "", f"![assistance by profile]({figure.name})", "",
+              "| profile | weak | " + " | ".join(SUBSKILLS) + " |", "|---|---|" + "---|" * len(SUBSKILLS)]
+    for profile, weak_ones in weak.items():
+        cells = []
+        for k in SUBSKILLS:
+            values = [s.assistance_by[k] for s in summaries if s.profile == profile and s.variant == "md-sc"
+                      and k in s.assistance_by]
+            cells.append(f"{np.mean(values):.2f}{' *' if k in weak_ones else ''}" if values else "-")
+        lines.append(f"| {profile} | {', '.join(weak_ones)} | " + " | ".join(cells) + " |")
+    lines += ["", "(md-sc mean assistance; * marks a weak sub-skill)", ""]
+    figure = plot_error_vs_assistance(out / f"{name}_error_vs_assistance.png",
+                                      [s for s in summaries if s.scenario == name], [v for v in variants if v != "nsc"])
+    lines += ["### Error reduction against assistance", "", f"![error vs assistance]({figure.name})", ""]
+    lines += ["### Authority: switches per minute", "", "| variant | error, m | assistance | alpha switches / min |",
+              "|---|---|---|---|"]
+    for variant in variants:
+        runs = [s for s in summaries if s.scenario == name and s.variant == variant]
+        lines.append(f"| {variant} | {np.mean([s.rmse for s in runs]):.2f} | {np.mean([s.assistance for s in runs]):.2f} "
+                     f"| {np.mean([s.switches_per_min for s in runs]):.1f} |")
+    lines.append("")
+    task, profile, run = config.fig4
+    shown = {r.variant: r for r in mine if (r.job.task, r.job.profile.name, r.job.run) == (task, profile, run)
+             and r.variant in ("md-sc", "sd-sc")}
+    if shown:
+        figure = plot_online_run(out / f"{name}_fig4.png", shown)
+        lines += [f"### An online run (paper Fig. 4): task {task}, {profile}, run {run + 1}", "",
+                  f"![online run]({figure.name})", ""]
+    return lines
+
+
+def _progressive_section(records: Sequence[RunRecord], out: Path, config: EvalConfig) -> list[str]:
+    summaries = [summarise(r) for r in records if r.job.scenario == "progressive"]
+    panels = [progression(summaries, task) for task in config.tasks]
+    figure = plot_progression(out / "progressive_fig3.png", panels)
+    lines = ["## progressive: assistance against proficiency (paper Fig. 3)", "", f"![Fig. 3]({figure.name})", "",
+             "| task | level | RMSE without correction, m | md-sc assistance |", "|---|---|---|---|"]
+    for p in panels:
+        for i, level in enumerate(p.levels):
+            lines.append(f"| {p.task} | {level} | {p.rmse[i]:.2f} +- {p.rmse_std[i]:.2f} "
+                         f"| {p.assistance[i]:.2f} +- {p.assistance_std[i]:.2f} |")
+    lines += ["", "Spearman correlation of assistance with level (target <= -0.9 on every task): "
+              + ", ".join(f"{p.task} {p.spearman:+.2f}" for p in panels), ""]
+    return lines
+
+
+def evaluate(config: EvalConfig) -> Path:
+    """Run the campaign and write ``out/report.md``; returns its path."""
+    unknown = sorted(set(config.scenarios) - set(SCENARIOS))
+    if unknown:
+        raise ValueError(f"unknown scenario(s) {unknown}; choose from {', '.join(SCENARIOS)}")
+    from copilot.skills.bundle import load_bundle
+
+    bundle = load_bundle(config.bundle)  # a bad bundle fails here, before any flying
+    jobs, variants = _jobs(config)
+    started = time.perf_counter()
+    records = run_jobs(jobs, config.bundle, config.workers, config.progress)
+    elapsed = time.perf_counter() - started
+    out = config.out
+    out.mkdir(parents=True, exist_ok=True)
+    write_parquet(out, records, [summarise(r) for r in records])
+    lines = ["# Evaluation", "",
+             f"Bundle `{config.bundle or 'shipped default'}` (package {bundle.manifest.get('package_version', '?')}, "
+             f"training seed {bundle.manifest.get('training', {}).get('seed', '?')}); pilots' seed {config.seed}; "
+             f"{len(records)} runs of {sum(len(r.error) for r in records):,} ticks flown in {elapsed:.0f} s.",
+             "Per-run and per-tick results: `runs.parquet`, `ticks.parquet`.", ""]
+    if "progressive" in config.scenarios:
+        lines += _progressive_section(records, out, config)
+    for name in [s for s in config.scenarios if s != "progressive"] + list(dict.fromkeys(p.group for p in config.profiles)):
+        lines += _uneven_section(name, [r for r in records if r.job.scenario == name], variants, out, config)
+    report = out / "report.md"
+    report.write_text("\n".join(lines))
+    return report
