@@ -166,7 +166,8 @@ def _skills_options(parser) -> None:
                         "copilot/skills/default_bundle)")
     parser.add_argument("--seed", type=int, default=0, help="seed of weights and sampling (default: 0)")
     parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="torch device (default: cpu)")
-    parser.add_argument("--threads", type=_count, default=2, help="torch CPU threads (default: 2)")
+    parser.add_argument("--threads", type=_count, default=1,
+                        help="torch CPU threads (default: 1; 2 threads collapse when other jobs share the cores)")
     parser.add_argument("--holdout", nargs="+", default=None, metavar="PILOT",
                         help="pilots held out of training (default: the last expert and last novice profile)")
     parser.add_argument("--quick", action="store_true", help="smoke-test budget: a few short epochs (<= 3 min)")

@@ -9,7 +9,7 @@ Samplers (pure functions of arrays and a ``np.random.Generator``):
 
 * :func:`chunk_starts` tiles each run with chunks of ``length`` ticks at a random phase; the
   classifier runs over a chunk from a zero state and is supervised past its burn-in.
-* :func:`balanced_indices` draws a discriminator batch with equal counts per (class, sub-skill)
+* :class:`BalancedSampler` draws a discriminator batch with equal counts per (class, sub-skill)
   cell, so that 0.5 is the neutral score for every sub-skill.
 """
 
@@ -27,7 +27,7 @@ from trainer.datasets import load_runs, read_metadata, subskill_index
 from trainer.labels import load_labels
 
 __all__ = ["DataError", "LabelledRun", "load_labelled", "default_holdout", "split_by_pilot", "stack",
-           "chunk_starts", "balanced_indices"]
+           "chunk_starts", "BalancedSampler"]
 
 
 class DataError(ValueError):
@@ -105,9 +105,15 @@ def chunk_starts(lengths: Sequence[int], length: int, rng: np.random.Generator) 
     return np.concatenate(rows) if rows else np.empty((0, 2), dtype=np.int64)
 
 
-def balanced_indices(expert: np.ndarray, label: np.ndarray, batch: int, rng: np.random.Generator) -> np.ndarray:
-    """``batch`` indices, drawn with replacement equally from each (expert/novice, sub-skill) cell present."""
-    cells = [np.flatnonzero((expert == e) & (label == z)) for e in (True, False) for z in range(len(SUBSKILLS))]
-    cells = [c for c in cells if len(c)]
-    per = -(-batch // len(cells))
-    return np.concatenate([rng.choice(c, per) for c in cells])[rng.permutation(per * len(cells))[:batch]]
+class BalancedSampler:
+    """Draws batches with equal counts per (expert/novice, sub-skill) cell present; cells indexed once."""
+
+    def __init__(self, expert: np.ndarray, label: np.ndarray):
+        cells = [np.flatnonzero((expert == e) & (label == z)) for e in (True, False) for z in range(len(SUBSKILLS))]
+        self.cells = [c for c in cells if len(c)]
+
+    def __call__(self, batch: int, rng: np.random.Generator) -> np.ndarray:
+        """``batch`` indices, drawn with replacement, about ``batch / cells`` from each cell, shuffled."""
+        per = -(-batch // len(self.cells))
+        drawn = np.concatenate([c[rng.integers(0, len(c), per)] for c in self.cells])
+        return drawn[rng.permutation(len(drawn))[:batch]]

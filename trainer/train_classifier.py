@@ -28,7 +28,7 @@ from copilot.skills.models import SubskillClassifier
 from trainer.run_log import RunLog
 from trainer.skill_data import LabelledRun, chunk_starts
 
-__all__ = ["ClassifierConfig", "train_classifier"]
+__all__ = ["ClassifierConfig", "chunk_loss", "train_classifier"]
 
 
 @dataclass
@@ -60,7 +60,8 @@ def _batches(xs: Sequence[np.ndarray], ys: Sequence[np.ndarray], starts: np.ndar
         yield torch.from_numpy(x).to(device), torch.from_numpy(y).to(device)
 
 
-def _loss_and_hits(model: SubskillClassifier, x: torch.Tensor, y: torch.Tensor, burn_in: int):
+def chunk_loss(model: SubskillClassifier, x: torch.Tensor, y: torch.Tensor, burn_in: int):
+    """Cross-entropy and accuracy over the ticks of chunks ``x`` (B, chunk, 16) past ``burn_in``; ``y`` their labels."""
     logits = model(x)[:, burn_in:]
     loss = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), y.reshape(-1))
     return loss, (logits.argmax(-1) == y).float().mean()
@@ -84,7 +85,7 @@ def train_classifier(config: ClassifierConfig, train: Sequence[LabelledRun], hol
         model.train()
         losses, hits = [], []
         for x, y in _batches(xs, ys, starts, config, device):
-            loss, hit = _loss_and_hits(model, x, y, config.burn_in)
+            loss, hit = chunk_loss(model, x, y, config.burn_in)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
@@ -92,7 +93,7 @@ def train_classifier(config: ClassifierConfig, train: Sequence[LabelledRun], hol
             hits.append(hit.item())
         model.eval()
         with torch.no_grad():
-            held = [_loss_and_hits(model, x, y, config.burn_in) for x, y in _batches(held_x, held_y, held_starts, config, device)]
+            held = [chunk_loss(model, x, y, config.burn_in) for x, y in _batches(held_x, held_y, held_starts, config, device)]
         row = {"losses/train_cross_entropy": np.mean(losses), "metrics/train_accuracy": np.mean(hits),
                "losses/holdout_cross_entropy": np.mean([h[0].item() for h in held]),
                "metrics/holdout_chunk_accuracy": np.mean([h[1].item() for h in held])}

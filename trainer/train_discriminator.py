@@ -9,7 +9,7 @@ starts near 1% of the loss and acts like a mild Adam weight decay. The three var
 * ``unconditioned`` (SD-SC): ``[x, u]`` only, without L_CA (there is no condition to mismatch);
 * ``reference`` (ours): ``[x, u]`` + normalised tracking error + one-hot sub-skill, all four terms.
 
-Batches are balanced (:func:`trainer.skill_data.balanced_indices`): half expert, half novice,
+Batches are balanced (:class:`trainer.skill_data.BalancedSampler`): half expert, half novice,
 each half spread equally over the sub-skills, so 0.5 is neutral under every sub-skill. The
 gradient penalty and the mismatched pairs use the batch's expert half.
 
@@ -30,11 +30,11 @@ from copilot.conventions import SUBSKILLS
 from copilot.skills.bundle import DISCRIMINATORS
 from copilot.skills.models import Discriminator
 from trainer.run_log import RunLog
-from trainer.skill_data import balanced_indices
+from trainer.skill_data import BalancedSampler
 from trainer.skill_losses import condition_aware_loss, gradient_penalty, identity_loss, weight_norm, wrong_subskills
 from trainer.skill_metrics import auc
 
-__all__ = ["DiscriminatorConfig", "train_discriminator", "model_inputs"]
+__all__ = ["DiscriminatorConfig", "LOSS_TERMS", "loss_terms", "weighted_total", "model_inputs", "train_discriminator"]
 
 
 @dataclass
@@ -64,12 +64,38 @@ def model_inputs(kind: str, xu: np.ndarray, error: np.ndarray) -> np.ndarray:
     return np.hstack([xu, error]) if DISCRIMINATORS[kind].inputs > xu.shape[1] else xu
 
 
+LOSS_TERMS = ("identity", "condition_aware", "weight_norm", "gradient_penalty")
+
+
+def loss_terms(model: Discriminator, expert: torch.Tensor, expert_z: torch.Tensor, novice: torch.Tensor,
+               novice_z: torch.Tensor, generator: torch.Generator) -> dict[str, torch.Tensor]:
+    """The four terms of eq. (11) on one batch; L_CA is 0 for an unconditioned ``model``."""
+    conditioned = model.shape.conditions > 0
+
+    def condition(z: torch.Tensor) -> torch.Tensor | None:
+        return F.one_hot(z, len(SUBSKILLS)).float() if conditioned else None
+
+    mismatched = (condition_aware_loss(model.logit(expert, condition(wrong_subskills(expert_z, len(SUBSKILLS), generator))))
+                  if conditioned else torch.zeros((), device=expert.device))
+    return {
+        "identity": identity_loss(model.logit(expert, condition(expert_z)), model.logit(novice, condition(novice_z))),
+        "condition_aware": mismatched,
+        "weight_norm": weight_norm(model),
+        "gradient_penalty": gradient_penalty(lambda v: model(v, condition(expert_z)), expert),
+    }
+
+
+def weighted_total(terms: dict[str, torch.Tensor], config: DiscriminatorConfig) -> torch.Tensor:
+    """``w_i L_I + w_ca L_CA + w_wd L_WD + w_gp L_GP``."""
+    return (config.w_identity * terms["identity"] + config.w_condition * terms["condition_aware"]
+            + config.w_weight_decay * terms["weight_norm"] + config.w_gradient * terms["gradient_penalty"])
+
+
 def train_discriminator(kind: str, config: DiscriminatorConfig, train: dict[str, np.ndarray],
                         holdout: dict[str, np.ndarray], log: RunLog, rng: np.random.Generator,
                         device: torch.device = torch.device("cpu"), progress: bool = True) -> Discriminator:
     """Fit discriminator ``kind`` on normalised tick arrays ``train`` (``inputs``, ``label``, ``expert``)."""
     shape = DISCRIMINATORS[kind]
-    conditioned = shape.conditions > 0
     model = Discriminator(shape).to(device)
     optimiser = torch.optim.Adam(model.parameters(), lr=config.lr)
     generator = torch.Generator().manual_seed(int(rng.integers(2**31)))
@@ -77,29 +103,20 @@ def train_discriminator(kind: str, config: DiscriminatorConfig, train: dict[str,
     labels = torch.from_numpy(train["label"].astype(np.int64)).to(device)
     expert = torch.from_numpy(train["expert"]).to(device)
     held_inputs = torch.from_numpy(holdout["inputs"]).to(device)
+    conditioned = shape.conditions > 0
     held_condition = F.one_hot(torch.from_numpy(holdout["label"].astype(np.int64)), len(SUBSKILLS)).float().to(device)
 
-    def condition(z: torch.Tensor) -> torch.Tensor | None:
-        return F.one_hot(z, len(SUBSKILLS)).float() if conditioned else None
-
+    sampler = BalancedSampler(train["expert"], train["label"])
     steps = max(1, len(labels) // config.tick_stride // config.batch)
     bar = tqdm(range(config.epochs), desc=f"discriminator {kind}", unit="epoch", disable=not progress)
     for epoch in bar:
         model.train()
-        sums = dict.fromkeys(("identity", "condition_aware", "weight_norm", "gradient_penalty", "total"), 0.0)
+        sums = dict.fromkeys((*LOSS_TERMS, "total"), 0.0)
         for _ in range(steps):
-            index = torch.from_numpy(balanced_indices(train["expert"], train["label"], config.batch, rng)).to(device)
+            index = torch.from_numpy(sampler(config.batch, rng)).to(device)
             x, z, is_expert = inputs[index], labels[index], expert[index]
-            ex, ez, nx, nz = x[is_expert], z[is_expert], x[~is_expert], z[~is_expert]
-            terms = {
-                "identity": identity_loss(model.logit(ex, condition(ez)), model.logit(nx, condition(nz))),
-                "condition_aware": (condition_aware_loss(model.logit(ex, condition(wrong_subskills(ez, len(SUBSKILLS), generator))))
-                                    if conditioned else torch.zeros((), device=device)),
-                "weight_norm": weight_norm(model),
-                "gradient_penalty": gradient_penalty(lambda v: model(v, condition(ez)), ex),
-            }
-            total = (config.w_identity * terms["identity"] + config.w_condition * terms["condition_aware"]
-                     + config.w_weight_decay * terms["weight_norm"] + config.w_gradient * terms["gradient_penalty"])
+            terms = loss_terms(model, x[is_expert], z[is_expert], x[~is_expert], z[~is_expert], generator)
+            total = weighted_total(terms, config)
             optimiser.zero_grad()
             total.backward()
             optimiser.step()

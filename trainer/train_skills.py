@@ -56,8 +56,8 @@ class SkillsConfig:
     """seed of weights, chunk and batch draws"""
     device: str = "cpu"
     """torch device for training: cpu, or cuda when asked for and present"""
-    threads: int = 2
-    """torch CPU threads"""
+    threads: int = 1
+    """torch CPU threads; 1 because on a shared 2-core machine 2 threads ran 20x slower (OpenMP waits)"""
     holdout: tuple[str, ...] = ()
     """pilots held out of training and scored (default: the last expert and last novice profile)"""
     eval_stride: int = 5

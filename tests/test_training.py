@@ -1,0 +1,64 @@
+"""The skill-model pipeline end to end on tiny real data: simulator -> HSMM labels -> `copilot train`."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from copilot.cli import main as cli_main
+from copilot.skills.bundle import load_bundle
+from trainer.datasets import GenerateConfig, generate
+from trainer.labels import DEFAULT_HSMM, LabelConfig, label_datasets
+from trainer.skill_data import DataError, load_labelled, split_by_pilot
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    """Expert and novice runs of task A, one per pilot, labelled by a short HSMM fit."""
+    folder = tmp_path_factory.mktemp("skills-data")
+    generate(GenerateConfig(out=folder, datasets=("expert", "novice"), tasks=("A",), runs=1, progress=False))
+    hsmm = dataclasses.replace(DEFAULT_HSMM, max_states=10, min_sweeps=5, max_sweeps=5)
+    label_datasets(LabelConfig(data=folder, chains=1, hsmm=hsmm, progress=False, trace_every=0, figure=False))
+    return folder
+
+
+def test_quick_training_writes_a_bundle_that_loads(data, tmp_path, capsys):
+    out = tmp_path / "run"
+    assert cli_main(["train", "all", "--quick", "--data", str(data), "--out", str(out), "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "held-out pilots: expert-6, novice-6" in printed and "AUC" in printed
+    bundle = load_bundle(out / "bundle")
+    assert sorted(bundle.expert) == ["A"] and bundle.manifest["training"]["holdout"] == ["expert-6", "novice-6"]
+    assert bundle.classify(np.zeros((10, 16)) + 1e-3).sum() == pytest.approx(1.0)
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["discriminators"]) == {"conditional", "unconditioned", "reference"}
+    for name in ("classifier", "discriminator_conditional", "discriminator_unconditioned", "discriminator_reference"):
+        rows = json.loads((out / f"{name}.json").read_text())
+        assert len(rows) == 3 and all(k.startswith(("epoch", "losses/", "metrics/")) for k in rows[0])
+        assert (out / f"{name}.csv").is_file() and (out / f"{name}_losses.png").is_file()
+    assert (out / "confusion.png").is_file()
+
+
+def test_the_held_out_pilots_never_reach_training(data):
+    runs = load_labelled(data, "expert") + load_labelled(data, "novice")
+    train, held = split_by_pilot(runs, ("expert-6", "novice-6"))
+    assert {r.pilot for r in held} == {"expert-6", "novice-6"}
+    assert not {r.pilot for r in train} & {r.pilot for r in held}
+
+
+def test_missing_labels_are_a_clear_error(tmp_path, capsys):
+    generate(GenerateConfig(out=tmp_path, datasets=("expert",), tasks=("A",), runs=1, progress=False))
+    with pytest.raises(DataError, match="labels not found"):
+        load_labelled(tmp_path, "expert")
+    assert cli_main(["train", "classifier", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "o")]) == 2
+    assert "dataset not found" in capsys.readouterr().err
+
+
+def test_cuda_is_refused_cleanly_when_absent(data, tmp_path, capsys):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("a CUDA device is present")
+    assert cli_main(["train", "all", "--quick", "--device", "cuda", "--data", str(data), "--out", str(tmp_path)]) == 2
+    assert "no CUDA device" in capsys.readouterr().err
