@@ -38,9 +38,10 @@ def _cmd_data(sub) -> None:
     generate.add_argument("--out", default="data", help="output folder (default: data/)")
     generate.add_argument("--seed", type=int, default=0, help="seed of the pilots' noise (default: 0)")
     generate.add_argument(
-        "--datasets", nargs="+", default=list(DATASETS), choices=DATASETS,
-        help="which datasets to write (default: all)",
+        "--datasets", nargs="+", default=None, metavar="NAME",
+        help=f"which datasets to write: {', '.join(DATASETS)} or a group of --profiles (default: all of them)",
     )
+    _profiles_option(generate)
     generate.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS,
                           help="which tasks each pilot flies (default: A B C)")
     generate.add_argument("--runs", type=_count, default=None,
@@ -50,6 +51,17 @@ def _cmd_data(sub) -> None:
     plot = actions.add_parser("plot-tasks", help="draw tasks A-C in 3D, coloured by designed sub-skill (paper Fig. 2)")
     plot.add_argument("--out", default="data/tasks.png", help="image file to write (default: data/tasks.png)")
     plot.set_defaults(func=_data_plot_tasks)
+    pilots = actions.add_parser(
+        "plot-pilots", help="where each uneven pilot's weakness shows: command noise per sub-skill and channel, RMSE",
+        description="Fly an expert-like baseline and each profile of a group (default: the uneven pilots) on "
+        "tasks A-C, then draw per sub-skill the command noise in each channel relative to the baseline's and "
+        "the tracking error, weak sub-skills marked.")
+    pilots.add_argument("--out", default="data/pilots.png", help="image file to write (default: data/pilots.png)")
+    pilots.add_argument("--group", default="uneven", help="profile group to draw (default: uneven)")
+    pilots.add_argument("--baseline", default="progressive-10", help="expert-like reference (default: progressive-10)")
+    pilots.add_argument("--repeats", type=_count, default=3, help="runs per profile per task (default: 3)")
+    _profiles_option(pilots)
+    pilots.set_defaults(func=_data_plot_pilots)
 
 
 def _count(text: str) -> int:
@@ -65,12 +77,18 @@ def _data_generate(args) -> int:
 
     from trainer.datasets import GenerateConfig, format_against_paper, format_errors, generate
 
+    extra = args.profiles or ()
+    datasets = args.datasets or list(DATASETS) + [g for g in dict.fromkeys(p.group for p in extra) if g not in DATASETS]
     config = GenerateConfig(
-        out=Path(args.out), seed=args.seed, datasets=tuple(args.datasets), tasks=tuple(args.tasks),
-        runs=args.runs, progress=not args.no_progress,
+        out=Path(args.out), seed=args.seed, datasets=tuple(datasets), tasks=tuple(args.tasks),
+        runs=args.runs, progress=not args.no_progress, profiles=tuple(extra),
     )
     start = time.perf_counter()
-    results = generate(config)
+    try:
+        results = generate(config)
+    except ValueError as error:
+        print(f"copilot data generate: error: {error}", file=sys.stderr)
+        return 2
     elapsed = time.perf_counter() - start
     for name, (path, errors) in results.items():
         print(f"\n{name}: {len(errors)} runs -> {path}   position RMSE, m, mean (std) over runs")
@@ -83,6 +101,26 @@ def _data_generate(args) -> int:
         print(f"\nnovice / expert position RMSE: {mean['novice']:.3f} / {mean['expert']:.3f} m "
               f"= {mean['novice'] / mean['expert']:.1f}x")
     print(f"\ngenerated {sum(len(e) for _, e in results.values())} runs in {elapsed:.1f} s")
+    return 0
+
+
+def _data_plot_pilots(args) -> int:
+    from sim.profile_files import get_profile, profile_sets
+    from trainer.pilot_report import measure, plot_pilots
+
+    extra = args.profiles or ()
+    sets = profile_sets(extra)
+    if args.group not in sets:
+        print(f"copilot data plot-pilots: error: no profile group {args.group!r} (groups: {', '.join(sets)})",
+              file=sys.stderr)
+        return 2
+    try:
+        baseline = get_profile(args.baseline, extra)
+    except ValueError as error:
+        print(f"copilot data plot-pilots: error: {error}", file=sys.stderr)
+        return 2
+    signature = measure((baseline, *sets[args.group]), repeats=args.repeats)
+    print(f"wrote {plot_pilots(args.out, signature, baseline.name)}")
     return 0
 
 
@@ -218,35 +256,6 @@ def _train_hsmm(args) -> int:
     return 0
 
 
-
-
-def _train_hsmm(args) -> int:
-    import dataclasses
-    from pathlib import Path
-
-    from trainer.labels import DEFAULT_HSMM, SELECTION_GRID, LabelConfig, label_datasets
-
-    try:
-        select = () if args.select is None else tuple(
-            tuple(float(v) for v in c.split(",")) for c in args.select) or SELECTION_GRID
-        if any(len(c) != 2 for c in select):
-            raise ValueError("--select candidates are ALPHA0,BETA0 pairs")
-        hsmm = dataclasses.replace(
-            DEFAULT_HSMM, max_states=args.max_states, trunc=args.trunc, dur_alpha0=args.dur_prior[0],
-            dur_beta0=args.dur_prior[1], max_sweeps=args.max_sweeps, min_sweeps=args.min_sweeps, tol=args.tol)
-        extra = {"features": tuple(args.features)} if args.features else {}
-        config = LabelConfig(
-            data=Path(args.data), out=Path(args.out) if args.out else None, datasets=tuple(args.datasets),
-            smooth=args.smooth, stride=args.stride, seed=args.seed, chains=args.chains, hsmm=hsmm, select=select,
-            progress=not args.no_progress,
-            trace_every=args.trace_every, figure=not args.no_figure, **extra)
-        label_datasets(config)
-    except (ValueError, FileNotFoundError) as error:
-        print(f"copilot train hsmm: error: {error}", file=sys.stderr)
-        return 2
-    return 0
-
-
 @command
 def _cmd_bundle(sub) -> None:
     parser = sub.add_parser("bundle", help="inspect a skill-model bundle")
@@ -274,7 +283,6 @@ def _bundle_show(args) -> int:
 
 
 @command
-@command
 def _cmd_pilot(sub) -> None:
     parser = sub.add_parser(
         "pilot",
@@ -284,12 +292,15 @@ def _cmd_pilot(sub) -> None:
         "telemetry rate (50 Hz), then land and disarm. Prints the tracking error; exits 1 if the "
         "flight failed.",
     )
-    parser.add_argument("--profile", type=_pilot_profile, default="novice-2",
-                        help="pilot profile: expert-1..6, novice-1..6, progressive-1..10, uneven-1..3 (default: novice-2)")
+    parser.add_argument("--profile", default="novice-2",
+                        help="pilot profile: expert-1..6, novice-1..6, progressive-1..10, uneven-1..3, or one of "
+                        "--profiles (default: novice-2; `copilot pilots list` shows them)")
+    _profiles_option(parser)
     parser.add_argument("--task", choices=TASKS, default="C", help="task to fly (default: C)")
-    parser.add_argument("--connect", type=_link, default="udpout:127.0.0.1:14540",
-                        help="udpout:HOST:PORT (send to a listening proxy or sim), udpin:HOST:PORT (listen for "
-                        "a vehicle that sends to us), tcp:/tcpin: likewise (default: udpout:127.0.0.1:14540)")
+    parser.add_argument("--connect", type=_link, default="udpin:0.0.0.0:14540",
+                        help="udpin:HOST:PORT (listen for a vehicle that sends to us, as a MAVSDK app does; "
+                        "`copilot demo` and `copilot sim` send to 14540), udpout:HOST:PORT (send to a listening "
+                        "proxy or sim), tcp:/tcpin: likewise (default: udpin:0.0.0.0:14540)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the pilot's noise (default: 0)")
     parser.add_argument("--system-id", type=_system_id, default=255,
                         help="our MAVLink system id (default: 255, like a ground station)")
@@ -300,11 +311,16 @@ def _cmd_pilot(sub) -> None:
     parser.set_defaults(func=_pilot)
 
 
-def _pilot_profile(text: str):
-    from sim.profile_files import get_profile
+def _profiles_option(parser) -> None:
+    parser.add_argument("--profiles", type=_profiles_file, default=None, metavar="FILE",
+                        help="a TOML file of your own pilot profiles (schema: README, `copilot pilots show NAME`)")
+
+
+def _profiles_file(text: str):
+    from sim.profile_files import load_profiles
 
     try:
-        return get_profile(text)
+        return load_profiles(text)
     except ValueError as error:
         raise argparse.ArgumentTypeError(str(error)) from None
 
@@ -314,12 +330,103 @@ def _pilot(args) -> int:
 
     from sim.pilot_endpoint import fly_session
     from sim.pilot_session import PilotSession
+    from sim.profile_files import get_profile
     from sim.tasks import get_task
 
-    session = PilotSession(args.profile, get_task(args.task), seed=args.seed, target_system=args.target_system)
+    try:
+        profile = get_profile(args.profile, args.profiles or ())
+    except ValueError as error:
+        print(f"copilot pilot: error: {error}", file=sys.stderr)
+        return 2
+    session = PilotSession(profile, get_task(args.task), seed=args.seed, target_system=args.target_system)
     report = asyncio.run(fly_session(session, args.connect, system_id=args.system_id, timeout=args.timeout))
     print(report.summary())
     return 1 if report.error else 0
+
+
+@command
+def _cmd_pilots(sub) -> None:
+    parser = sub.add_parser("pilots", help="list the synthetic pilot profiles, or show one as TOML")
+    actions = parser.add_subparsers(dest="pilots_command", required=True, metavar="ACTION")
+    listing = actions.add_parser("list", help="every profile by group, with its weak sub-skills")
+    _profiles_option(listing)
+    listing.set_defaults(func=_pilots_list)
+    show = actions.add_parser("show", help="one profile in the TOML format of --profiles files")
+    show.add_argument("name", help="profile name, e.g. novice-2")
+    _profiles_option(show)
+    show.set_defaults(func=_pilots_show)
+
+
+def _pilots_list(args) -> int:
+    from sim.profile_files import profile_sets
+
+    for group, profiles in profile_sets(args.profiles or ()).items():
+        print(f"{group}:")
+        for p in profiles:
+            level = f"level {p.level:2d}  " if p.level else ""
+            print(f"  {p.name:<16}{level}weak: {', '.join(p.weak_subskills) or '-'}")
+    return 0
+
+
+def _pilots_show(args) -> int:
+    from sim.profile_files import dump_profiles, get_profile
+
+    try:
+        print(dump_profiles([get_profile(args.name, args.profiles or ())]), end="")
+    except ValueError as error:
+        print(f"copilot pilots show: error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+@command
+def _cmd_eval(sub) -> None:
+    parser = sub.add_parser(
+        "eval", help="evaluate the co-pilot on the progressive and uneven pilots (paper Fig. 3, Table 2, Fig. 4)",
+        description="Fly the evaluation pilots in closed loop through the shipped decision core under each "
+        "variant (nsc, sd-sc, md-sc, ...), with the same pilots and seeds for every variant, and write "
+        "<out>/report.md with the tables and figures, the PNGs and runs/ticks Parquet files.")
+    parser.add_argument("scenario", choices=("progressive", "uneven", "all"), help="which scenario to run")
+    parser.add_argument("--out", default="runs/eval", help="output folder (default: runs/eval)")
+    parser.add_argument("--bundle", default=None, help="model bundle folder (default: the shipped one)")
+    parser.add_argument("--modes", nargs="+", default=None, metavar="VARIANT",
+                        help="variants the uneven scenario compares (default: all; nsc always flies)")
+    parser.add_argument("--runs", type=_count, default=None, help="runs per profile per task (default: 10 / 6)")
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS, help="tasks (default: A B C)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the pilots' noise (default: 0)")
+    parser.add_argument("--workers", type=_count, default=None, help="processes (default: every core)")
+    parser.add_argument("--quick", action="store_true",
+                        help="a tiny campaign for CI: 1 run, task A, levels 1/4/7/10, nsc/sd-sc/md-sc")
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    _profiles_option(parser)
+    parser.set_defaults(func=_eval)
+
+
+def _eval(args) -> int:
+    import dataclasses
+    from pathlib import Path
+
+    from trainer.evaluate import SCENARIOS, EvalConfig, evaluate
+
+    config = EvalConfig(
+        scenarios=SCENARIOS if args.scenario == "all" else (args.scenario,), out=Path(args.out),
+        bundle=Path(args.bundle) if args.bundle else None, tasks=tuple(args.tasks), seed=args.seed,
+        workers=args.workers, progress=not args.no_progress, profiles=tuple(args.profiles or ()))
+    if args.modes:
+        config = dataclasses.replace(config, variants=tuple(args.modes))
+    if args.quick:
+        config = dataclasses.replace(config, tasks=("A",), runs={"progressive": 1, "uneven": 1}, levels=(1, 4, 7, 10),
+                                     variants=args.modes and tuple(args.modes) or ("nsc", "sd-sc", "md-sc"),
+                                     fig4=("A", "uneven-2", 0))
+    if args.runs:
+        config = dataclasses.replace(config, runs={"progressive": args.runs, "uneven": args.runs})
+    try:
+        report = evaluate(config)
+    except ValueError as error:
+        print(f"copilot eval: error: {error}", file=sys.stderr)
+        return 2
+    print(f"wrote {report}")
+    return 0
 
 
 @command
