@@ -1,0 +1,225 @@
+"""What the co-pilot costs: decision latency, added proxy latency, CPU per trainee, trainees per machine.
+
+1. Decision latency on one core (this process pinned to one CPU, torch on one thread): a
+   novice flies task C through the decision core in closed loop with the simulator
+   (``sim.rollout``), once in md-sc and once at fixed alpha 0.5 (the MPC on every tick); each
+   part is timed where the core calls it: classifier, discriminators, MPC, and the whole step.
+   Target p99 <= 5 ms for the step.
+2. Added proxy latency with the co-pilot on: ``copilot proxy`` in its own process pinned to one
+   CPU; this process plays the vehicle (telemetry at 50 Hz at the task's start, armed, OFFBOARD,
+   so a session runs) and a 50 Hz pilot, and times each SET_ATTITUDE_TARGET pilot -> vehicle,
+   against direct UDP, with ``--mode fixed:0.5`` (every frame blended) and ``--mode nsc``
+   (pass-through). Target p99 <= 6 ms added. The proxy's CPU share over the run is the CPU per
+   trainee (target <= 15% of a core).
+3. ``--trainees 1,2,4,8``: that many ``copilot demo`` (sim + proxy + co-pilot) each flown by a
+   ``copilot pilot`` on task C; over ``--fly`` seconds of flight a trainee misses ticks when its
+   co-pilot stepped fewer than 50 times a second or answered late (its ``/health``). Target:
+   >= 8 with none missed.
+
+    .venv/bin/python bench/copilot.py [--seconds 10] [--trainees 1,2,4,8 --fly 30]
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import os
+import re
+import subprocess
+import sys
+import threading
+import time
+from collections import defaultdict
+
+import numpy as np
+
+# This file is named like the package: take its folder off the path, then load bench/proxy.py by name.
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != HERE]
+_spec = importlib.util.spec_from_file_location("bench_proxy", os.path.join(HERE, "proxy.py"))
+bench_proxy = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(bench_proxy)
+cpu_seconds, free_port, one_way_us, udp_socket = (
+    bench_proxy.cpu_seconds, bench_proxy.free_port, bench_proxy.one_way_us, bench_proxy.udp_socket)
+
+OFFBOARD = 6 << 16
+
+
+def percentiles(ms) -> str:
+    p50, p99 = np.percentile(ms, [50, 99])
+    return f"p50 {p50:6.3f}  p99 {p99:6.3f}  (n={len(ms)})"
+
+
+def timed(record: list, fn):
+    def wrapper(*args):
+        start = time.perf_counter()
+        try:
+            return fn(*args)
+        finally:
+            record.append(1e3 * (time.perf_counter() - start))
+    return wrapper
+
+
+def decision_latency(ticks: int) -> None:
+    import torch
+
+    from copilot.conventions import DT
+    from copilot.skills.bundle import load_bundle
+    from copilot.skills.decision import DecisionConfig, DecisionCore
+    from sim.pilots import Pilots
+    from sim.profile_files import get_profile
+    from sim.rollout import rollout, start_state
+    from sim.tasks import get_task
+
+    torch.set_num_threads(1)
+    bundle, task = load_bundle(), get_task("C")
+    for mode in ("md-sc", "fixed:0.5"):
+        parts = defaultdict(list)
+        core = DecisionCore(bundle, DecisionConfig(mode=mode))
+        core.warm_up()
+        for name in ("classify", "score_conditional", "score_unconditioned", "score_reference"):
+            setattr(bundle, name, timed(parts["classifier" if name == "classify" else "discriminators"],
+                                        getattr(type(bundle), name).__get__(bundle)))
+        for mpc in core.mpcs.values():
+            mpc.solve = timed(parts["MPC"], mpc.solve)
+        core.start_session("C", immediate=True)
+        pilots = Pilots([get_profile("novice-2")], task, np.random.default_rng(0))
+        step = timed(parts["whole step"], core.step)
+
+        def copilot(k, x):
+            u_h = pilots.command(x, k)
+            d = step(k * DT, x[0], u_h[0])
+            return u_h if d.u is None else d.u[None]
+
+        rollout(start_state(task), copilot, min(ticks, len(task)))
+        for name in ("classify", "score_conditional", "score_unconditioned", "score_reference"):
+            delattr(bundle, name)
+        print(f"\ndecision latency, mode {mode}, one core, ms per call")
+        for name in ("classifier", "discriminators", "MPC", "whole step"):
+            if parts[name]:
+                print(f"  {name:15s} {percentiles(parts[name])}")
+        p99 = np.percentile(parts["whole step"], 99)
+        print(f"  step p99 {p99:.2f} ms  {'ok' if p99 <= 5 else 'MISSED'} (target <= 5 ms); counts {dict(core.counts)}")
+
+
+def start_copilot(pilot_port: int, vehicle_port: int, cpu: int, mode: str) -> subprocess.Popen:
+    command = [sys.executable, "-m", "copilot.cli", "proxy", "--vehicle", f"udpin:127.0.0.1:{vehicle_port}",
+               "--pilot", f"udpin:127.0.0.1:{pilot_port}", "--mode", mode, "--task", "C", "--api", "127.0.0.1:0",
+               "--stats-every", "0"]
+    return subprocess.Popen(["taskset", "-c", str(cpu), *command], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def proxy_latency(seconds: float, cpu: int) -> None:
+    from pymavlink.dialects.v20 import all as mavlink2
+
+    from copilot.skills.bundle import load_bundle
+
+    start = load_bundle().expert["C"].mean[0]
+    print(f"\nadded latency pilot -> vehicle at 50 Hz, co-pilot process on CPU {cpu}, microseconds")
+    for mode in ("nsc", "fixed:0.5"):
+        pilot_port, vehicle_port = free_port(), free_port()
+        process = start_copilot(pilot_port, vehicle_port, cpu, mode)
+        pilot, vehicle = udp_socket(), udp_socket()
+        stop = threading.Event()
+
+        def telemetry():
+            car = mavlink2.MAVLink(None, 1, 1)
+            k = 0
+            while not stop.is_set():
+                vehicle.sendto(car.local_position_ned_encode(k * 20, *start, 0, 0, 0).pack(car)
+                               + car.attitude_encode(k * 20, 0, 0, 0, 0, 0, 0).pack(car)
+                               + car.heartbeat_encode(2, 12, 129, OFFBOARD, 4).pack(car), ("127.0.0.1", vehicle_port))
+                k += 1
+                time.sleep(0.02)
+
+        sender = threading.Thread(target=telemetry, daemon=True)
+        sender.start()
+        pm = mavlink2.MAVLink(None, 255, 190)
+        time.sleep(8.0)  # the co-pilot loads its bundle and learns both peers
+        cpu0, wall0 = cpu_seconds(process.pid), time.perf_counter()
+        samples = {"direct": [], "co-pilot": []}
+        next_tick = time.perf_counter()
+        for k in range(int(seconds * 50)):
+            frame = pm.set_attitude_target_encode(k, 1, 1, 0, [1, 0, 0, 0], 0, 0, 0, 0.5).pack(pm)
+            samples["direct"].append(one_way_us(pilot, frame, vehicle.getsockname(), vehicle))
+            try:
+                samples["co-pilot"].append(one_way_us(pilot, frame, ("127.0.0.1", pilot_port), vehicle))
+            except TimeoutError:
+                pass
+            next_tick += 0.02
+            time.sleep(max(0.0, next_tick - time.perf_counter()))
+        share = (cpu_seconds(process.pid) - cpu0) / (time.perf_counter() - wall0)
+        stop.set()
+        process.terminate()
+        process.wait(10)
+        pilot.close()
+        vehicle.close()
+        direct, through = (np.array(samples[k][10:]) for k in ("direct", "co-pilot"))
+        added = np.percentile(through, [50, 99]) - np.percentile(direct, [50, 99])
+        print(f"  --mode {mode:10s} through p50 {np.percentile(through, 50):6.0f} p99 {np.percentile(through, 99):6.0f}"
+              f"  added p50 {added[0]:6.0f} p99 {added[1]:6.0f}  {'ok' if added[1] <= 6000 else 'MISSED'} "
+              f"(target <= 6000); CPU {100 * share:4.1f}% of a core {'ok' if share <= 0.15 else 'MISSED'} "
+              f"(target <= 15%); {len(through)}/{len(direct)} arrived")
+
+
+def health(url: str) -> dict:
+    import httpx
+
+    return httpx.get(url + "/health", timeout=5).json()
+
+
+def trainees(counts: list[int], fly: float) -> None:
+    print(f"\ntrainees on this machine ({os.cpu_count()} CPUs), each a `copilot demo` (sim + proxy + co-pilot, "
+          f"md-sc) flown by a `copilot pilot` (novice-2, task C); {fly:.0f} s measured in flight")
+    for n in counts:
+        ports = [free_port() for _ in range(n)]
+        demos = [subprocess.Popen([sys.executable, "-m", "copilot.cli", "demo", "--pilot", f"udpin:127.0.0.1:{port}",
+                                   "--api", "127.0.0.1:0", "--stats-every", "0"],
+                                  stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True) for port in ports]
+        urls = []
+        for demo in demos:  # the banner says where each API listens
+            while not (match := re.search(r"curl (http://\S+)/skills", demo.stdout.readline())):
+                pass
+            urls.append(match.group(1))
+        pilots = [subprocess.Popen([sys.executable, "-m", "copilot.cli", "pilot", "--profile", "novice-2", "--task",
+                                    "C", "--connect", f"udpout:127.0.0.1:{port}"],
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for port in ports]
+        time.sleep(12.0)  # take-off
+        before, t0 = [health(u) for u in urls], time.monotonic()
+        time.sleep(fly)
+        after, t1 = [health(u) for u in urls], time.monotonic()
+        for process in (*pilots, *demos):
+            process.terminate()
+            process.wait(10)
+        expected = 50 * (t1 - t0)
+        missed = []
+        for b, a in zip(before, after):
+            ticks = a["decision_counts"].get("ticks", 0) - b["decision_counts"].get("ticks", 0)
+            late = a["fallbacks"].get("late", 0) - b["fallbacks"].get("late", 0)
+            missed.append(max(0, round(expected - ticks)) + late)
+        ok = all(m <= 0.01 * expected for m in missed)  # 1%: the clocks of two processes, read 5 ms apart
+        print(f"  {n} trainee(s): missed or late ticks per trainee {missed} of {expected:.0f}  "
+              f"{'ok' if ok else 'MISSED'}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seconds", type=float, default=10.0, help="length of each latency run (default: 10 s)")
+    parser.add_argument("--ticks", type=int, default=2000, help="ticks of the decision-latency flight (default: 2000)")
+    parser.add_argument("--cpu", type=int, default=0, help="CPU for the measured process (default: 0)")
+    parser.add_argument("--trainees", default="", help="comma-separated trainee counts to try, e.g. 1,2,4,8")
+    parser.add_argument("--fly", type=float, default=30.0, help="seconds each trainee flies (default: 30)")
+    args = parser.parse_args()
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (other jobs share them: p99s are upper bounds)")
+    mine = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {args.cpu})
+    decision_latency(args.ticks)
+    os.sched_setaffinity(0, (mine - {args.cpu}) or mine)
+    proxy_latency(args.seconds, args.cpu)
+    if args.trainees:
+        os.sched_setaffinity(0, mine)
+        trainees([int(n) for n in args.trainees.split(",")], args.fly)
+
+
+if __name__ == "__main__":
+    main()
