@@ -20,7 +20,6 @@ reason (a failed MPC solve, say) is recorded like the runner's own. This module 
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import time
 from collections.abc import Callable
