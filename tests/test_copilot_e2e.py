@@ -172,3 +172,27 @@ def test_copilot_pilot_flies_a_novice_and_an_expert_through_md_sc(tmp_path):
     assert any(a["session"] and a["session"]["state"] == "active" for a in answers)
     assert all(set(s) >= {"subskill", "scores", "alpha", "assistance", "session", "t"} for s in streamed)
     assert list(tmp_path.glob("decisions-*.parquet"))
+
+
+def test_mavproxy_shows_the_co_pilots_announcement(tmp_path):
+    from pymavlink import mavutil
+    from test_proxy_e2e import Console
+
+    from ports import free_udp_port
+
+    gcs_port = free_udp_port()
+    config = ProxyConfig(pilots=["udpin:127.0.0.1:0", f"udpout:127.0.0.1:{gcs_port}"], stats_every_s=0)
+    with CopilotThread(config, options(mode="md-sc"), builtin_vehicle=True) as service:
+        console = Console(gcs_port, tmp_path)
+        conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{service.port('pilot0')}", source_system=255,
+                                          dialect="common")
+        try:
+            console.expect(r"Detected vehicle 1:1", timeout=20)
+            for _ in range(150):  # 3 s of level hover commands: the window fills, a sub-skill is named
+                conn.mav.set_attitude_target_send(0, 1, 1, 0, [1, 0, 0, 0], 0, 0, 0, 0.5)
+                time.sleep(0.02)
+            line = console.expect(r"AP: co-pilot: \w+, no assistance", timeout=10)
+        finally:
+            conn.close()
+            console.close()
+    assert "co-pilot" in line

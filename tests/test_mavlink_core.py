@@ -143,13 +143,18 @@ def test_malformed_input_is_counted_never_raised():
     assert counters.parse_errors >= 1 and counters.garbage_bytes >= len(bad) and counters.frames_in == 1
 
 
-def test_announce_sends_a_statustext_to_every_pilot_that_pymavlink_reads():
+def test_announce_speaks_in_the_autopilots_name_and_renumbers_its_stream_after():
     from pymavlink.dialects.v20 import common
 
-    core = ProxyCore(["gcs", "app"], "vehicle", max_thrust=MAX_THRUST)
+    core, vehicle = ProxyCore(["gcs", "app"], "vehicle", max_thrust=MAX_THRUST), sender(2, 1, 1)
+    vehicle.seq = 41
+    core.receive("vehicle", vehicle.heartbeat_encode(2, 12, 0, 0, 0).pack(vehicle), 0.0)
     out = core.announce("co-pilot: turn, assistance 50%")
     assert sorted(item.endpoint for item in out) == ["app", "gcs"] and out[0].data == out[1].data
     msg = common.MAVLink(None).parse_char(out[0].data)
     assert msg.get_type() == "STATUSTEXT" and msg.text == "co-pilot: turn, assistance 50%"
-    assert (msg.get_srcSystem(), msg.get_srcComponent(), msg.severity) == (1, 191, 6)
-    assert parse_frame(core.announce("x" * 80)[0].data).seq == 1
+    assert (msg.get_srcSystem(), msg.get_srcComponent(), msg.get_seq(), msg.severity) == (1, 1, 42, 6)
+    vehicle.seq = 42
+    after = core.receive("vehicle", vehicle.attitude_encode(0, 0, 0, 0, 0, 0, 0).pack(vehicle), 0.1)
+    assert {parse_frame(item.data).seq for item in after} == {43}  # the GCS sees 41, 42, 43: nothing lost
+    assert len(core.announce("x" * 80)[0].data) == 10 + 51 + 2

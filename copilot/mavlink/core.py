@@ -15,8 +15,9 @@ every pilot stream in order. Commands the timer inserts take the next sequence n
 pilot they speak for, and that pilot's later frames to the vehicle are renumbered after them
 (CRC recomputed, signatures redone with the key; without it they go out unchanged).
 
-``announce(text)`` makes a STATUSTEXT of the proxy's own (the vehicle's system id, component
-``ANNOUNCE_COMPID``) for every pilot link: a ground station shows it as a vehicle message.
+``announce(text)`` makes a STATUSTEXT for every pilot link in the autopilot's name (its system
+and component id: MAVProxy shows only its target component's text), numbered into the
+autopilot's stream the same way, so a ground station counts no lost frames.
 """
 
 from __future__ import annotations
@@ -35,9 +36,8 @@ from .routing import Router, frame_target
 from .signing import check_key, resign
 from .state import STATE_MSGIDS, StateEstimate
 
-__all__ = ["ANNOUNCE_COMPID", "ProxyCore", "Transmit", "Tick", "Fallback", "EndpointCounters"]
+__all__ = ["ProxyCore", "Transmit", "Tick", "Fallback", "EndpointCounters"]
 
-ANNOUNCE_COMPID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER: the co-pilot speaks as the vehicle's companion
 _STATUSTEXT = spec(msgid_of("STATUSTEXT"))
 MAV_SEVERITY_INFO = 6
 
@@ -120,7 +120,6 @@ class ProxyCore:
         self._pilot_at = -math.inf
         self._seq_offset: dict[tuple[int, int], int] = {}
         self._last_seq: dict[tuple[int, int], int] = {}
-        self._announce_seq = 0
 
     # -- input ---------------------------------------------------------------------------
     def receive(self, endpoint: str, data: bytes, now: float, peer=None, stream: bool = False) -> list:
@@ -152,7 +151,7 @@ class ProxyCore:
                 if dest == self.vehicle:
                     self._to_vehicle(item, item.msgid == SET_ATTITUDE_TARGET and self._for_our_vehicle(item, endpoint), now, out)
                 else:
-                    self._send(dest, item.raw, out)
+                    self._send(dest, self._renumbered(item, item.raw) if from_vehicle else item.raw, out)
         return out
 
     def _for_our_vehicle(self, frame: Frame, endpoint: str) -> bool:
@@ -169,9 +168,8 @@ class ProxyCore:
     def announce(self, text: str, severity: int = MAV_SEVERITY_INFO) -> list:
         """A MAVLink 2 STATUSTEXT (text cut to 50 bytes) to every pilot link."""
         payload = bytes([severity]) + text.encode("ascii", "replace")[:50].ljust(50, b"\0")
-        header = bytes([0xFD, len(payload), 0, 0, self._announce_seq, self.state.sysid, ANNOUNCE_COMPID,
-                        _STATUSTEXT.msgid & 0xFF, 0, 0])
-        self._announce_seq = (self._announce_seq + 1) & 0xFF
+        source = (self.state.sysid, self.state.compid)
+        header = bytes([0xFD, len(payload), 0, 0, self._next_seq(source, 255), *source, _STATUSTEXT.msgid, 0, 0])
         raw = bytes(with_crc(bytearray(header + payload + bytes(2)), len(header), len(payload), _STATUSTEXT.crc_extra))
         if self._record is not None:
             self._record(raw)
@@ -261,23 +259,28 @@ class ProxyCore:
         counters.bytes_out += len(raw)
         out.append(Transmit(endpoint, raw))
 
-    def _emit_to_vehicle(self, frame: Frame, out: list, raw: bytes | None = None) -> None:
-        """Send a pilot-side frame (or its re-encoding ``raw``) on, renumbered if needed."""
+    def _renumbered(self, frame: Frame, data: bytes) -> bytes:
+        """``data`` (``frame``'s bytes or its re-encoding) numbered after what the core inserted in its source's name."""
         source = (frame.sysid, frame.compid)
         offset = self._seq_offset.get(source, 0)
         seq = (frame.seq + offset) & 0xFF
         self._last_seq[source] = seq
-        data = frame.raw if raw is None else raw
-        if offset:
-            data = self._with_seq(data, frame, seq)
-        self._send_new(data, frame, out)
+        return self._with_seq(data, frame, seq) if offset else data
+
+    def _next_seq(self, source: tuple[int, int], last: int) -> int:
+        """The sequence number of a frame the core inserts in ``source``'s name; later ones shift by one."""
+        seq = (self._last_seq.get(source, last) + 1) & 0xFF
+        self._seq_offset[source] = self._seq_offset.get(source, 0) + 1
+        self._last_seq[source] = seq
+        return seq
+
+    def _emit_to_vehicle(self, frame: Frame, out: list, raw: bytes | None = None) -> None:
+        """Send a pilot-side frame (or its re-encoding ``raw``) on, renumbered if needed."""
+        self._send_new(self._renumbered(frame, frame.raw if raw is None else raw), frame, out)
 
     def _insert(self, template: Frame, raw: bytes, out: list) -> None:
         """A new command from the timer, in the name of the pilot whose frame it is based on."""
-        source = (template.sysid, template.compid)
-        seq = (self._last_seq.get(source, template.seq) + 1) & 0xFF
-        self._seq_offset[source] = self._seq_offset.get(source, 0) + 1
-        self._last_seq[source] = seq
+        seq = self._next_seq((template.sysid, template.compid), template.seq)
         self._send_new(self._with_seq(raw, template, seq), template, out)
 
     def _send_new(self, data: bytes, original: Frame, out: list) -> None:

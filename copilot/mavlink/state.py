@@ -41,6 +41,7 @@ class StateEstimate:
         self._seen: dict[int, float] = {}
         self.armed = False
         self.custom_mode: int | None = None  # PX4: main mode in bits 16-23, sub mode in 24-31
+        self.compid = 1  # the autopilot's component id, from its heartbeat
 
     def update(self, frame: Frame, now: float) -> bool:
         """Fold one telemetry frame in; returns whether it was one of ours."""
@@ -51,6 +52,7 @@ class StateEstimate:
             if autopilot == MAV_AUTOPILOT_INVALID:
                 return False
             self.custom_mode, self.armed = custom_mode, bool(base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+            self.compid = frame.compid
             return True
         where, read = _READERS[frame.msgid]
         self._x[where] = read(frame.payload)
