@@ -5,6 +5,7 @@ First a scripted vehicle and pilot (sockets) with injected MPC failures and slow
 """
 
 import asyncio
+import contextlib
 import dataclasses
 import json
 import subprocess
@@ -90,47 +91,67 @@ def options(**kw):
     return CopilotOptions(api="127.0.0.1:0", **kw)
 
 
+def scripted(mode: str, seconds: float = 2.0, pilot_every: int = 1, mpcs=None):
+    """A socket vehicle (50 Hz telemetry at task C's start, armed, OFFBOARD) and a socket pilot
+    (a command every ``pilot_every`` ticks) around a co-pilot; returns (sent, got, fallbacks, session)."""
+    import socket
+
+    vehicle, pilot = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+    for s in (vehicle, pilot):
+        s.bind(("127.0.0.1", 0))
+        s.settimeout(0.5)
+    config = ProxyConfig(vehicle=f"udpout:127.0.0.1:{vehicle.getsockname()[1]}", pilots=["udpin:127.0.0.1:0"],
+                         stats_every_s=0)
+    with vehicle, pilot, CopilotThread(config, options(mode=mode, task="C")) as service:
+        core = service.copilot.core
+        if mpcs is not None:
+            core.mpcs = {task: mpcs(mpc) for task, mpc in core.mpcs.items()}
+        start = core.sessions.starts["C"]
+        car, mav = sender(2, 1, 1), sender()
+        to_proxy = ("127.0.0.1", service.port("vehicle"))
+        sent, got, parser = [], [], FrameParser(datagram=True)
+        for i in range(int(seconds * 50)):
+            vehicle.sendto(car.local_position_ned_encode(i * 20, *start, 0, 0, 0).pack(car)
+                           + car.attitude_encode(i * 20, 0, 0, 0, 0, 0, 0).pack(car)
+                           + car.heartbeat_encode(2, 12, 129, OFFBOARD, 4).pack(car), to_proxy)
+            if i % pilot_every == 0:
+                sent.append(mav.set_attitude_target_encode(i * 20, 1, 1, 0, quaternion_from_euler(0.05, 0, 0), 0, 0,
+                                                           0.1, 0.52).pack(mav))
+                mav.seq = (mav.seq + 1) % 256
+                pilot.sendto(sent[-1], ("127.0.0.1", service.port("pilot0")))
+            time.sleep(0.02)
+        with contextlib.suppress(TimeoutError):
+            while True:
+                got += [f.raw for f in parser.feed(vehicle.recv(65536)) if isinstance(f, Frame)]
+        return sent, got, dict(service.copilot.proxy.core.fallback_counts), core.sessions.current
+
+
 @pytest.mark.parametrize("sleep, change, reason", [
     (0.0, {"ok": False, "status": "time limit reached"}, "mpc_failed"),
     (0.02, {}, "late"),
     (0.0, {}, None),  # the control: a working MPC re-encodes the pilot's frames
 ])
 def test_injected_mpc_failures_and_slow_solves_are_fallbacks_and_the_pilot_frames_go_out_intact(sleep, change, reason):
-    import socket
-
-    vehicle, pilot = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
-    for s in (vehicle, pilot):
-        s.bind(("127.0.0.1", 0))
-        s.settimeout(2.0)
-    config = ProxyConfig(vehicle=f"udpout:127.0.0.1:{vehicle.getsockname()[1]}", pilots=["udpin:127.0.0.1:0"],
-                         stats_every_s=0)
-    with vehicle, pilot, CopilotThread(config, options(mode="fixed:0.1", task="C")) as service:
-        core = service.copilot.core
-        core.mpcs = {task: Injected(mpc, sleep, **change) for task, mpc in core.mpcs.items()}
-        start = core.sessions.starts["C"]
-        car, mav = sender(2, 1, 1), sender()
-        to_proxy = ("127.0.0.1", service.port("vehicle"))
-        sent, got, parser = [], [], FrameParser(datagram=True)
-        for i in range(100):  # 2 s at 50 Hz: telemetry at the task's start, armed in OFFBOARD, and a command
-            vehicle.sendto(car.local_position_ned_encode(i * 20, *start, 0, 0, 0).pack(car)
-                           + car.attitude_encode(i * 20, 0, 0, 0, 0, 0, 0).pack(car)
-                           + car.heartbeat_encode(2, 12, 129, OFFBOARD, 4).pack(car), to_proxy)
-            sent.append(mav.set_attitude_target_encode(i * 20, 1, 1, 0, quaternion_from_euler(0.05, 0, 0), 0, 0, 0.1,
-                                                       0.52).pack(mav))
-            mav.seq = (mav.seq + 1) % 256
-            pilot.sendto(sent[-1], ("127.0.0.1", service.port("pilot0")))
-            time.sleep(0.02)
-        deadline = time.monotonic() + 2
-        while len(got) < len(sent) and time.monotonic() < deadline:
-            got += [f.raw for f in parser.feed(vehicle.recv(65536)) if isinstance(f, Frame)]
-        counts = dict(service.copilot.proxy.core.fallback_counts)
-        session = core.sessions.current
+    sent, got, counts, session = scripted("fixed:0.1", mpcs=lambda mpc: Injected(mpc, sleep, **change))
     assert session.state == "active" and session.k > 50  # the session ran: assistance was asked for
-    assert len(got) == len(sent)  # none inserted, none lost
-    if reason is None:
-        assert sum(a != b for a, b in zip(got, sent)) > 50 and set(counts) <= {"late"}  # late: a busy machine
+    if reason is None:  # re-encoded; a tick the pilot's jitter left empty is filled in (zero-order hold)
+        assert len(got) >= len(sent) and len(set(sent) - set(got)) > 50
+        assert set(counts) <= {"late", "stale_telemetry"}  # a busy machine; the held ticks after the script ends
     else:
-        assert got == sent and counts.get(reason, 0) > 50, counts  # every pilot frame went out as it came
+        assert got == sent and counts.get(reason, 0) > 50, counts  # every pilot frame as it came, none inserted
+
+
+def test_a_20_hz_pilot_is_held_and_blended_at_50_hz_and_alpha_1_inserts_nothing():
+    sent, got, _, _ = scripted("fixed:0.5", pilot_every=2)  # MAVSDK's 20 Hz is 25 Hz here: a gap every other tick
+    assert 1.6 * len(sent) <= len(got) <= 2.2 * len(sent)
+    sent, got, _, _ = scripted("nsc", pilot_every=2)
+    assert got == sent
+
+
+def test_a_missing_bundle_stops_copilot_proxy_with_the_reason(tmp_path):
+    result = subprocess.run([sys.executable, "-m", "copilot.cli", "proxy", "--bundle", str(tmp_path / "none"),
+                             "--api", "127.0.0.1:0"], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "not a folder" in result.stderr and "Traceback" not in result.stderr
 
 
 def fly(service, profile, seed=1):
