@@ -29,6 +29,12 @@ counts blends the limits changed (that command is still sent).
 ``blend_latest(u_h, x_age)`` re-blends a newer pilot command with the last step's alpha and
 u_a: the proxy transforms each pilot frame with it, at no solver cost, while ``step`` runs on
 the proxy's 50 Hz tick, exactly once per tick (``assist.py``).
+
+Offline, a rollout drives it directly::
+
+    core = DecisionCore(load_bundle(), DecisionConfig(mode="md-sc"))
+    core.start_session("C", immediate=True)      # k = 0 on the next step
+    d = core.step(k * DT, x, u_h)                # per tick; fly d.u if it is not None, else u_h
 """
 
 from __future__ import annotations
