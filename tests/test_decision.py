@@ -16,6 +16,7 @@ from copilot.skills.decision import DecisionConfig, DecisionCore, parse_mode
 from copilot.service import CopilotOptions, build_core
 
 VEHICLE = VehicleSpec()
+ARGMAX = dataclasses.replace(DecisionConfig().scores, confidence="argmax")  # scores whatever the confidence
 HOVER = np.array([0.0, 0.0, 0.0, VEHICLE.mass * VEHICLE.gravity])
 
 
@@ -59,8 +60,7 @@ def test_modes_parse_and_bad_ones_say_what_is_allowed():
 
 
 def test_before_the_window_fills_there_is_no_sub_skill_and_no_assistance(bundle):
-    core = DecisionCore(bundle, DecisionConfig(mode="md-sc", scores=dataclasses.replace(
-        DecisionConfig().scores, confidence="argmax")))
+    core = DecisionCore(bundle, DecisionConfig(mode="md-sc", scores=ARGMAX))
     core.start_session("C", immediate=True)
     decisions = run(core, 60)
     assert all(d.subskill is None and d.alpha == 1.0 and d.u is None for d in decisions[:49])
@@ -69,10 +69,41 @@ def test_before_the_window_fills_there_is_no_sub_skill_and_no_assistance(bundle)
 
 
 def test_without_a_session_it_scores_but_never_assists(bundle):
-    core = DecisionCore(bundle, DecisionConfig(mode="fixed:0.1"))
+    core = DecisionCore(bundle, DecisionConfig(mode="fixed:0.1", scores=ARGMAX))
     decisions = run(core, 80)
     assert all(d.alpha == 1.0 and d.u is None and d.k is None for d in decisions)
-    assert decisions[-1].subskill is not None and core.global_score.value is not None
+    assert decisions[-1].subskill is not None and decisions[-1].score is not None
+
+
+@pytest.mark.parametrize("mode, discriminator, memory, scored_from", [
+    ("sd-sc", None, None, 0),  # unconditioned + global: no window needed
+    ("md-sc", None, None, 49),
+    ("md-sc", "unconditioned", "subskill", 49),  # ablation: SD's score, kept per sub-skill
+    ("md-sc", "conditional", "global", 49),  # ablation: MD's score under z, one memory
+])
+def test_the_score_path_is_a_discriminator_and_a_memory(bundle, mode, discriminator, memory, scored_from):
+    config = DecisionConfig(mode=mode, discriminator=discriminator, memory=memory, scores=ARGMAX)
+    core = DecisionCore(bundle, config)
+    decisions = run(core, 60)
+    first = next(i for i, d in enumerate(decisions) if d.score is not None)
+    assert first == scored_from
+    is_global = core.score_path()[1] == "global"
+    assert all(s is None for s in decisions[-1].scores) == is_global
+    if discriminator == "unconditioned":  # one D value, stored under whichever sub-skill z was
+        assert sum(s is not None for s in decisions[-1].scores) >= 1
+
+
+def test_the_reference_aware_path_needs_a_session_and_has_its_own_memory(bundle):
+    core = DecisionCore(bundle, DecisionConfig(mode="md-sc-ref", scores=ARGMAX))
+    assert core.score_path() == ("conditional", "subskill")  # outside a session: the paper's D
+    run(core, 60)
+    outside = core.last.scores
+    core.start_session("C", immediate=True)
+    decisions = run(core, 60)
+    assert core.score_path(core.sessions.current) == ("reference", "subskill")
+    assert decisions[-1].k == 59 and decisions[-1].score is not None and decisions[-1].scores != outside
+    with pytest.raises(ValueError, match="discriminator must be one of"):
+        DecisionConfig(discriminator="lstm")
 
 
 def test_fixed_alpha_blends_eq_12_with_the_mpc(bundle):

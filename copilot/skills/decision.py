@@ -11,12 +11,17 @@ in real time, at a sped-up simulator's rate or replaying a dataset; ``now`` only
 3. once the window holds ``min_window`` ticks (1 s), the classifier gives p(z | window) and
    z = argmax, every ``classify_every`` ticks (the LSTM over 150 ticks is most of a step's
    cost; z is held between); before that there is no z and no MD-SC score, so alpha stays 1;
-4. the discriminators score the tick: MD-SC under each sub-skill, SD-SC unconditioned, and,
-   in a session, the reference-aware D on the tracking error; the smoothed scores are
-   updated (``scores.py``: per sub-skill under the confidence rule, and one global);
-5. the mode picks the score and alpha: ``nsc`` 1; ``fixed:A`` A; ``sd-sc`` the authority
-   mapping of the global score; ``md-sc`` of z's score; ``md-sc-ref`` of z's reference-aware
-   score (outside a session, of the paper's MD-SC score);
+4. the score path, two orthogonal choices (``DecisionConfig.discriminator`` and ``memory``,
+   by default the mode's preset, ``PRESETS``): a discriminator scores the tick (conditional:
+   under each sub-skill; unconditioned; reference: conditional on the tracking error, inside a
+   session, else the conditional one stands in) and its output is smoothed into a memory
+   (``scores.py``: subskill, one score per sub-skill under the confidence rule, z picking
+   which; or global, one score: D itself if unconditioned, else D under z). sd-sc is
+   unconditioned + global (the paper's SD-SC), md-sc conditional + subskill, md-sc-ref
+   reference + subskill; the other two pairs are evaluation's ablations. Each path keeps its
+   own memory, so a mode switched back to resumes its scores;
+5. alpha: ``nsc`` 1; ``fixed:A`` A; else the authority mapping of the path's score (z's score
+   under subskill memory, the global one under global);
 6. alpha = 1 ends here: ``u`` is None, the pilot's frame goes out as it came;
 7. else the MPC on the session's task expert distribution at tick k gives u_a, and
    ``u = alpha u_h + (1 - alpha) u_a``, clipped into the vehicle's limits (``blend.py``).
@@ -59,6 +64,11 @@ __all__ = ["ALL_MODES", "Decision", "DecisionConfig", "DecisionCore", "parse_mod
 REFERENCE_MODE = "md-sc-ref"
 ALL_MODES = (*MODES, REFERENCE_MODE, "fixed:ALPHA")
 """Modes ``--mode`` takes: the paper's three, the reference-aware one, and a fixed alpha."""
+DISCRIMINATORS = ("conditional", "unconditioned", "reference")
+MEMORIES = ("subskill", "global")
+PRESETS = {"sd-sc": ("unconditioned", "global"), "md-sc": ("conditional", "subskill"),
+           REFERENCE_MODE: ("reference", "subskill")}
+"""Each scoring mode's (discriminator, memory); nsc and fixed:ALPHA score as md-sc."""
 
 
 def parse_mode(text: str) -> str:
@@ -93,9 +103,15 @@ class DecisionConfig:
     """m from the task's start within which a session starts."""
     mpc: MpcConfig = MpcConfig(time_limit=0.006)
     """The MPC's tuning; its time limit stays below the proxy's 10 ms per-tick budget."""
+    discriminator: str | None = None
+    """conditional, unconditioned or reference; None: the mode's preset (``PRESETS``)."""
+    memory: str | None = None
+    """subskill (one smoothed score per sub-skill, z picks which) or global (one); None: the preset."""
 
     def __post_init__(self):
         object.__setattr__(self, "mode", parse_mode(self.mode))
+        if self.discriminator not in (None, *DISCRIMINATORS) or self.memory not in (None, *MEMORIES):
+            raise ValueError(f"discriminator must be one of {DISCRIMINATORS} and memory one of {MEMORIES} (or None)")
         if self.authority not in AUTHORITIES:
             raise ValueError(f"authority must be one of {', '.join(AUTHORITIES)}; got {self.authority!r}")
 
@@ -144,9 +160,7 @@ class DecisionCore:
         self.sessions = Sessions({t: e.mean[0] for t, e in expert.items()}, {t: len(e.mean) for t, e in expert.items()},
                                  config.start_radius)
         self.window = Window(config.min_window if bundle is None else bundle.window)
-        self.subskill_scores = SubskillScores(config.scores)
-        self.reference_scores = SubskillScores(config.scores)
-        self.global_score = SmoothedScore(config.scores.tau_s)
+        self._memories: dict[tuple[str, str], SubskillScores | SmoothedScore] = {}  # by score path
         self.authority = AUTHORITIES[config.authority]()
         self.counts: Counter[str] = Counter()
         self.last: Decision | None = None
@@ -198,7 +212,8 @@ class DecisionCore:
             return self._decide(now, x, u_h, 1.0, None, None, None, fallback="no_telemetry")
         self.window.push(x, u_h)
         session = self.sessions.tick(now, x, armed, custom_mode)
-        z, score = self._score(clock, x, u_h, session)
+        z, score, scores = self._score(clock, x, u_h, session)
+        judged = dict(z=z, score=score, session=session, scores=scores)
         mode = self._mode
         if session is None or mode == "nsc":
             alpha = 1.0
@@ -207,17 +222,18 @@ class DecisionCore:
         else:
             alpha = self.authority.update(score, clock)
         if alpha >= 1.0:
-            return self._decide(now, x, u_h, 1.0, z, score, session)
+            return self._decide(now, x, u_h, 1.0, **judged)
         if x_age > self.config.stale_after_s:
-            return self._decide(now, x, u_h, alpha, z, score, session, fallback="stale_telemetry")
+            return self._decide(now, x, u_h, alpha, fallback="stale_telemetry", **judged)
         result = self.mpcs[session.task].solve(x, session.k)
         u_a = np.asarray(result.command, dtype=float)
         if not result.ok:
-            return self._decide(now, x, u_h, alpha, z, score, session, u_a, result.status, f"mpc_failed: {result.status}")
+            return self._decide(now, x, u_h, alpha, u_a=u_a, mpc_status=result.status,
+                                fallback=f"mpc_failed: {result.status}", **judged)
         if u_a.shape != (4,) or not np.isfinite(u_a).all():
-            return self._decide(now, x, u_h, alpha, z, score, session, None, result.status, "non_finite_assist")
+            return self._decide(now, x, u_h, alpha, mpc_status=result.status, fallback="non_finite_assist", **judged)
         u, clipped = blend(alpha, u_h, u_a, self.vehicle)
-        return self._decide(now, x, u_h, alpha, z, score, session, u_a, result.status, u=u, clipped=clipped)
+        return self._decide(now, x, u_h, alpha, u_a=u_a, mpc_status=result.status, u=u, clipped=clipped, **judged)
 
     def blend_latest(self, u_h: np.ndarray, x_age: float) -> tuple[np.ndarray | None, str | None]:
         """A newer pilot command blended with the last step's alpha and u_a: (u or None, fallback)."""
@@ -232,38 +248,57 @@ class DecisionCore:
         return u, None
 
     # -- inside -------------------------------------------------------------------------------
+    def score_path(self, session: Session | None = None) -> tuple[str, str]:
+        """(discriminator, memory) in use: the config's fields, else the mode's preset.
+
+        The reference-aware D needs a session's reference; outside one the conditional D stands in.
+        """
+        preset = PRESETS.get(self._mode, PRESETS["md-sc"])
+        discriminator = self.config.discriminator or preset[0]
+        if discriminator == "reference" and session is None:
+            discriminator = "conditional"
+        return discriminator, self.config.memory or preset[1]
+
     def _score(self, clock: float, x: np.ndarray, u_h: np.ndarray, session: Session | None):
-        """Classify, score and smooth; (z index or None, the score the mode's alpha comes from)."""
+        """Classify, score and smooth: (z index or None, the score alpha comes from, the five scores)."""
         bundle = self.bundle
         if bundle is None:
-            return None, None
-        self.global_score.update(bundle.score_unconditioned(x, u_h), DT)
-        z, reference_z = None, None
+            return None, None, (None,) * len(SUBSKILLS)
+        probs = None
         if len(self.window) >= self.config.min_window:
             if self._probs is None or self.counts["ticks"] % self.config.classify_every == 0:
                 self._probs = bundle.classify(self.window.view())
             probs = self._probs
-            z, _ = self.subskill_scores.update(probs, bundle.score_conditional(x, u_h), DT, clock)
-            if session is not None:
-                error = tracking_error(x, self.references[session.task][min(session.k, session.length - 1)])
-                reference_z, _ = self.reference_scores.update(probs, bundle.score_reference(x, u_h, error), DT, clock)
-        if self._mode == "sd-sc":
-            return z, self.global_score.value
-        if self._mode == REFERENCE_MODE and reference_z is not None:
-            return z, self.reference_scores.scores[reference_z].value
-        return z, None if z is None else self.subskill_scores.scores[z].value
+        discriminator, memory = path = self.score_path(session)
+        if discriminator == "unconditioned":
+            d = np.full(len(SUBSKILLS), bundle.score_unconditioned(x, u_h))
+        elif discriminator == "reference":
+            error = tracking_error(x, self.references[session.task][min(session.k, session.length - 1)])
+            d = bundle.score_reference(x, u_h, error)
+        else:
+            d = bundle.score_conditional(x, u_h)
+        z = None if probs is None else int(np.argmax(probs))
+        if memory == "global":  # one score: D itself if unconditioned, else D under z
+            score = self._memories.setdefault(path, SmoothedScore(self.config.scores.tau_s))
+            if discriminator == "unconditioned" or z is not None:
+                score.update(d[0] if z is None else d[z], DT)
+            return z, score.value, (None,) * len(SUBSKILLS)
+        scores = self._memories.setdefault(path, SubskillScores(self.config.scores))
+        if z is None:
+            return None, None, tuple(scores.values())
+        scores.update(probs, d, DT, clock)
+        return z, scores.scores[z].value, tuple(scores.values())
 
     def _decide(self, now, x, u_h, alpha, z, score, session, u_a=None, mpc_status=None, fallback=None, u=None,
-                clipped=False) -> Decision:
+                clipped=False, scores=(None,) * len(SUBSKILLS)) -> Decision:
         if fallback is not None:
             self.counts[fallback.split(":")[0]] += 1
         self.counts["clipped"] += clipped
-        scores = self.reference_scores if self._mode == REFERENCE_MODE and session is not None else self.subskill_scores
         decision = Decision(
             t=now, u=u, x=x, u_h=u_h, u_a=u_a, alpha=alpha,
             subskill=None if z is None else SUBSKILLS[z],
             confidence=None if z is None else float(self._probs[z]),
-            scores=tuple(scores.values()), score=score, mode=self._mode,
+            scores=scores, score=score, mode=self._mode,
             k=None if session is None else session.k, mpc_status=mpc_status, fallback=fallback, clipped=clipped,
         )
         self.last = decision
