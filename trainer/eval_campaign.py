@@ -39,8 +39,14 @@ VARIANTS: dict[str, dict] = {
     "md-sc-smooth": {"mode": "md-sc", "authority": "smooth"},
     "md-sc-argmax": {"mode": "md-sc", "confidence": "argmax"},
     "md-sc-ref": {"mode": "md-sc-ref"},
+    "uncond-subskill": {"mode": "md-sc", "discriminator": "unconditioned", "memory": "subskill"},
+    "cond-global": {"mode": "md-sc", "discriminator": "conditional", "memory": "global"},
 }
-"""Decision-core configurations by name: DecisionConfig fields, ``confidence`` for its ScoreConfig."""
+"""Decision-core configurations by name: DecisionConfig fields, ``confidence`` for its ScoreConfig.
+
+``uncond-subskill`` and ``cond-global`` are issue 11's ablations of where MD-SC's gain comes from:
+the unconditioned D with a score kept per sub-skill (z only picks the memory), and the
+conditional D with one global score."""
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,7 @@ __all__ = [
     "summarise",
     "table2",
     "format_table2",
+    "format_reductions",
     "progression",
     "write_parquet",
 ]
@@ -139,6 +140,18 @@ def format_table2(table: dict[str, dict[str, Cell]], paper: bool = True) -> str:
                     paper_reduction = "" if variant == "nsc" else f"{100 * (1 - ref[0] / nsc):+.1f}%"
                     line += f" {ref[0]:.2f} +- {ref[1]:.2f} | {paper_reduction} | {ref[2]:.2f} +- {ref[3]:.2f} |"
             lines.append(line)
+    return "\n".join(lines)
+
+
+def format_reductions(table: dict[str, dict[str, Cell]]) -> str:
+    """Markdown: per variant (rows), the error reduction against NSC and the assistance in each sub-skill."""
+    subskills = list(table)
+    variants = [v for v in dict.fromkeys(v for row in table.values() for v in row) if v != "nsc"]
+    lines = ["| variant | " + " | ".join(subskills) + " |", "|---|" + "---|" * len(subskills)]
+    for variant in variants:
+        cells = [f"{row[variant].reduction:+.1f}% @ {row[variant].assistance:.2f}" if variant in row else "-"
+                 for row in table.values()]
+        lines.append(f"| {variant} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 

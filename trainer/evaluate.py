@@ -8,7 +8,8 @@ the PNGs and the Parquet results into ``out``.
   MD-SC, with NSC as the shadow flight of the same seeds;
 * uneven (paper Table 2, Fig. 4): ``uneven-1..3`` x ``runs`` (6) x tasks A, B, C under every
   variant: NSC, SD-SC, MD-SC, MD-SC with our smoothed authority, with the paper's argmax
-  confidence rule, and with the reference-aware discriminator.
+  confidence rule, with the reference-aware discriminator, and the two ablations (the
+  unconditioned D with per-sub-skill memory, the conditional D with one global score).
 
 The models were trained on the expert and novice sets only; these profiles are never tuned on.
 """
@@ -33,7 +34,7 @@ from trainer.eval_figures import (
     plot_online_run,
     plot_progression,
 )
-from trainer.eval_report import format_table2, progression, summarise, table2, write_parquet
+from trainer.eval_report import format_reductions, format_table2, progression, summarise, table2, write_parquet
 
 __all__ = ["EvalConfig", "SCENARIOS", "evaluate"]
 
@@ -93,6 +94,12 @@ def _uneven_section(name: str, records: Sequence[RunRecord], variants, out: Path
         if tasks and not set(tasks) & set(config.tasks):
             continue
         lines += [f"### {title}", "", format_table2(table2(mine, variants, tasks), paper=name == "uneven"), ""]
+    lines += ["### Where the gain comes from (all tasks pooled)", "",
+              "Error reduction against NSC @ mean assistance, per sub-skill. md-sc: the conditional D with a score "
+              "per sub-skill; uncond-subskill: the unconditioned D with a score per sub-skill (z picks the memory); "
+              "cond-global: the conditional D with one global score; sd-sc: the unconditioned D with one global "
+              "score; md-sc-ref: the reference-aware conditional D.", "",
+              format_reductions(table2(mine, variants)), ""]
     weak = {p: next(r.job.profile.weak_subskills for r in mine if r.job.profile.name == p)
             for p in dict.fromkeys(r.job.profile.name for r in mine)}
     figure = plot_assistance_by_profile(out / f"{name}_assistance.png", summaries, weak)
