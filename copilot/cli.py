@@ -149,8 +149,10 @@ def _cmd_train(sub) -> None:
     hsmm.add_argument("--datasets", nargs="+", default=["expert", "novice"],
                       choices=DATASETS,
                       help="datasets to label; the HSMM learns on expert only (default: expert novice)")
-    hsmm.add_argument("--features", nargs="+", default=None, metavar="COLUMN",
-                      help="[x, u] columns the HSMM sees (default: all but pn pe pd yaw)")
+    hsmm.add_argument("--features", nargs="+", default=None, metavar="NAME",
+                      help="[x, u] columns or derived features (forward_speed right_speed speed along_accel "
+                      "vertical_speed turn_rate) the HSMM sees (default: forward_speed right_speed vd roll pitch "
+                      "p q r roll_cmd pitch_cmd yaw_rate_cmd thrust along_accel)")
     hsmm.add_argument("--smooth", type=int, default=50,
                       help="frames of the centred moving mean applied to the features before pooling "
                       "(default: 50, i.e. 1 s; 1: none)")
@@ -163,8 +165,8 @@ def _cmd_train(sub) -> None:
     hsmm.add_argument("--max-states", type=int, default=20, help="weak-limit number of states (default: 20)")
     hsmm.add_argument("--trunc", type=int, default=50,
                       help="longest segment, in observations (default: 50, i.e. 10 s at stride 10)")
-    hsmm.add_argument("--dur-prior", nargs=2, type=float, default=[15.0, 1.0], metavar=("ALPHA0", "BETA0"),
-                      help="Gamma(shape, rate) prior of the Poisson duration rates, in observations (default: 15 1)")
+    hsmm.add_argument("--dur-prior", nargs=2, type=float, default=[30.0, 1.0], metavar=("ALPHA0", "BETA0"),
+                      help="Gamma(shape, rate) prior of the Poisson duration rates, in observations (default: 30 1)")
     hsmm.add_argument("--select", nargs="*", default=None, metavar="ALPHA0,BETA0",
                       help="constrained model selection of the duration prior: fit each candidate and keep "
                       "the most accurate on the expert runs among those naming all five sub-skills; "
@@ -395,6 +397,8 @@ def _cmd_eval(sub) -> None:
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS, help="tasks (default: A B C)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the pilots' noise (default: 0)")
     parser.add_argument("--workers", type=_count, default=None, help="processes (default: every core)")
+    parser.add_argument("--ray", default=None, metavar="ADDRESS",
+                        help="run on a Ray cluster: auto, ray://HOST:PORT, or local (needs the [ray] extra)")
     parser.add_argument("--quick", action="store_true",
                         help="a tiny campaign for CI: 1 run, task A, levels 1/4/7/10, nsc/sd-sc/md-sc")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -411,7 +415,7 @@ def _eval(args) -> int:
     config = EvalConfig(
         scenarios=SCENARIOS if args.scenario == "all" else (args.scenario,), out=Path(args.out),
         bundle=Path(args.bundle) if args.bundle else None, tasks=tuple(args.tasks), seed=args.seed,
-        workers=args.workers, progress=not args.no_progress, profiles=tuple(args.profiles or ()))
+        workers=args.workers, ray=args.ray, progress=not args.no_progress, profiles=tuple(args.profiles or ()))
     if args.modes:
         config = dataclasses.replace(config, variants=tuple(args.modes))
     if args.quick:

@@ -1,6 +1,8 @@
 """Evaluation: the closed loop through the shipped decision core, the Table 2 arithmetic, and a tiny campaign."""
 
 import dataclasses
+import subprocess
+import sys
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -63,3 +65,40 @@ def test_a_tiny_campaign_writes_the_report_and_results(tmp_path):
     assert len(runs["run"]) == 2 * 2 + 3 * 2  # progressive 2 levels x 2 variants, uneven 3 pilots x 2
     ticks = pq.read_table(tmp_path / "ticks.parquet", columns=["alpha"])
     assert ticks.num_rows == len(runs["run"]) * len(get_task("A"))
+
+
+def _tiny_jobs():
+    from trainer.eval_campaign import plan
+
+    return plan("uneven", [get_profile("uneven-2")], ("A",), 2, ("nsc", "md-sc"))
+
+
+RAY_SCRIPT = """
+import sys, numpy as np, ray
+from sim.profile_files import get_profile
+from trainer.eval_campaign import plan, run_jobs
+jobs = plan("uneven", [get_profile("uneven-2")], ("A",), 2, ("nsc", "md-sc"))
+records = run_jobs(jobs, workers=2, progress=False, ray_address="local")
+ray.shutdown()
+np.savez(sys.argv[1], error=np.array([r.error for r in records]), alpha=np.array([r.alpha for r in records]))
+"""
+
+
+def test_a_process_pool_and_a_local_ray_fly_what_one_process_flies(tmp_path):
+    from trainer.eval_campaign import run_jobs
+
+    jobs = _tiny_jobs()
+    alone = run_jobs(jobs, workers=1, progress=False)
+    pooled = run_jobs(jobs, workers=2, progress=False)
+    assert [(r.job, r.variant) for r in pooled] == [(r.job, r.variant) for r in alone]
+    for a, b in zip(alone, pooled):
+        np.testing.assert_array_equal(a.error, b.error)
+        np.testing.assert_array_equal(a.alpha, b.alpha)
+    pytest.importorskip("ray")
+    # Ray runs in a process of its own: its local instance leaves log files open at exit.
+    out = tmp_path / "ray.npz"
+    done = subprocess.run([sys.executable, "-c", RAY_SCRIPT, str(out)], capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stderr[-2000:]
+    on_ray = np.load(out)
+    np.testing.assert_array_equal(on_ray["error"], np.array([r.error for r in alone]))
+    np.testing.assert_array_equal(on_ray["alpha"], np.array([r.alpha for r in alone]))

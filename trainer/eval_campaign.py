@@ -10,16 +10,18 @@ draw on every vehicle, so every variant of a run meets the same hand, and NSC is
 "no autonomous correction" flight of paper Fig. 3. NSC passes every command through, so its
 core runs without the models (a session would not change it).
 
-Jobs run in a process pool (one bundle per worker, torch on one thread) and come back as
-:class:`RunRecord` arrays; :mod:`trainer.eval_report` turns them into tables and figures.
+Jobs run in a process pool (one bundle per worker, torch on one thread), or on a Ray cluster
+through Ray's drop-in ``multiprocessing.Pool``, the same code path, and come back as
+:class:`RunRecord` arrays in job order; :mod:`trainer.eval_report` turns them into tables
+and figures.
 """
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import zlib
 from collections.abc import Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -162,9 +164,30 @@ def _fly_in_worker(job: Job) -> list[RunRecord]:
     return fly_job(job, _worker_bundle)
 
 
+def _pool(workers: int, path: str | None, ray_address: str | None):
+    """A pool whose ``imap`` flies jobs in order: local processes, or Ray actors through the same API."""
+    if ray_address is None:
+        return multiprocessing.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=(path,))
+    try:
+        import ray
+        from ray.util.multiprocessing import Pool
+    except ImportError:
+        raise ValueError("--ray needs the optional extra: pip install 'skill-copilot[ray]'") from None
+    if not ray.is_initialized():
+        if ray_address == "local":  # a fresh local instance of ``workers`` CPUs (tests)
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=ray_address, log_to_driver=False)
+    return Pool(processes=workers, initializer=_init_worker, initargs=(path,))
+
+
 def run_jobs(jobs: Sequence[Job], bundle_path: str | Path | None = None, workers: int | None = None,
-             progress: bool = True) -> list[RunRecord]:
-    """Fly every job, ``workers`` processes at once (default: every core); results in job order."""
+             progress: bool = True, ray_address: str | None = None) -> list[RunRecord]:
+    """Fly every job, ``workers`` at once (default: every core); results in job order.
+
+    ``ray_address`` (``auto``, ``ray://HOST:PORT``, or ``local`` for a fresh local instance)
+    runs the same jobs on a Ray cluster through the same pool interface.
+    """
     from tqdm import tqdm
 
     workers = workers or os.cpu_count() or 1
@@ -173,17 +196,14 @@ def run_jobs(jobs: Sequence[Job], bundle_path: str | Path | None = None, workers
     records: list[RunRecord] = []
     with tqdm(total=total, unit="vehicle-tick", unit_scale=True, desc="evaluating", disable=not progress,
               smoothing=0.05) as bar:
-        if workers == 1:
+        if workers == 1 and ray_address is None:
             _init_worker(path)
-            results = map(_fly_in_worker, jobs)
-        else:
-            pool = ProcessPoolExecutor(min(workers, len(jobs)), initializer=_init_worker, initargs=(path,))
-            results = pool.map(_fly_in_worker, jobs, chunksize=1)
-        try:
-            for flown in results:
+            for job in jobs:
+                records += _fly_in_worker(job)
+                bar.update(len(job.variants) * len(get_task(job.task)))
+            return records
+        with _pool(min(workers, len(jobs)), path, ray_address) as pool:
+            for flown in pool.imap(_fly_in_worker, jobs, chunksize=1):
                 records += flown
                 bar.update(sum(len(r.error) for r in flown))
-        finally:
-            if workers != 1:
-                pool.shutdown(cancel_futures=True)
     return records

@@ -64,6 +64,8 @@ class EvalConfig:
     """seed of the pilots' noise"""
     workers: int | None = None
     """processes (default: every core)"""
+    ray: str | None = None
+    """run on Ray: ``auto``, ``ray://HOST:PORT`` or ``local`` (default: a local process pool)"""
     progress: bool = True
     """show a progress bar"""
     levels: tuple[int, ...] | None = None
@@ -158,7 +160,7 @@ def evaluate(config: EvalConfig) -> Path:
     bundle = load_bundle(config.bundle)  # a bad bundle fails here, before any flying
     jobs, variants = _jobs(config)
     started = time.perf_counter()
-    records = run_jobs(jobs, config.bundle, config.workers, config.progress)
+    records = run_jobs(jobs, config.bundle, config.workers, config.progress, config.ray)
     elapsed = time.perf_counter() - started
     out = config.out
     out.mkdir(parents=True, exist_ok=True)
