@@ -6,7 +6,7 @@ chunks of ``chunk`` ticks from a zero state and every tick past ``burn_in`` is s
 its HSMM label: one forward pass scores windows of every length from ``burn_in + 1`` to
 ``chunk`` (the online window, 150 ticks from a zero state, is one of them). An *epoch* is
 ``chunks_per_epoch`` chunks drawn from a fresh random-phase tiling of the training runs (about
-half of their ticks at the defaults), in batches of ``batch`` chunks.
+38% of their ticks at the defaults), in batches of ``batch`` chunks.
 
 The classifier is measured as it runs online (:func:`trainer.skill_eval.online_predictions`):
 a window of the last 150 ticks, called every ``online_every`` ticks, its answer held between
@@ -37,12 +37,12 @@ class ClassifierConfig:
 
     epochs: int = 60
     """training epochs (paper: 60); an epoch is ``chunks_per_epoch`` chunks"""
-    chunks_per_epoch: int = 2560
+    chunks_per_epoch: int = 1920
     """chunks per epoch, drawn without replacement from a random-phase tiling of the training runs"""
     batch: int = 32
     """chunks per Adam step: 32 x (chunk - burn_in) = 4800 labelled ticks, vs the paper's 256 windows"""
     lr: float = 1e-3
-    """Adam learning rate (paper: 1e-4, tuned for ~280 k steps; we take ~5 k larger ones)"""
+    """Adam learning rate (paper: 1e-4, for ~280 k steps; we take 3.6 k larger ones)"""
     chunk: int = 200
     """ticks per training sequence, from a zero LSTM state; at least the window of 150"""
     burn_in: int = 50

@@ -14,7 +14,7 @@ each half spread equally over the sub-skills, so 0.5 is neutral under every sub-
 gradient penalty and the mismatched pairs use the batch's expert half.
 
 Strided ticks: consecutive 50 Hz ticks are nearly identical, so an *epoch* is as many balanced
-samples as every ``tick_stride``-th training tick (about 41 k at 25), drawn from all ticks.
+samples as every ``tick_stride``-th training tick (about 20 k at 50: 80 steps), drawn from all ticks.
 """
 
 from __future__ import annotations
@@ -47,8 +47,8 @@ class DiscriminatorConfig:
     """samples per Adam step, balanced per class and sub-skill"""
     lr: float = 1e-4
     """Adam learning rate"""
-    tick_stride: int = 25
-    """epoch size: one sample per this many training ticks (0.5 s at 50 Hz)"""
+    tick_stride: int = 50
+    """epoch size: one sample per this many training ticks (1 s at 50 Hz)"""
     w_identity: float = 10.0
     """omega_i, weight of L_I (eq. 7)"""
     w_condition: float = 1.0
