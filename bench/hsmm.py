@@ -5,7 +5,7 @@ messages): 3 true states, D = 6, T = 3000, durations 1 + Poisson(50), means 3 * 
 unit noise, next state (s + 1 + randint(2)) % 3; a model of 20 states, duration truncation
 200, alpha = gamma = init concentration = 6, NIW(0, I, 0.25, D + 2), Gamma(60, 2) durations;
 50 sweeps after one warm-up. Target: <= 0.058 s per sweep (10x) with equal or better ARI.
-Also times labelling the paper-size expert dataset when ``data/`` holds it.
+Also times ``copilot train hsmm`` on the paper-size datasets when ``data/`` holds them.
 
     .venv/bin/python bench/hsmm.py
 """
@@ -49,20 +49,21 @@ def gibbs_seconds_per_sweep(seed: int = 0) -> tuple[float, float, int]:
     return per_sweep, adjusted_rand_index(truth, sampler.states), int(sampler.fell_back.sum())
 
 
-def time_expert_labelling(data: Path = Path("data")) -> None:
-    """Learn on and label data/expert.parquet as ``copilot train hsmm`` does (outputs to a temp dir)."""
-    if not (data / "expert.parquet").is_file():
-        print(f"expert dataset labelling: no {data}/expert.parquet (run `copilot data generate`)")
+def time_labelling(data: Path = Path("data")) -> None:
+    """``copilot train hsmm`` with its defaults on data/ (outputs to a temp dir): runtime (issue 8:
+    <= 2 min) and agreement with the designed segments (expert >= 92%, novice >= 85%)."""
+    if not all((data / f"{name}.parquet").is_file() for name in ("expert", "novice")):
+        print(f"labelling: no {data}/expert.parquet and novice.parquet (run `copilot data generate`)")
         return
     from trainer.labels import LabelConfig, label_datasets
 
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
-        agreement = label_datasets(LabelConfig(data=data, out=Path(out), datasets=("expert",),
-                                               progress=False, trace_every=0, figure=False))
+        agreement = label_datasets(LabelConfig(data=data, out=Path(out), progress=False, trace_every=0, figure=False))
         elapsed = time.perf_counter() - start
-    print(f"expert dataset: learnt and labelled in {elapsed:.1f} s, "
-          f"agreement with the designed segments {100 * agreement['expert'].overall:.1f}% (target >= 85%)")
+    print(f"copilot train hsmm: learnt and labelled in {elapsed:.1f} s (target <= 120 s), agreement "
+          f"expert {100 * agreement['expert'].overall:.1f}% (target >= 92%), "
+          f"novice {100 * agreement['novice'].overall:.1f}% (target >= 85%)")
 
 
 def main() -> None:
@@ -71,7 +72,7 @@ def main() -> None:
           f"   (log-space fallbacks in the last sweep: {fallbacks})")
     print(f"pyhsmm {PYHSMM_SECONDS_PER_SWEEP:.4f} s/sweep   (0.1.7, C++ messages, issue 5)")
     print(f"speed-up {PYHSMM_SECONDS_PER_SWEEP / per_sweep:.1f}x   (target >= 10x, <= 0.058 s/sweep)")
-    time_expert_labelling()
+    time_labelling()
 
 
 if __name__ == "__main__":

@@ -9,15 +9,17 @@ import pytest
 
 from copilot.cli import main as cli_main
 from sim.tasks import SUBSKILLS
-from trainer.datasets import GenerateConfig, generate, load_runs
+from trainer.datasets import FEATURE_COLUMNS, GenerateConfig, Run, generate, load_runs
 from trainer.hsmm import HSMMParams
 from trainer.labels import (
+    BEHAVIOUR_FEATURES,
     DEFAULT_HSMM,
     LabelConfig,
+    behaviour,
+    label_datasets,
     learn,
     load_labels,
     name_states,
-    observe,
     pool,
     unpool,
 )
@@ -83,11 +85,56 @@ def test_novice_noise_and_labels_never_read_the_designed_subskills(data, tiny_mo
         np.testing.assert_array_equal(a, b)
 
 
-def test_smoothing_is_a_centred_moving_mean_before_pooling():
-    X = np.zeros((9, 1))
-    X[4] = 3.0
-    np.testing.assert_allclose(observe(X, 3, 3), [[0.0], [1.0], [0.0]])
-    np.testing.assert_allclose(observe(X, 1, 3), pool(X, 3))
+def synthetic_run(features: np.ndarray) -> Run:
+    T = len(features)
+    return Run(0, "p", "expert", 0, "A", 0, np.arange(T) * 0.02, features[:, :12], features[:, 12:],
+               np.zeros((T, 7)), np.zeros(T, dtype=np.int64))
+
+
+def test_behaviour_smooths_with_a_centred_moving_mean_before_picking_columns():
+    X = np.zeros((9, len(FEATURE_COLUMNS)))
+    X[4, FEATURE_COLUMNS.index("thrust")] = 3.0
+    np.testing.assert_allclose(behaviour(synthetic_run(X), ["thrust"], 3)[:, 0], [0, 0, 0, 1, 1, 1, 0, 0, 0])
+    np.testing.assert_allclose(behaviour(synthetic_run(X), ["thrust"], 1)[:, 0], X[:, FEATURE_COLUMNS.index("thrust")])
+
+
+def test_derived_features_read_the_motion_in_the_heading_frame():
+    """Heading east, flying east and braking at 0.5 m/s^2: forward, no sideways speed."""
+    T = 100
+    X = np.zeros((T, len(FEATURE_COLUMNS)))
+    X[:, FEATURE_COLUMNS.index("yaw")] = np.pi / 2
+    X[:, FEATURE_COLUMNS.index("ve")] = 2.0 - 0.5 * 0.02 * np.arange(T)
+    X[:, FEATURE_COLUMNS.index("vd")] = -0.4
+    names = ["forward_speed", "right_speed", "speed", "along_accel", "vertical_speed", "turn_rate"]
+    B = behaviour(synthetic_run(X), names, 1)
+    np.testing.assert_allclose(B[:, 0], X[:, FEATURE_COLUMNS.index("ve")], atol=1e-12)
+    np.testing.assert_allclose(B[:, 1], 0.0, atol=1e-12)
+    np.testing.assert_allclose(B[:, 2], B[:, 0])
+    np.testing.assert_allclose(B[:, 3], -0.5)
+    np.testing.assert_allclose(B[:, 4:], [[0.4, 0.0]] * T)
+
+
+@pytest.fixture(scope="module")
+def all_tasks_data(tmp_path_factory):
+    """Expert and novice runs of every task, two per pilot (36 runs each): all five sub-skills."""
+    folder = tmp_path_factory.mktemp("all-tasks")
+    generate(GenerateConfig(out=folder, datasets=("expert", "novice"), runs=2, progress=False))
+    return folder
+
+
+AGREEMENT_FLOORS = {"expert": (0.905, 0.69), "novice": (0.77, 0.40)}
+"""(overall, lowest sub-skill recall) of the default labelling on ``all_tasks_data`` less two
+points, so a regression of the labels fails here. Measured: expert 92.6%, lowest recall 70.9%
+(slow stop); novice 79.4%, 42.8% (slow stop)."""
+
+
+def test_default_labels_agree_with_the_designed_segments(all_tasks_data, tmp_path):
+    config = LabelConfig(data=all_tasks_data, out=tmp_path, progress=False, trace_every=0, figure=False)
+    agreement = label_datasets(config)
+    for name, (overall, recall) in AGREEMENT_FLOORS.items():
+        assert agreement[name].overall >= overall, (name, agreement[name])
+        assert set(agreement[name].by_subskill) == set(SUBSKILLS)
+        assert min(agreement[name].by_subskill.values()) >= recall, (name, agreement[name])
 
 
 def test_train_hsmm_command_writes_labels_model_and_figure(data, tmp_path, capsys):
@@ -107,9 +154,9 @@ def test_train_hsmm_command_writes_labels_model_and_figure(data, tmp_path, capsy
         assert set(labels["subskill"]) <= set(SUBSKILLS)
     manifest = json.loads((out / "hsmm" / "model.json").read_text())
     assert len(manifest["state_subskill"]) == 10 and manifest["seed"] in (0, 1)
-    assert 0.0 <= manifest["agreement"]["expert"]["overall"] <= 1.0
+    assert manifest["features"] == list(BEHAVIOUR_FEATURES)
     noise = {name: np.array(q) for name, q in manifest["pilot_noise"].items()}
-    assert noise["expert"].shape == (12, 12) and np.trace(noise["novice"]) > 10 * np.trace(noise["expert"])
+    assert noise["expert"].shape == (13, 13) and np.trace(noise["novice"]) > 10 * np.trace(noise["expert"])
     assert HSMMParams.load(out / "hsmm" / "params.npz").num_states == 10
     assert (out / "hsmm" / "labels.png").stat().st_size > 10_000
 

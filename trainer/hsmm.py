@@ -362,20 +362,26 @@ def _concatenated(sequences: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarr
     return np.concatenate(seqs), np.cumsum([0] + [len(s) for s in seqs]).astype(np.int64)
 
 
-def viterbi(params: HSMMParams, sequences: Sequence[np.ndarray]) -> list[np.ndarray]:
-    """Most probable state sequence of each sequence under ``params`` (paper eq. 3)."""
+def viterbi(params: HSMMParams, sequences: Sequence[np.ndarray], weight: float = 1.0) -> list[np.ndarray]:
+    """Most probable state sequence of each sequence under ``params`` (paper eq. 3).
+
+    ``weight`` tempers the emission log-densities against the duration and transition terms:
+    1 for independent observations, less where neighbouring observations share evidence.
+    """
     X, bounds = _concatenated(sequences)
     z = np.empty(len(X), dtype=np.int64)
-    messages.viterbi_batch(emission_loglik(X, params.means, params.covs), bounds,
+    messages.viterbi_batch(weight * emission_loglik(X, params.means, params.covs), bounds,
                            *log_tables(params), z)
     return np.split(z, bounds[1:-1])
 
 
-def log_likelihood(params: HSMMParams, sequences: Sequence[np.ndarray]) -> np.ndarray:
-    """log p(sequence | params) of each sequence, states summed out."""
+def log_likelihood(params: HSMMParams, sequences: Sequence[np.ndarray], weight: float = 1.0) -> np.ndarray:
+    """log p(sequence | params) of each sequence, states summed out (emissions tempered by
+    ``weight`` as in :func:`viterbi`)."""
     X, bounds = _concatenated(sequences)
     out = np.empty(len(bounds) - 1)
-    messages.loglik_batch(emission_loglik(X, params.means, params.covs), bounds, *kernel_tables(params), out)
+    messages.loglik_batch(weight * emission_loglik(X, params.means, params.covs), bounds, *kernel_tables(params),
+                          out)
     return out
 
 

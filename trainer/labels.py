@@ -2,14 +2,21 @@
 
 ``label_datasets`` runs the whole step behind ``copilot train hsmm``:
 
-1. Features: the behaviour columns of ``[x, u]`` (by default all but position and heading,
-   which say where the vehicle is rather than what it is doing), normalised with the expert
-   dataset's mean and standard deviation, low-passed by a centred moving mean of ``smooth``
-   frames (1 s) and pooled ``stride`` frames to one observation by block mean (50 Hz -> 5 Hz)
-   so segment durations fit a short duration truncation. The pilots' hand noise wanders with
-   a 0.3 s correlation time (``sim.pilots.NOISE_TAU``) while sub-skills last seconds: the 1 s
-   mean removes much of the wander and keeps the behaviour (novice agreement +3 points,
-   experts unchanged at 88-90% over two seeds; a 2 s mean blurs segment edges, experts 83%).
+1. Features (:data:`BEHAVIOUR_FEATURES`): ``[x, u]`` low-passed by a centred moving mean of
+   ``smooth`` frames (1 s), then what the vehicle does rather than where it is: no position;
+   the horizontal velocity in the heading frame instead of ``vn, ve`` (a strafe or slow stop
+   reads the same at every heading, so one state serves them all); ``vd``, attitude, body
+   rates and the four commands; and ``along_accel``, the rate of change of the horizontal
+   speed, a slow stop's signature (a long steady braking where a strafe cruises or ramps
+   briefly). :data:`DERIVED_FEATURES` lists what can be derived. Normalised with the expert
+   dataset's mean and standard deviation and pooled ``stride`` frames to one observation by
+   block mean (50 Hz -> 5 Hz) so segment durations fit a short duration truncation. The hand
+   noise wanders on 0.3-2 s while sub-skills last seconds: the 1 s mean removes much of it
+   and keeps the segment edges (1.5 s: expert slow-stop recall +4 points, hover -6).
+   Measured on the issue-8 datasets, seed 0, Gamma(15, 1) duration prior, unweighted
+   labelling: ``vn, ve`` (and ``along_accel``) gave experts 90.1% with slow-stop recall 60%,
+   the heading frame 93.8% / 70%; the default Gamma(30, 1) prior (mean 6 s), weighted
+   labelling (step 3), 92.7% / 81%.
 2. Learning: the HSMM is Gibbs-sampled on the expert runs only, until its log-likelihood
    converges, in a few independent chains of which the most likely is kept. It never reads
    the designed sub-skill column.
@@ -29,12 +36,19 @@
    the noise is (commands, attitude and rates, 2-3 times more than velocities). Measured
    at ``smooth`` 1: novice 61% -> 75%; a per-feature scale fitted by likelihood gave 58%, a
    per-state ``Q`` 70%. On experts ``Q`` comes out ~0 (std <= 0.13 of a feature's).
+   Labelling (this noise fit and Viterbi) weighs the emission log-densities by
+   ``stride / smooth`` (:attr:`SkillModel.evidence`): with a 1 s mean, five consecutive 5 Hz
+   observations share each frame, and unweighted they would count its evidence five times
+   against the duration and transition terms; weighted, a pilot's brief wander no longer
+   pays for a segment of its own (novice 72.5% -> 80.5%, expert 92.8% -> 92.7%). Learning
+   stays unweighted: weighted Gibbs found no slow-stop state.
 4. Interpretation: each latent state is named by majority overlap with the *designed*
    segments of the expert runs (the state's frames vote; the ground truth serves here and in
    evaluation only). A state no expert frame takes is named after the nearest named state
    mean. Several states may share a name (strafes in different directions, say).
 5. Agreement: the share of frames whose named label equals the designed sub-skill, per
-   dataset, task and sub-skill (the issue's target: >= 85% on the experts).
+   dataset, task and sub-skill (issue 8's targets: expert >= 92%, novice >= 85%, every
+   recall >= 80%).
 
 Paper III.B picks the Poisson duration hyperparameters by a constrained model selection on
 labelling accuracy: ``select_duration_prior`` fits every candidate ``(alpha0, beta0)`` of a
@@ -63,17 +77,66 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from scipy.ndimage import uniform_filter1d
 
+from copilot.conventions import DT
 from sim.tasks import SUBSKILLS, TASK_NAMES
 from trainer.datasets import FEATURE_COLUMNS, Run, load_dataset, load_runs
 from trainer.hsmm import HSMMConfig, HSMMParams, fit, log_likelihood, viterbi
 
 log = logging.getLogger(__name__)
 
-BEHAVIOUR_COLUMNS = tuple(c for c in FEATURE_COLUMNS if c not in ("pn", "pe", "pd", "yaw"))
-"""The default HSMM features: ``[x, u]`` without position and heading."""
 
-DEFAULT_HSMM = HSMMConfig(trunc=50, dur_alpha0=15.0, dur_beta0=1.0)
-"""Paper III.B's model (20 states) on 5 Hz observations: segments up to 10 s, prior mean 1.6 s."""
+def _column(X: np.ndarray, name: str) -> np.ndarray:
+    return X[:, FEATURE_COLUMNS.index(name)]
+
+
+def _rate(y: np.ndarray) -> np.ndarray:
+    """Time derivative of a per-frame signal (zero for a single frame)."""
+    return np.gradient(y, DT) if len(y) > 1 else np.zeros_like(y)
+
+
+def _horizontal_speed(X: np.ndarray) -> np.ndarray:
+    return np.hypot(_column(X, "vn"), _column(X, "ve"))
+
+
+def _heading_frame_velocity(X: np.ndarray, axis: int) -> np.ndarray:
+    """Horizontal velocity along the vehicle's heading (axis 0) or to its right (axis 1)."""
+    c, s = np.cos(_column(X, "yaw")), np.sin(_column(X, "yaw"))
+    vn, ve = _column(X, "vn"), _column(X, "ve")
+    return c * vn + s * ve if axis == 0 else -s * vn + c * ve
+
+
+DERIVED_FEATURES = {
+    "forward_speed": lambda X: _heading_frame_velocity(X, 0),
+    "right_speed": lambda X: _heading_frame_velocity(X, 1),
+    "speed": _horizontal_speed,
+    "along_accel": lambda X: _rate(_horizontal_speed(X)),
+    "vertical_speed": lambda X: np.abs(_column(X, "vd")),
+    "turn_rate": lambda X: np.abs(_column(X, "r")),
+}
+"""Features derived from the smoothed ``[x, u]`` frames: ``forward_speed``/``right_speed`` the
+horizontal velocity in the heading frame (m/s; the same manoeuvre reads the same at any
+heading, where ``vn``/``ve`` need one state per heading); ``speed`` its magnitude;
+``along_accel`` the rate of change of ``speed`` (m/s^2, braking < 0: a slow stop's signature);
+``vertical_speed`` |vd|; ``turn_rate`` |r|."""
+
+FEATURES = FEATURE_COLUMNS + tuple(DERIVED_FEATURES)
+"""Every name ``LabelConfig.features`` may hold."""
+
+
+def behaviour(run: Run, features: Sequence[str], smooth: int) -> np.ndarray:
+    """(T, D) features of a run: ``[x, u]`` low-passed by a centred moving mean of ``smooth``
+    frames, then the named columns or derived features of it."""
+    X = uniform_filter1d(run.features.astype(np.float64), smooth, axis=0, mode="nearest")
+    return np.column_stack([DERIVED_FEATURES[f](X) if f in DERIVED_FEATURES else _column(X, f) for f in features])
+
+
+BEHAVIOUR_FEATURES = ("forward_speed", "right_speed", "vd", "roll", "pitch", "p", "q", "r",
+                      "roll_cmd", "pitch_cmd", "yaw_rate_cmd", "thrust", "along_accel")
+"""The default HSMM features: ``[x, u]`` without position and heading, the horizontal velocity
+in the heading frame (a slow stop looks the same at any heading), and the braking signature."""
+
+DEFAULT_HSMM = HSMMConfig(trunc=50, dur_alpha0=30.0, dur_beta0=1.0)
+"""Paper III.B's model (20 states) on 5 Hz observations: segments up to 10 s, prior mean 6.2 s."""
 
 NOISE_SCALES = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0)
 """Candidate emission-noise scales: the start of :meth:`SkillModel.fit_pilot_noise`."""
@@ -96,8 +159,8 @@ class LabelConfig:
     """where labels and the model go (default: beside the datasets)"""
     datasets: tuple[str, ...] = ("expert", "novice")
     """datasets to label; the HSMM learns on ``expert`` only, which is always labelled"""
-    features: tuple[str, ...] = BEHAVIOUR_COLUMNS
-    """``[x, u]`` columns the HSMM sees"""
+    features: tuple[str, ...] = BEHAVIOUR_FEATURES
+    """``[x, u]`` columns and :data:`DERIVED_FEATURES` the HSMM sees"""
     smooth: int = 50
     """frames of the centred moving mean applied before pooling (1: none)"""
     stride: int = 10
@@ -118,40 +181,33 @@ class LabelConfig:
     """save the labels figure"""
 
     def __post_init__(self):
-        unknown = sorted(set(self.features) - set(FEATURE_COLUMNS))
+        unknown = sorted(set(self.features) - set(FEATURES))
         if unknown or not self.features:
-            raise ValueError(f"unknown feature column(s) {unknown}; choose from {FEATURE_COLUMNS}")
+            raise ValueError(f"unknown feature(s) {unknown}; choose from {FEATURES}")
         if self.smooth < 1 or self.stride < 1 or self.chains < 1:
             raise ValueError("smooth, stride and chains must be >= 1")
 
 
 @dataclass(frozen=True)
 class Normaliser:
-    """Feature selection and z-scoring with the expert dataset's statistics."""
+    """z-scoring with the expert dataset's statistics."""
 
-    columns: tuple[int, ...]
     mean: np.ndarray
     std: np.ndarray
 
     @classmethod
-    def from_runs(cls, runs: Sequence[Run], features: Sequence[str]) -> Normaliser:
-        columns = tuple(FEATURE_COLUMNS.index(f) for f in features)
-        X = np.concatenate([r.features[:, columns] for r in runs]).astype(np.float64)
-        return cls(columns, X.mean(axis=0), np.maximum(X.std(axis=0), 1e-9))
+    def of(cls, X: Sequence[np.ndarray]) -> Normaliser:
+        X = np.concatenate(X)
+        return cls(X.mean(axis=0), np.maximum(X.std(axis=0), 1e-9))
 
-    def __call__(self, run: Run) -> np.ndarray:
-        return (run.features[:, self.columns].astype(np.float64) - self.mean) / self.std
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        return (X - self.mean) / self.std
 
 
 def pool(X: np.ndarray, stride: int) -> np.ndarray:
     """Block means of ``stride`` rows (the last block may be shorter)."""
     starts = np.arange(0, len(X), stride)
     return np.add.reduceat(X, starts, axis=0) / np.diff(np.append(starts, len(X)))[:, None]
-
-
-def observe(X: np.ndarray, smooth: int, stride: int) -> np.ndarray:
-    """HSMM observations of normalised frames: centred moving mean of ``smooth``, then pooled."""
-    return pool(uniform_filter1d(X, smooth, axis=0, mode="nearest"), stride)
 
 
 def psd_part(A: np.ndarray) -> np.ndarray:
@@ -214,6 +270,7 @@ class SkillModel:
     """A fitted HSMM with everything needed to label new runs."""
 
     params: HSMMParams
+    features: tuple[str, ...]
     normaliser: Normaliser
     smooth: int
     stride: int
@@ -233,15 +290,20 @@ class SkillModel:
         """The parameters with the pilot-noise covariance ``noise`` added to every emission."""
         return dataclasses.replace(self.params, covs=self.params.covs + noise)
 
+    @property
+    def evidence(self) -> float:
+        """Weight of the emission log-densities when labelling: ``stride / smooth`` (step 3)."""
+        return min(1.0, self.stride / self.smooth)
+
     def observations(self, runs: Sequence[Run]) -> list[np.ndarray]:
-        return [observe(self.normaliser(r), self.smooth, self.stride) for r in runs]
+        return [pool(self.normaliser(behaviour(r, self.features, self.smooth)), self.stride) for r in runs]
 
     def fit_noise_scale(self, runs: Sequence[Run]) -> float:
         """The covariance scale of :data:`NOISE_SCALES` under which ``runs`` are most likely."""
         return self._noise_scale(self.observations(runs))
 
     def _noise_scale(self, observations: list[np.ndarray]) -> float:
-        scores = [log_likelihood(self.scaled(s), observations).sum() for s in NOISE_SCALES]
+        scores = [log_likelihood(self.scaled(s), observations, self.evidence).sum() for s in NOISE_SCALES]
         return NOISE_SCALES[int(np.argmax(scores))]
 
     def fit_pilot_noise(self, runs: Sequence[Run]) -> np.ndarray:
@@ -253,7 +315,7 @@ class SkillModel:
         X = np.concatenate(observations)
         params = self.scaled(self._noise_scale(observations))
         for _ in range(NOISE_ITERATIONS):
-            z = np.concatenate(viterbi(params, observations))
+            z = np.concatenate(viterbi(params, observations, self.evidence))
             residual = X - self.params.means[z]
             noise = psd_part(residual.T @ residual / len(X) - self.params.covs[z].mean(axis=0))
             params = self.with_noise(noise)
@@ -262,7 +324,7 @@ class SkillModel:
     def states(self, runs: Sequence[Run], noise: np.ndarray | None = None) -> list[np.ndarray]:
         """Per-frame Viterbi state of every run, under the pilot-noise covariance ``noise`` if given."""
         params = self.params if noise is None else self.with_noise(noise)
-        pooled = viterbi(params, self.observations(runs))
+        pooled = viterbi(params, self.observations(runs), self.evidence)
         return [unpool(z, self.stride, len(r.time)) for z, r in zip(pooled, runs)]
 
     def label(self, runs: Sequence[Run], noise: np.ndarray | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
@@ -278,8 +340,9 @@ def learn(expert: Sequence[Run], config: LabelConfig, hsmm: HSMMConfig) -> Skill
     the highest mean log-likelihood over its final convergence window: single chains can
     settle in a mode that merges two behaviours, and such modes explain the data less well.
     """
-    normaliser = Normaliser.from_runs(expert, config.features)
-    sequences = [observe(normaliser(r), config.smooth, config.stride) for r in expert]  # features only
+    behaviours = [behaviour(r, config.features, config.smooth) for r in expert]  # features only
+    normaliser = Normaliser.of(behaviours)
+    sequences = [pool(normaliser(X), config.stride) for X in behaviours]
     frames = sum(len(s) for s in sequences)
     print(f"HSMM on {len(sequences)} expert runs, {frames} observations of {len(config.features)} "
           f"features (smooth {config.smooth}, stride {config.stride}); duration prior Gamma({hsmm.dur_alpha0:g}, {hsmm.dur_beta0:g})")
@@ -300,7 +363,7 @@ def learn(expert: Sequence[Run], config: LabelConfig, hsmm: HSMMConfig) -> Skill
               f"final log-likelihood/obs {level:.4f}")
         if level > best_level:
             best, best_seed, best_level = result, seed, level
-    model = SkillModel(best.params, normaliser, config.smooth, config.stride, np.zeros(hsmm.max_states, dtype=np.int64),
+    model = SkillModel(best.params, config.features, normaliser, config.smooth, config.stride, np.zeros(hsmm.max_states, dtype=np.int64),
                        best.trace, best.converged, hsmm, best_seed)
     states = model.states(expert)
     names = name_states(states, [r.designed_subskill for r in expert], best.params.means)
