@@ -2,6 +2,7 @@
 
 import hashlib
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -164,3 +165,15 @@ def test_bundle_show_reports_a_bad_bundle_without_a_traceback(folder, capsys):
     assert cli_main(["bundle", "show", str(folder)]) == 2
     err = capsys.readouterr().err
     assert "error: " in err and "missing file classifier.safetensors" in err and "Traceback" not in err
+
+
+def test_the_readme_states_the_shipped_figures(shipped):
+    """The README's skill-model tables are the shipped manifest's metrics (retrain -> update both)."""
+    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    classifier = shipped.manifest["metrics"]["classifier"]
+    for group in ("expert", "novice"):
+        r = classifier[group]
+        assert f"| held-out {group} | {100 * r['accuracy_hsmm']:.1f}% | {100 * r['accuracy_designed']:.1f}% |" in readme
+    holdout = {k: d["holdout"] for k, d in shipped.manifest["metrics"]["discriminators"].items()}
+    lowest_auc = " | ".join(f"{min(v['auc'] for v in holdout[k].values()):.3f}" for k in DISCRIMINATORS)
+    assert f"(target >= 0.95) | {lowest_auc} |" in readme

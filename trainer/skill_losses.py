@@ -42,5 +42,5 @@ def gradient_penalty(score: Callable[[torch.Tensor], torch.Tensor], inputs: torc
 
 def wrong_subskills(subskill: torch.Tensor, count: int, generator: torch.Generator) -> torch.Tensor:
     """For each index a uniformly drawn *different* one of ``count`` sub-skills."""
-    shift = torch.randint(1, count, subskill.shape, generator=generator)
-    return (subskill + shift) % count
+    shift = torch.randint(1, count, subskill.shape, generator=generator)  # a CPU generator: same draws on any device
+    return (subskill + shift.to(subskill.device)) % count

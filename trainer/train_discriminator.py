@@ -1,8 +1,8 @@
 """Train the skill discriminators (paper II.D, III.B, III.D) on HSMM-labelled expert and novice ticks.
 
 Loss, eq. (11): ``10 L_I + 1 L_CA + w_wd L_WD + 5 L_GP`` (:mod:`trainer.skill_losses`). The paper
-gives no ``w_wd``; we take 1e-4: ``||Phi||^2`` of a fresh 256-128-64 MLP is ~100, so the term
-starts near 1% of the loss and acts like a mild Adam weight decay. The three variants
+gives no ``w_wd``; we take 1e-4: ``||Phi||^2`` grows from ~150 (fresh) to ~300 (trained), so the
+term is ~1.5% of the final loss, a mild weight decay that leaves the fit to L_I and L_GP. The three variants
 (:data:`copilot.skills.bundle.DISCRIMINATORS`):
 
 * ``conditional`` (MD-SC): normalised ``[x, u]`` + one-hot HSMM sub-skill, all four terms;
