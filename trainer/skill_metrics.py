@@ -50,7 +50,7 @@ def online_predictions(bundle: Bundle, xu: np.ndarray, every: int, batch: int = 
     with torch.inference_mode():
         logits = bundle.classifier(torch.from_numpy(bundle.features(xu[None, :window])))[0].numpy()
     named[:len(early)] = softmax(logits[early]).argmax(-1)
-    windows = sliding_window_view(xu, (window, xu.shape[1]))[:, 0]  # (T - window + 1, window, 16), a view
+    windows = sliding_window_view(xu, (min(window, ticks), xu.shape[1]))[:, 0]  # (T - window + 1, window, 16)
     for first in range(0, len(full), batch):
         ends = full[first:first + batch]
         named[len(early) + first:len(early) + first + len(ends)] = window_probabilities(
