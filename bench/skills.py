@@ -7,12 +7,12 @@ costs a core), ``wall`` the elapsed time, which on a shared machine also counts 
 processes held the core. The torch forward of one conditional-discriminator tick is printed
 beside the numpy forward the bundle uses.
 
-Training throughput (``--threads`` torch threads, 2 by default as the pipeline trains): the
+Training throughput (``--threads`` torch threads, 1 by default as the pipeline trains): the
 classifier's Adam steps on batches of 32 chunks of 200 ticks, as tick-steps/s and as supervised
 windows/s (each supervised tick is the end of one window); the conditional discriminator's
 steps with all four loss terms, as samples/s. No timing is asserted anywhere.
 
-    .venv/bin/python bench/skills.py [--bundle PATH] [--calls 2000] [--threads 2]
+    .venv/bin/python bench/skills.py [--bundle PATH] [--calls 2000] [--threads N]
 """
 
 from __future__ import annotations
@@ -127,7 +127,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--bundle", default=None, help="bundle folder (default: the shipped one)")
     parser.add_argument("--calls", type=int, default=2000, help="timed discriminator calls (classifier: a quarter)")
-    parser.add_argument("--threads", type=int, default=2, help="torch threads for the training throughput")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads for the training throughput (the pipeline's 1)")
     args = parser.parse_args()
     inference(args.bundle, args.calls)
     torch.set_num_threads(args.threads)
