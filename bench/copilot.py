@@ -6,8 +6,8 @@
    part is timed where the core calls it: classifier, discriminators, MPC, and the whole step.
    Target p99 <= 5 ms for the step.
 2. Added proxy latency with the co-pilot on: ``copilot proxy`` in its own process pinned to one
-   CPU; this process plays the vehicle (telemetry at 50 Hz at the task's start, armed, OFFBOARD,
-   so a session runs) and a 50 Hz pilot, and times each SET_ATTITUDE_TARGET pilot -> vehicle,
+   CPU; this process plays the vehicle (telemetry at 50 Hz, armed, OFFBOARD, at the task's
+   start and then 1.5 m above it, so a session runs) and a 50 Hz pilot, and times each SET_ATTITUDE_TARGET pilot -> vehicle,
    against direct UDP, with ``--mode fixed:0.5`` (every frame blended) and ``--mode nsc``
    (pass-through). Target p99 <= 6 ms added. The proxy's CPU share over the run is the CPU per
    trainee (target <= 15% of a core).
@@ -126,7 +126,8 @@ def proxy_latency(seconds: float, cpu: int) -> None:
             car = mavlink2.MAVLink(None, 1, 1)
             k = 0
             while not stop.is_set():
-                vehicle.sendto(car.local_position_ned_encode(k * 20, *start, 0, 0, 0).pack(car)
+                p = start if k < 10 else start - [0.0, 0.0, 1.5]
+                vehicle.sendto(car.local_position_ned_encode(k * 20, *p, 0, 0, 0).pack(car)
                                + car.attitude_encode(k * 20, 0, 0, 0, 0, 0, 0).pack(car)
                                + car.heartbeat_encode(2, 12, 129, OFFBOARD, 4).pack(car), ("127.0.0.1", vehicle_port))
                 k += 1

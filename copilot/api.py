@@ -2,12 +2,13 @@
 
 ``CopilotState`` is what the API reads and changes, a plain object over the decision core and
 the proxy's core, tested without sockets. ``make_app`` is the thin FastAPI adapter and
-``ApiServer`` runs it on uvicorn inside the proxy's own asyncio loop, so every handler runs
-between two proxy callbacks and needs no lock. Bad requests get a 4xx with a reason and
+``ApiServer`` runs it on uvicorn inside the proxy's own asyncio loop; every handler is a
+coroutine (FastAPI would run a plain ``def`` in a worker thread), so each runs between two
+proxy callbacks and needs no lock. Bad requests get a 4xx with a reason and
 never touch the flight.
 
     GET  /skills            sub-skill, confidence, scores, alpha, assistance, session, t
-    GET  /session           the session (or null); POST|PUT {"task", "trainee"} arms one; DELETE ends it
+    GET  /session           the session (or null); POST|PUT {"task", "trainee", "start"} arms one; DELETE ends it
     GET  /mode              the mode; PUT {"mode": "sd-sc"} changes it
     GET  /health            links, telemetry age, fallbacks by reason, bundle id and metrics
     GET  /metrics           Prometheus text: ticks, fallbacks, decision latency, frames per link
@@ -161,11 +162,12 @@ class CopilotState:
 
     # -- changes --------------------------------------------------------------------------------
     def start_session(self, body: dict) -> dict:
-        task, trainee = body.get("task"), body.get("trainee", "")
-        if not isinstance(task, str) or not isinstance(trainee, str):
-            raise ApiError(422, 'expected {"task": "A" | "B" | "C", "trainee": "name"}')
+        """Arm a session; ``"start": "now"`` starts its clock on the next tick (an instructor's "go")."""
+        task, trainee, start = body.get("task"), body.get("trainee", ""), body.get("start", "at_start")
+        if not isinstance(task, str) or not isinstance(trainee, str) or start not in ("at_start", "now"):
+            raise ApiError(422, 'expected {"task": "A" | "B" | "C", "trainee": "name", "start": "at_start" | "now"}')
         try:
-            return self.core.start_session(task, trainee).as_dict()
+            return self.core.start_session(task, trainee, immediate=start == "now").as_dict()
         except (ValueError, KeyError) as error:
             raise ApiError(400, str(error)) from None
 
@@ -188,7 +190,7 @@ class CopilotState:
 def make_app(state: CopilotState, token: str | None = None):
     """The FastAPI app over ``state``; with ``token`` every route needs ``Authorization: Bearer <token>``."""
 
-    def authorised(connection: HTTPConnection) -> None:
+    async def authorised(connection: HTTPConnection) -> None:
         if token is not None and connection.headers.get("authorization") != f"Bearer {token}":
             raise HTTPException(401, "missing or wrong bearer token", headers={"WWW-Authenticate": "Bearer"})
 
@@ -200,36 +202,37 @@ def make_app(state: CopilotState, token: str | None = None):
         return JSONResponse({"detail": error.reason}, status_code=error.status)
 
     @app.get("/skills")
-    def skills() -> dict:
+    async def skills() -> dict:
         return state.skills()
 
     @app.get("/session")
-    def get_session() -> dict:
+    async def get_session() -> dict:
         return {"session": state.session()}
 
     @app.post("/session", status_code=201)
     @app.put("/session", status_code=201)
-    def start_session(body: dict = Body(..., examples=[{"task": "C", "trainee": "ann"}])) -> dict:
+    async def start_session(body: dict = Body(..., examples=[{"task": "C", "trainee": "ann", "start": "at_start"}])
+                            ) -> dict:
         return {"session": state.start_session(body)}
 
     @app.delete("/session")
-    def stop_session() -> dict:
+    async def stop_session() -> dict:
         return {"session": state.stop_session()}
 
     @app.get("/mode")
-    def get_mode() -> dict:
+    async def get_mode() -> dict:
         return state.mode()
 
     @app.put("/mode")
-    def put_mode(body: dict = Body(..., examples=[{"mode": "sd-sc"}])) -> dict:
+    async def put_mode(body: dict = Body(..., examples=[{"mode": "sd-sc"}])) -> dict:
         return state.set_mode(body)
 
     @app.get("/health")
-    def health() -> dict:
+    async def health() -> dict:
         return state.health()
 
     @app.get("/metrics", response_class=PlainTextResponse)
-    def metrics() -> str:
+    async def metrics() -> str:
         return state.metrics()
 
     @app.websocket("/stream")

@@ -3,6 +3,7 @@
 import asyncio
 import json
 import threading
+import time
 
 import httpx
 import numpy as np
@@ -111,6 +112,11 @@ def test_a_real_uvicorn_server_answers_every_route(bundle):
         made = client.post("/session", json={"task": "B", "trainee": "bo"})
         assert made.status_code == 201 and made.json()["session"]["state"] == "armed"
         assert client.post("/session", json={"task": "Z"}).status_code == 400
+        assert client.post("/session", json={"task": "C", "start": "later"}).status_code == 422
+        go = client.post("/session", json={"task": "C", "trainee": "cy", "start": "now"}).json()["session"]
+        assert go["task"] == "C"
+        time.sleep(0.1)
+        assert client.get("/session").json()["session"]["state"] == "active"  # the clock runs at once
         assert client.post("/session", content=b"not json").status_code == 422
         assert client.get("/health").json()["decision_counts"]["ticks"] >= 60
         metrics = client.get("/metrics")

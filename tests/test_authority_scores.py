@@ -123,25 +123,55 @@ def test_window_before_and_after_full_oldest_first():
     assert len(w) == 4 and w.view()[:, 0].tolist() == [6, 7, 8, 9] and w.view().flags.c_contiguous
 
 
-def test_session_starts_at_the_task_start_in_offboard_counts_ticks_and_ends():
-    start = np.array([0.0, 0.0, -3.0])
-    sessions = Sessions({"C": start}, {"C": 5})
+def path(ticks=300):
+    """A task that holds 1 s at (0, 0, -3), then climbs 1 m/s."""
+    p = np.tile([0.0, 0.0, -3.0], (ticks, 1))
+    p[50:, 2] -= np.arange(ticks - 50) * DT
+    return p
+
+
+def test_a_session_is_ready_at_the_start_and_its_clock_starts_on_departure():
+    sessions = Sessions({"C": path()})
+    assert sessions.departures["C"] == 101  # 1 m above the start after 1 s of hover and 1 s of climb
     x = np.zeros(12)
     assert sessions.tick(0.0, x, True, OFFBOARD) is None  # nothing armed
     sessions.arm("C", "ann")
-    assert sessions.tick(0.0, x, True, OFFBOARD) is None  # 3 m from the start
-    x[:3] = start + [0.5, 0.0, 0.5]
-    assert sessions.tick(0.0, x, False, OFFBOARD) is None  # disarmed
-    assert sessions.tick(0.0, x, True, OFFBOARD).k == 0
-    assert [sessions.tick(0.0, x, True, OFFBOARD).k for _ in range(4)] == [1, 2, 3, 4]
+    assert sessions.tick(0.0, x, True, OFFBOARD) is None and sessions.current.state == "armed"  # 3 m away
+    x[2] = -2.5
+    assert sessions.tick(0.0, x, False, OFFBOARD) is None and sessions.current.state == "armed"  # disarmed
+    assert sessions.tick(0.0, x, True, OFFBOARD) is None and sessions.current.state == "ready"
+    x[2] = -3.0
+    assert sessions.tick(0.0, x, True, OFFBOARD) is None  # holding at the start: no clock yet
+    x[2] = -4.1
+    assert [sessions.tick(0.0, x, True, OFFBOARD).k for _ in range(3)] == [101, 102, 103]
+    for _ in range(300 - 104):
+        sessions.tick(0.0, x, True, OFFBOARD)
     assert sessions.tick(0.0, x, True, OFFBOARD) is None and sessions.current.end_reason == "task complete"
-    assert sessions.tick(0.0, x, True, OFFBOARD) is None  # once per flight
+    x[2] = -3.0
+    assert sessions.tick(0.0, x, True, OFFBOARD) is None and sessions.current.state == "ended"  # once a flight
     sessions.tick(0.0, x, True, 4 << 16 | 6 << 24)  # LAND
-    assert sessions.tick(0.0, x, True, OFFBOARD).k == 0  # the next flight
-    assert sessions.tick(0.0, x, True, 4 << 16) is None
-    assert sessions.current.end_reason == "disarmed or left OFFBOARD"
+    sessions.tick(0.0, x, True, OFFBOARD)
+    assert sessions.current.state == "ready"  # the next flight
+    x[2] = -4.1
+    assert sessions.tick(0.0, x, True, OFFBOARD).k == 101
+    assert sessions.tick(0.0, x, True, 4 << 16) is None and sessions.current.end_reason == "disarmed or left OFFBOARD"
+    sessions.arm("C", immediate=True)
+    assert sessions.tick(0.0, x, None, None).k == 0  # offline: at once
     with pytest.raises(ValueError, match="unknown task 'Z'"):
         sessions.arm("Z")
+
+
+def test_a_task_is_flown_from_where_the_vehicle_took_off():
+    sessions = Sessions({"C": path()})
+    sessions.arm("C")
+    x = np.zeros(12)
+    x[:2] = [30.0, -4.0]  # landed here after an earlier flight
+    sessions.tick(0.0, x, False, None)
+    sessions.tick(0.0, x, True, OFFBOARD)  # armed: home is here
+    assert sessions.home.tolist() == [30.0, -4.0]
+    x[2] = -3.0
+    sessions.tick(0.0, x, True, OFFBOARD)
+    assert sessions.current.state == "ready" and sessions.relative(x)[:3].tolist() == [0.0, 0.0, -3.0]
 
 
 def test_blend_is_eq_12_inside_the_limits_and_reports_a_clip():

@@ -92,8 +92,9 @@ def options(**kw):
 
 
 def scripted(mode: str, seconds: float = 2.0, pilot_every: int = 1, mpcs=None):
-    """A socket vehicle (50 Hz telemetry at task C's start, armed, OFFBOARD) and a socket pilot
-    (a command every ``pilot_every`` ticks) around a co-pilot; returns (sent, got, fallbacks, session)."""
+    """A socket vehicle (50 Hz telemetry, armed, OFFBOARD: at task C's start for 0.2 s, then 1.5 m
+    above it, so the session starts) and a socket pilot (a command every ``pilot_every`` ticks)
+    around a co-pilot; returns (sent, got, fallbacks, session)."""
     import socket
 
     vehicle, pilot = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
@@ -111,7 +112,8 @@ def scripted(mode: str, seconds: float = 2.0, pilot_every: int = 1, mpcs=None):
         to_proxy = ("127.0.0.1", service.port("vehicle"))
         sent, got, parser = [], [], FrameParser(datagram=True)
         for i in range(int(seconds * 50)):
-            vehicle.sendto(car.local_position_ned_encode(i * 20, *start, 0, 0, 0).pack(car)
+            p = start if i < 10 else start - [0.0, 0.0, 1.5]
+            vehicle.sendto(car.local_position_ned_encode(i * 20, *p, 0, 0, 0).pack(car)
                            + car.attitude_encode(i * 20, 0, 0, 0, 0, 0, 0).pack(car)
                            + car.heartbeat_encode(2, 12, 129, OFFBOARD, 4).pack(car), to_proxy)
             if i % pilot_every == 0:
@@ -154,44 +156,64 @@ def test_a_missing_bundle_stops_copilot_proxy_with_the_reason(tmp_path):
     assert result.returncode == 2 and "not a folder" in result.stderr and "Traceback" not in result.stderr
 
 
-def fly(service, profile, seed=1):
-    return subprocess.run(
+def fly(service, profile: str, client, seed: int = 1) -> tuple[str, list]:
+    """``copilot pilot`` on task C through ``service``; the session's clock starts when the pilot's
+    task does (``POST /session`` with ``"start": "now"``, an instructor's "go"). Returns its
+    output and the /skills answers read during the flight."""
+    pilot = subprocess.Popen(
         [sys.executable, "-m", "copilot.cli", "pilot", "--profile", profile, "--task", "C", "--seed", str(seed),
          "--connect", f"udpout:127.0.0.1:{service.port('pilot0')}", "--timeout", "120"],
-        capture_output=True, text=True, timeout=150)
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    answers, lines = [], []
+    for line in pilot.stdout:  # the pilot logs each phase as it begins
+        lines.append(line)
+        if f"{profile}: task (" in line:
+            started = client.post("/session", json={"task": "C", "trainee": profile, "start": "now"})
+            assert started.status_code == 201, started.text
+        if "task (" in line or "Armed" in line:
+            answers.append(client.get("/skills").json())
+    pilot.wait(30)
+    answers.append(client.get("/skills").json())
+    assert pilot.returncode == 0, "".join(lines)
+    return "".join(lines), answers
 
 
 @pytest.mark.slow
 def test_copilot_pilot_flies_a_novice_and_an_expert_through_md_sc(tmp_path):
-    """The done-when flight: md-sc, the shipped bundle, the simulator at 4x, the API answering meanwhile."""
-    speed = 4.0
+    """The done-when flight: md-sc, the shipped bundle, the simulator at 2x, the API answering meanwhile."""
     config = ProxyConfig(pilots=["udpin:127.0.0.1:0"], stats_every_s=0)
-    mean_alpha, answers = {}, []
-    with CopilotThread(config, options(mode="md-sc", task="C", record=tmp_path), builtin_vehicle=True,
-                       speed=speed) as service:
+    mean_alpha, answers, streamed = {}, [], []
+    with CopilotThread(config, options(mode="md-sc", record=tmp_path), builtin_vehicle=True, speed=2.0) as service, \
+            httpx.Client(base_url=service.api) as client:
         for profile in ("novice-2", "expert-1"):
             first = len(service.decisions)
-            box = {}
-            flight = threading.Thread(target=lambda: box.update(result=fly(service, profile)))
-            flight.start()
-            with httpx.Client(base_url=service.api) as client:
-                while flight.is_alive():  # the API answers during the flight
-                    answers.append(client.get("/skills").json())
-                    time.sleep(1.0)
-            with connect(service.api.replace("http", "ws") + "/stream") as ws:
-                streamed = [json.loads(ws.recv(timeout=2)) for _ in range(3)]
-            flight.join()
-            result = box["result"]
-            assert result.returncode == 0, result.stdout + result.stderr
+            done = threading.Event()
+
+            def stream():
+                with connect(service.api.replace("http", "ws") + "/stream") as ws:
+                    while not done.is_set():
+                        streamed.append(json.loads(ws.recv(timeout=2)))
+
+            reader = threading.Thread(target=stream)
+            reader.start()
+            try:
+                _, seen = fly(service, profile, client)
+            finally:
+                done.set()
+                reader.join(5)
+            answers += seen
             assisted = [d.alpha for d in service.decisions[first:] if d.k is not None]
-            assert len(assisted) > 3000, "the session did not cover the task"
+            assert len(assisted) > 3500, f"{profile}: the session covered {len(assisted)} of 4051 ticks"
             mean_alpha[profile] = float(np.mean(assisted))
-            service.copilot.core.start_session("C", profile)  # arm the next flight's session
         alphas = {d.alpha for d in service.decisions if d.k is not None}
+        fallbacks = dict(service.copilot.proxy.core.fallback_counts)
     assert len(alphas) >= 2, alphas
     assert mean_alpha["expert-1"] > mean_alpha["novice-2"], mean_alpha
     assert any(a["session"] and a["session"]["state"] == "active" for a in answers)
-    assert all(set(s) >= {"subskill", "scores", "alpha", "assistance", "session", "t"} for s in streamed)
+    assert len(streamed) > 100 and all(set(s) >= {"subskill", "scores", "alpha", "assistance", "session", "t"}
+                                       for s in streamed)
+    assert len({s["t"] for s in streamed}) > 50  # live, not one answer repeated
+    assert set(fallbacks) <= {"late", "mpc_failed"}, fallbacks  # a busy machine's; counted, never stalled
     assert list(tmp_path.glob("decisions-*.parquet"))
 
 

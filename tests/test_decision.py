@@ -203,7 +203,7 @@ def test_through_the_proxy_core_alpha_one_sends_the_pilot_bytes_and_a_blend_re_e
         exchange(i * DT, commands[-1])
     assert sent == commands and core.counts["ticks"] == 60  # alpha 1: the very bytes, one step a tick
     core.set_mode("fixed:0.5")
-    core.start_session("C")
+    core.start_session("C", immediate=True)
     sent.clear()
     commands.clear()
     for i in range(60, 70):

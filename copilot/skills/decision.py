@@ -100,7 +100,7 @@ class DecisionConfig:
     stale_after_s: float = 0.2
     """s; older telemetry means pass-through."""
     start_radius: float = 1.0
-    """m from the task's start within which a session starts."""
+    """m: a session is ready within this of the task's start, and starts on leaving it."""
     mpc: MpcConfig = MpcConfig(time_limit=0.006)
     """The MPC's tuning; its time limit stays below the proxy's 10 ms per-tick budget."""
     discriminator: str | None = None
@@ -122,7 +122,7 @@ class Decision:
 
     t: float
     u: np.ndarray | None
-    x: np.ndarray | None
+    x: np.ndarray | None  # the state as the core saw it: position from where the vehicle took off
     u_h: np.ndarray
     u_a: np.ndarray | None
     alpha: float
@@ -157,8 +157,7 @@ class DecisionCore:
         self.mpcs = mpcs if mpcs is not None else {
             task: Mpc(vehicle, e.mean, e.cov, e.yaw, config.mpc) for task, e in expert.items()}
         self.references = {task: reference_of(e) for task, e in expert.items()}
-        self.sessions = Sessions({t: e.mean[0] for t, e in expert.items()}, {t: len(e.mean) for t, e in expert.items()},
-                                 config.start_radius)
+        self.sessions = Sessions({task: e.mean for task, e in expert.items()}, config.start_radius)
         self.window = Window(config.min_window if bundle is None else bundle.window)
         self._memories: dict[tuple[str, str], SubskillScores | SmoothedScore] = {}  # by score path
         self.authority = AUTHORITIES[config.authority]()
@@ -210,8 +209,9 @@ class DecisionCore:
         self.counts["ticks"] += 1
         if x is None:
             return self._decide(now, x, u_h, 1.0, None, None, None, fallback="no_telemetry")
-        self.window.push(x, u_h)
         session = self.sessions.tick(now, x, armed, custom_mode)
+        x = self.sessions.relative(x)  # from where the vehicle took off: as the models and tasks see it
+        self.window.push(x, u_h)
         z, score, scores = self._score(clock, x, u_h, session)
         judged = dict(z=z, score=score, session=session, scores=scores)
         mode = self._mode

@@ -1,17 +1,26 @@
-"""Training sessions: which task the trainee flies, and its clock k (sans-IO, driven by ``now``).
+"""Training sessions: which task the trainee flies, and its clock k (sans-IO, one call per tick).
 
 The MPC needs a reference, so assistance needs a session. ``arm(task, trainee)`` (``copilot
-proxy --task C`` or ``POST /session``) arms one; it **starts** on the first tick that the
+proxy --task C`` or ``POST /session``) arms one. It is **ready** on the first tick that the
 vehicle is armed, in OFFBOARD and within ``start_radius`` of the task's start (the expert
-distribution's first mean), and from then ``k`` counts 50 Hz ticks. It **ends** at the task's
-end (k reaches T), or when the vehicle disarms or leaves OFFBOARD (a landing switches PX4 to
-LAND). An armed session starts once per flight: after it ends it waits for the vehicle to
-leave OFFBOARD before it can start again. ``arm(..., immediate=True)`` starts it on the next
-tick wherever the vehicle is (offline evaluation, where no vehicle reports its mode).
+distribution's first mean), and **starts** when the vehicle then leaves that sphere: k jumps
+to the reference's own departure, the first tick its mean is ``start_radius`` from the start,
+and from there counts 50 Hz ticks. Starting on arrival instead would run the clock while the
+trainee still holds at the start (``copilot pilot`` holds 3 s after its climb, and a task may
+open with a hover), and the MPC would pull the vehicle seconds ahead of the trainee's plan.
+While ready there is no assistance. It **ends** at the task's end (k reaches T), or when the
+vehicle disarms or leaves OFFBOARD (a landing switches PX4 to LAND). An armed session runs
+once per flight: after it ends it waits for the vehicle to leave OFFBOARD before it can be
+ready again. ``arm(..., immediate=True)`` starts it at k = 0 on the next tick, wherever the
+vehicle is (offline evaluation, where no vehicle reports its mode).
 
-Known limit: a pilot that takes off to the start and holds there before flying the task
-(``copilot pilot`` holds 3 s) starts the clock when it arrives, so k leads the pilot's own
-plan by that hold.
+A task is flown from where the vehicle took off, as ``copilot pilot`` flies it (the tasks
+start above the origin; a second flight takes off where the first landed). So ``home`` is the
+horizontal position at the vehicle's last arming, and the task's start, the models' positions
+and the MPC's reference are all taken relative to it (``relative``); offline it stays 0.
+
+Known limit: a novice whose hover wanders more than ``start_radius`` leaves the sphere before
+the task does (the clock then starts early), or never enters it (no session, no assistance).
 """
 
 from __future__ import annotations
@@ -36,7 +45,7 @@ class Session:
     task: str
     trainee: str
     length: int  # T, ticks of the task's expert distribution
-    state: str = "armed"  # armed -> active -> ended
+    state: str = "armed"  # armed -> ready -> active -> ended
     immediate: bool = False  # start on the next tick, whatever the vehicle does
     k: int | None = None
     started_at: float | None = None
@@ -50,18 +59,26 @@ class Session:
 
 @dataclass
 class Sessions:
-    """The one session of this vehicle; ``starts`` maps a task to its start position (3,), m NED."""
+    """The one session of this vehicle, for tasks given by their expert mean paths (T, 3), m NED."""
 
-    starts: dict[str, np.ndarray]
-    lengths: dict[str, int]
+    paths: dict[str, np.ndarray]
     start_radius: float = 1.0  # m
     current: Session | None = None
+    home: np.ndarray = field(default_factory=lambda: np.zeros(2))  # m N, E where the vehicle last armed
     _left_offboard: bool = field(default=True, repr=False)
+    _was_armed: bool = field(default=False, repr=False)
+
+    def __post_init__(self):
+        self.starts = {task: path[0] for task, path in self.paths.items()}
+        self.departures = {}  # task -> the first tick its path is start_radius from its start
+        for task, path in self.paths.items():
+            away = np.nonzero(np.linalg.norm(path - path[0], axis=1) > self.start_radius)[0]
+            self.departures[task] = int(away[0]) if len(away) else 0
 
     def arm(self, task: str, trainee: str = "", immediate: bool = False) -> Session:
-        if task not in self.starts:
-            raise ValueError(f"unknown task {task!r}; the bundle has {', '.join(sorted(self.starts))}")
-        self.current = Session(task, trainee, self.lengths[task], immediate=immediate)
+        if task not in self.paths:
+            raise ValueError(f"unknown task {task!r}; the bundle has {', '.join(sorted(self.paths))}")
+        self.current = Session(task, trainee, len(self.paths[task]), immediate=immediate)
         return self.current
 
     def clear(self) -> None:
@@ -72,23 +89,42 @@ class Sessions:
 
         ``armed`` None means no vehicle status is known (offline): only the task's end ends it.
         """
-        s = self.current
+        if armed and not self._was_armed and x is not None:
+            self.home = x[:2].copy()
+        self._was_armed = bool(armed)
         flying = armed is None or (armed and is_offboard(custom_mode))
         if not flying:
             self._left_offboard = True
+        s = self.current
         if s is None:
             return None
-        if s.state == "active":
+        if s.immediate:
+            self._start(s, now, 0)
+        elif s.state == "active":
             s.k += 1
             if not flying:
                 self._end(s, now, "disarmed or left OFFBOARD")
             elif s.k >= s.length:
                 self._end(s, now, "task complete")
-        elif s.immediate or (flying and self._left_offboard and x is not None
-                             and np.linalg.norm(x[:3] - self.starts[s.task]) <= self.start_radius):
-            s.state, s.k, s.started_at, s.end_reason, s.immediate = "active", 0, now, None, False
-            self._left_offboard = False
+        elif x is not None and flying:
+            near = np.linalg.norm(self.relative(x)[:3] - self.starts[s.task]) <= self.start_radius
+            if s.state == "ready" and not near:
+                self._start(s, now, self.departures[s.task])
+            elif s.state != "ready" and near and self._left_offboard:
+                s.state, s.end_reason = "ready", None
+        elif s.state == "ready":
+            s.state = "armed"  # it left OFFBOARD (or disarmed) before it left the start
         return s if s.state == "active" else None
+
+    def relative(self, x: np.ndarray) -> np.ndarray:
+        """``x`` with its position taken from ``home`` (a copy)."""
+        x = x.copy()
+        x[:2] -= self.home
+        return x
+
+    def _start(self, s: Session, now: float, k: int) -> None:
+        s.state, s.k, s.started_at, s.end_reason, s.immediate = "active", k, now, None, False
+        self._left_offboard = False
 
     @staticmethod
     def _end(s: Session, now: float, reason: str) -> None:
