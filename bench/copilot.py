@@ -16,7 +16,7 @@
    co-pilot stepped fewer than 50 times a second or answered late (its ``/health``). Target:
    >= 8 with none missed.
 
-    .venv/bin/python bench/copilot.py [--seconds 10] [--trainees 1,2,4,8 --fly 30]
+    .venv/bin/python bench/copilot.py [--seconds 10] [--trainees 1,2,4,8 --fly 30] [--bundle PATH]
 """
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ def timed(record: list, fn):
     return wrapper
 
 
-def decision_latency(ticks: int) -> None:
+def decision_latency(ticks: int, bundle_path) -> None:
     import torch
 
     from copilot.conventions import DT
@@ -72,7 +72,7 @@ def decision_latency(ticks: int) -> None:
     from sim.tasks import get_task
 
     torch.set_num_threads(1)
-    bundle, task = load_bundle(), get_task("C")
+    bundle, task = load_bundle(bundle_path), get_task("C")
     for mode in ("md-sc", "fixed:0.5"):
         parts = defaultdict(list)
         core = DecisionCore(bundle, DecisionConfig(mode=mode))
@@ -102,23 +102,27 @@ def decision_latency(ticks: int) -> None:
         print(f"  step p99 {p99:.2f} ms  {'ok' if p99 <= 5 else 'MISSED'} (target <= 5 ms); counts {dict(core.counts)}")
 
 
-def start_copilot(pilot_port: int, vehicle_port: int, cpu: int, mode: str) -> subprocess.Popen:
+def bundle_args(bundle_path) -> list[str]:
+    return [] if bundle_path is None else ["--bundle", str(bundle_path)]
+
+
+def start_copilot(pilot_port: int, vehicle_port: int, cpu: int, mode: str, bundle_path) -> subprocess.Popen:
     command = [sys.executable, "-m", "copilot.cli", "proxy", "--vehicle", f"udpin:127.0.0.1:{vehicle_port}",
                "--pilot", f"udpin:127.0.0.1:{pilot_port}", "--mode", mode, "--task", "C", "--api", "127.0.0.1:0",
-               "--stats-every", "0"]
+               "--stats-every", "0", *bundle_args(bundle_path)]
     return subprocess.Popen(["taskset", "-c", str(cpu), *command], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
-def proxy_latency(seconds: float, cpu: int) -> None:
+def proxy_latency(seconds: float, cpu: int, bundle_path) -> None:
     from pymavlink.dialects.v20 import all as mavlink2
 
     from copilot.skills.bundle import load_bundle
 
-    start = load_bundle().expert["C"].mean[0]
+    start = load_bundle(bundle_path).expert["C"].mean[0]
     print(f"\nadded latency pilot -> vehicle at 50 Hz, co-pilot process on CPU {cpu}, microseconds")
     for mode in ("nsc", "fixed:0.5"):
         pilot_port, vehicle_port = free_port(), free_port()
-        process = start_copilot(pilot_port, vehicle_port, cpu, mode)
+        process = start_copilot(pilot_port, vehicle_port, cpu, mode, bundle_path)
         pilot, vehicle = udp_socket(), udp_socket()
         stop = threading.Event()
 
@@ -169,18 +173,19 @@ def health(url: str) -> dict:
     return httpx.get(url + "/health", timeout=5).json()
 
 
-def trainees(counts: list[int], fly: float) -> None:
+def trainees(counts: list[int], fly: float, bundle_path) -> None:
     print(f"\ntrainees on this machine ({os.cpu_count()} CPUs), each a `copilot demo` (sim + proxy + co-pilot, "
           f"md-sc) flown by a `copilot pilot` (novice-2, task C); {fly:.0f} s measured in flight")
     for n in counts:
         ports = [free_port() for _ in range(n)]
         demos = [subprocess.Popen([sys.executable, "-m", "copilot.cli", "demo", "--pilot", f"udpin:127.0.0.1:{port}",
-                                   "--api", "127.0.0.1:0", "--stats-every", "0"],
+                                   "--api", "127.0.0.1:0", "--stats-every", "0", *bundle_args(bundle_path)],
                                   stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True) for port in ports]
         urls = []
         for demo in demos:  # the banner says where each API listens
-            while not (match := re.search(r"curl (http://\S+)/skills", demo.stdout.readline())):
-                pass
+            while not (match := re.search(r"curl (http://\S+)/skills", line := demo.stdout.readline())):
+                if not line:
+                    raise SystemExit("a copilot demo exited before it printed its banner")
             urls.append(match.group(1))
         pilots = [subprocess.Popen([sys.executable, "-m", "copilot.cli", "pilot", "--profile", "novice-2", "--task",
                                     "C", "--connect", f"udpout:127.0.0.1:{port}"],
@@ -210,16 +215,17 @@ def main() -> None:
     parser.add_argument("--cpu", type=int, default=0, help="CPU for the measured process (default: 0)")
     parser.add_argument("--trainees", default="", help="comma-separated trainee counts to try, e.g. 1,2,4,8")
     parser.add_argument("--fly", type=float, default=30.0, help="seconds each trainee flies (default: 30)")
+    parser.add_argument("--bundle", default=None, help="model bundle folder (default: the shipped one)")
     args = parser.parse_args()
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (other jobs share them: p99s are upper bounds)")
     mine = os.sched_getaffinity(0)
     os.sched_setaffinity(0, {args.cpu})
-    decision_latency(args.ticks)
+    decision_latency(args.ticks, args.bundle)
     os.sched_setaffinity(0, (mine - {args.cpu}) or mine)
-    proxy_latency(args.seconds, args.cpu)
+    proxy_latency(args.seconds, args.cpu, args.bundle)
     if args.trainees:
         os.sched_setaffinity(0, mine)
-        trainees([int(n) for n in args.trainees.split(",")], args.fly)
+        trainees([int(n) for n in args.trainees.split(",")], args.fly, args.bundle)
 
 
 if __name__ == "__main__":
