@@ -241,3 +241,13 @@ def test_assistance_lowers_a_novices_tracking_error_in_closed_loop(bundle):
     assisted, core = fly(bundle, "fixed:0.1", "novice-2")
     assert assisted < 0.5 * alone, (assisted, alone)
     assert core.counts["mpc_failed"] <= 5  # a solve may hit its time limit on a busy machine
+
+
+def test_the_shipped_bundle_matches_the_tasks(bundle):
+    """The co-pilot's sessions and MPC use the bundle's expert paths: they must be the tasks' (same start, length)."""
+    from sim.tasks import get_task
+
+    for name, expert in bundle.expert.items():
+        task = get_task(name)
+        assert len(expert.mean) == len(task), name
+        np.testing.assert_allclose(expert.mean[0], task.position[0], atol=0.5, err_msg=f"task {name}'s start")
