@@ -16,13 +16,12 @@
    co-pilot stepped fewer than 50 times a second or answered late (its ``/health``). Target:
    >= 8 with none missed.
 
-    .venv/bin/python bench/copilot.py [--seconds 10] [--trainees 1,2,4,8 --fly 30] [--bundle PATH]
+    .venv/bin/python bench/decision.py [--seconds 10] [--trainees 1,2,4,8 --fly 30] [--bundle PATH]
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import os
 import re
 import subprocess
@@ -33,14 +32,8 @@ from collections import defaultdict
 
 import numpy as np
 
-# This file is named like the package: take its folder off the path, then load bench/proxy.py by name.
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != HERE]
-_spec = importlib.util.spec_from_file_location("bench_proxy", os.path.join(HERE, "proxy.py"))
-bench_proxy = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(bench_proxy)
-cpu_seconds, free_port, one_way_us, udp_socket = (
-    bench_proxy.cpu_seconds, bench_proxy.free_port, bench_proxy.one_way_us, bench_proxy.udp_socket)
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from proxy import cpu_seconds, free_port, one_way_us, udp_socket  # noqa: E402  (bench/proxy.py)
 
 OFFBOARD = 6 << 16
 
