@@ -72,6 +72,15 @@ class LatencyHistogram:
         return [*lines, f"{name}_sum {self.total:.6f}", f"{name}_count {running}"]
 
 
+NOTES = {  # what /skills says of the assistance, by session state
+    None: "no session: scoring only, no assistance (POST /session arms one)",
+    "armed": "session armed: no assistance until the vehicle is at the task's start in OFFBOARD",
+    "ready": "session ready: the clock starts when the vehicle leaves the task's start",
+    "active": None,
+    "ended": "session ended: scoring only, no assistance",
+}
+
+
 def bundle_id(manifest: dict | None) -> str | None:
     """A short content id of a bundle: the first 12 hex digits of its manifest's sha256."""
     if manifest is None:
@@ -92,11 +101,12 @@ class CopilotState:
     # -- reads --------------------------------------------------------------------------------
     def skills(self) -> dict:
         d, session = self.core.last, self.core.sessions.current
-        active = session is not None and session.state == "active"
         scores = (None,) * len(SUBSKILLS) if d is None else d.scores
-        note = None if active else "no active session: scoring only, no assistance"
+        note = NOTES[None if session is None else session.state]
         if self.core.mode == "nsc":
             note = "mode nsc: no assistance"
+        elif session is not None and session.state == "ended":
+            note += f" ({session.end_reason})"
         return {
             "t": None if d is None else d.t,
             "subskill": None if d is None else d.subskill,

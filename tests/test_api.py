@@ -50,7 +50,7 @@ def test_state_reads_and_refuses_bad_changes_with_a_reason(bundle):
         state.set_mode({"mode": "fixed:2"})
     assert refused.value.status == 400 and state.mode()["mode"] == "fixed:0.5"
     assert state.stop_session()["task"] == "C" and state.session() is None
-    assert state.skills()["note"] == "no active session: scoring only, no assistance"
+    assert state.skills()["note"].startswith("no session: scoring only")
     metrics = state.metrics()
     assert "copilot_decisions_total 60" in metrics and 'copilot_decision_latency_seconds_bucket{le="+Inf"} 0' in metrics
     assert state.health()["bundle"]["id"]
