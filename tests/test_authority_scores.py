@@ -204,3 +204,10 @@ def test_announcements_say_each_change_at_most_every_interval():
     assert said.update(d(0.2, "turn", 0.5)) is None  # too soon
     assert said.update(d(2.2, "turn", 0.5)) == "co-pilot: turn, assistance 50%"
     assert said.update(d(5.0, "turn", 0.5)) is None  # no change
+
+
+def test_a_bundles_own_thresholds_replace_the_papers():
+    calibrated = PaperAuthority(thresholds=(0.42, 0.46))
+    assert [calibrated.update(s, 0.0) for s in (0.40, 0.44, 0.47)] == [0.1, 0.5, 1.0]
+    smooth = SmoothAuthority(thresholds=(0.42, 0.46), hysteresis=0.01, min_dwell_s=0.0, slew_per_s=100.0)
+    assert smooth.update(0.40, 0.0) == 1.0 and smooth.update(0.40, 1.0) == 0.1

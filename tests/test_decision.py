@@ -251,3 +251,9 @@ def test_the_shipped_bundle_matches_the_tasks(bundle):
         task = get_task(name)
         assert len(expert.mean) == len(task), name
         np.testing.assert_allclose(expert.mean[0], task.position[0], atol=0.5, err_msg=f"task {name}'s start")
+
+
+def test_the_authority_mapping_takes_the_bundles_thresholds(bundle):
+    calibrated = dataclasses.replace(bundle, manifest={**bundle.manifest, "score_thresholds": [0.2, 0.25]})
+    core = DecisionCore(calibrated, DecisionConfig(mode="md-sc"))
+    assert core.authority.thresholds == (0.2, 0.25) and core.authority.update(0.3, 0.0) == 1.0

@@ -10,7 +10,9 @@ paper warns of. ``SmoothAuthority`` keeps the same levels and thresholds but
 * moves alpha towards the level's value at most ``slew_per_s`` per second.
 
 Both take ``update(score, now) -> alpha``; ``score`` None (nothing to judge yet) targets full
-authority, 1.0. They are sans-IO: time is passed in. Evaluation chooses which one ships.
+authority, 1.0. They are sans-IO: time is passed in. Evaluation chooses which one ships. The
+thresholds and levels default to the paper's and can come from a bundle's manifest, where a
+bundle whose scores are calibrated differently says so.
 """
 
 from __future__ import annotations
@@ -21,23 +23,22 @@ from dataclasses import dataclass
 
 from copilot.conventions import AUTHORITY_LEVELS, SCORE_THRESHOLDS
 
-__all__ = ["PaperAuthority", "SmoothAuthority", "AUTHORITIES", "level_of"]
-
-FULL = len(AUTHORITY_LEVELS) - 1  # index of alpha = 1.0
+__all__ = ["PaperAuthority", "SmoothAuthority", "AUTHORITIES"]
 
 
-def level_of(score: float) -> int:
-    """Index into AUTHORITY_LEVELS of the paper's mapping (a threshold itself maps down)."""
-    return bisect.bisect_left(SCORE_THRESHOLDS, score)
-
-
+@dataclass
 class PaperAuthority:
     """The paper's step mapping, memoryless."""
+
+    thresholds: tuple[float, ...] = SCORE_THRESHOLDS
+    """Upper score bounds of each level but the last."""
+    levels: tuple[float, ...] = AUTHORITY_LEVELS
+    """alpha at each level, the last full authority (1.0)."""
 
     name = "paper"
 
     def update(self, score: float | None, now: float) -> float:
-        return 1.0 if score is None else AUTHORITY_LEVELS[level_of(score)]
+        return 1.0 if score is None else self.levels[bisect.bisect_left(self.thresholds, score)]
 
     def reset(self) -> None:
         pass
@@ -47,6 +48,10 @@ class PaperAuthority:
 class SmoothAuthority:
     """The step mapping with hysteresis, a minimum dwell and a slew limit (module docstring)."""
 
+    thresholds: tuple[float, ...] = SCORE_THRESHOLDS
+    """Upper score bounds of each level but the last."""
+    levels: tuple[float, ...] = AUTHORITY_LEVELS
+    """alpha at each level, the last full authority (1.0)."""
     hysteresis: float = 0.05
     """Score margin past a threshold before the level changes."""
     min_dwell_s: float = 1.0
@@ -60,18 +65,18 @@ class SmoothAuthority:
         self.reset()
 
     def reset(self) -> None:
-        self.level = FULL
+        self.level = len(self.levels) - 1
         self.alpha = 1.0
         self._since = -math.inf
         self._last: float | None = None
 
     def update(self, score: float | None, now: float) -> float:
-        target = FULL if score is None else self._hysteretic(score)
+        target = len(self.levels) - 1 if score is None else self._hysteretic(score)
         if target != self.level and now - self._since >= self.min_dwell_s:
             self.level, self._since = target, now
         dt = 0.0 if self._last is None else max(0.0, now - self._last)
         self._last = now
-        goal = AUTHORITY_LEVELS[self.level]
+        goal = self.levels[self.level]
         step = self.slew_per_s * dt
         self.alpha = min(goal, self.alpha + step) if goal > self.alpha else max(goal, self.alpha - step)
         return self.alpha
@@ -79,9 +84,9 @@ class SmoothAuthority:
     def _hysteretic(self, score: float) -> int:
         """The level for ``score``, kept while the score stays within ``hysteresis`` of its bounds."""
         level = self.level
-        while level > 0 and score <= SCORE_THRESHOLDS[level - 1] - self.hysteresis:
+        while level > 0 and score <= self.thresholds[level - 1] - self.hysteresis:
             level -= 1
-        while level < FULL and score > SCORE_THRESHOLDS[level] + self.hysteresis:
+        while level < len(self.levels) - 1 and score > self.thresholds[level] + self.hysteresis:
             level += 1
         return level
 

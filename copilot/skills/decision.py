@@ -160,7 +160,9 @@ class DecisionCore:
         self.sessions = Sessions({task: e.mean for task, e in expert.items()}, config.start_radius)
         self.window = Window(config.min_window if bundle is None else bundle.window)
         self._memories: dict[tuple[str, str], SubskillScores | SmoothedScore] = {}  # by score path
-        self.authority = AUTHORITIES[config.authority]()
+        mapping = {} if bundle is None else {"thresholds": tuple(bundle.manifest["score_thresholds"]),
+                                              "levels": tuple(bundle.manifest["authority_levels"])}
+        self.authority = AUTHORITIES[config.authority](**mapping)
         self.counts: Counter[str] = Counter()
         self.last: Decision | None = None
         self._mode = config.mode
