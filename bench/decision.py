@@ -123,7 +123,7 @@ def proxy_latency(seconds: float, cpu: int, bundle_path) -> None:
             car = mavlink2.MAVLink(None, 1, 1)
             k = 0
             while not stop.is_set():
-                p = start if k < 10 else start - [0.0, 0.0, 1.5]
+                p = start if k < 60 else start - [0.0, 0.0, 1.5]  # at rest at the start, then away
                 vehicle.sendto(car.local_position_ned_encode(k * 20, *p, 0, 0, 0).pack(car)
                                + car.attitude_encode(k * 20, 0, 0, 0, 0, 0, 0).pack(car)
                                + car.heartbeat_encode(2, 12, 129, OFFBOARD, 4).pack(car), ("127.0.0.1", vehicle_port))

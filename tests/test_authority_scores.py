@@ -131,7 +131,7 @@ def path(ticks=300):
 
 
 def test_a_session_is_ready_at_the_start_and_its_clock_starts_on_departure():
-    sessions = Sessions({"C": path()})
+    sessions = Sessions({"C": path()}, rest_ticks=3)
     assert sessions.departures["C"] == 101  # 1 m above the start after 1 s of hover and 1 s of climb
     x = np.zeros(12)
     assert sessions.tick(0.0, x, True, OFFBOARD) is None  # nothing armed
@@ -139,7 +139,12 @@ def test_a_session_is_ready_at_the_start_and_its_clock_starts_on_departure():
     assert sessions.tick(0.0, x, True, OFFBOARD) is None and sessions.current.state == "armed"  # 3 m away
     x[2] = -2.5
     assert sessions.tick(0.0, x, False, OFFBOARD) is None and sessions.current.state == "armed"  # disarmed
-    assert sessions.tick(0.0, x, True, OFFBOARD) is None and sessions.current.state == "ready"
+    x[5] = -1.0  # climbing through the start: not ready
+    assert [sessions.tick(0.0, x, True, OFFBOARD) for _ in range(5)] == [None] * 5
+    assert sessions.current.state == "armed"
+    x[5] = 0.0
+    assert [sessions.tick(0.0, x, True, OFFBOARD) for _ in range(3)] == [None] * 3  # held there 3 ticks
+    assert sessions.current.state == "ready"
     x[2] = -3.0
     assert sessions.tick(0.0, x, True, OFFBOARD) is None  # holding at the start: no clock yet
     x[2] = -4.1
@@ -150,7 +155,8 @@ def test_a_session_is_ready_at_the_start_and_its_clock_starts_on_departure():
     x[2] = -3.0
     assert sessions.tick(0.0, x, True, OFFBOARD) is None and sessions.current.state == "ended"  # once a flight
     sessions.tick(0.0, x, True, 4 << 16 | 6 << 24)  # LAND
-    sessions.tick(0.0, x, True, OFFBOARD)
+    for _ in range(3):
+        sessions.tick(0.0, x, True, OFFBOARD)
     assert sessions.current.state == "ready"  # the next flight
     x[2] = -4.1
     assert sessions.tick(0.0, x, True, OFFBOARD).k == 101
@@ -162,7 +168,7 @@ def test_a_session_is_ready_at_the_start_and_its_clock_starts_on_departure():
 
 
 def test_a_task_is_flown_from_where_the_vehicle_took_off():
-    sessions = Sessions({"C": path()})
+    sessions = Sessions({"C": path()}, rest_ticks=1)
     sessions.arm("C")
     x = np.zeros(12)
     x[:2] = [30.0, -4.0]  # landed here after an earlier flight

@@ -91,9 +91,9 @@ def options(**kw):
     return CopilotOptions(api="127.0.0.1:0", **kw)
 
 
-def scripted(mode: str, seconds: float = 2.0, pilot_every: int = 1, mpcs=None):
-    """A socket vehicle (50 Hz telemetry, armed, OFFBOARD: at task C's start for 0.2 s, then 1.5 m
-    above it, so the session starts) and a socket pilot (a command every ``pilot_every`` ticks)
+def scripted(mode: str, seconds: float = 3.0, pilot_every: int = 1, mpcs=None):
+    """A socket vehicle (50 Hz telemetry, armed, OFFBOARD: at rest at task C's start for 1.2 s, then
+    1.5 m above it, so the session is ready, then starts) and a socket pilot (a command every ``pilot_every`` ticks)
     around a co-pilot; returns (sent, got, fallbacks, session)."""
     import socket
 
@@ -112,7 +112,7 @@ def scripted(mode: str, seconds: float = 2.0, pilot_every: int = 1, mpcs=None):
         to_proxy = ("127.0.0.1", service.port("vehicle"))
         sent, got, parser = [], [], FrameParser(datagram=True)
         for i in range(int(seconds * 50)):
-            p = start if i < 10 else start - [0.0, 0.0, 1.5]
+            p = start if i < 60 else start - [0.0, 0.0, 1.5]
             vehicle.sendto(car.local_position_ned_encode(i * 20, *p, 0, 0, 0).pack(car)
                            + car.attitude_encode(i * 20, 0, 0, 0, 0, 0, 0).pack(car)
                            + car.heartbeat_encode(2, 12, 129, OFFBOARD, 4).pack(car), to_proxy)
@@ -145,7 +145,7 @@ def test_injected_mpc_failures_and_slow_solves_are_fallbacks_and_the_pilot_frame
 
 def test_a_20_hz_pilot_is_held_and_blended_at_50_hz_and_alpha_1_inserts_nothing():
     sent, got, _, _ = scripted("fixed:0.5", pilot_every=2)  # MAVSDK's 20 Hz is 25 Hz here: a gap every other tick
-    assert 1.6 * len(sent) <= len(got) <= 2.2 * len(sent)
+    assert 1.4 * len(sent) <= len(got) <= 2.2 * len(sent)  # the gaps filled once the session runs (the last 1.8 s)
     sent, got, _, _ = scripted("nsc", pilot_every=2)
     assert got == sent
 

@@ -1,9 +1,10 @@
 """Training sessions: which task the trainee flies, and its clock k (sans-IO, one call per tick).
 
 The MPC needs a reference, so assistance needs a session. ``arm(task, trainee)`` (``copilot
-proxy --task C`` or ``POST /session``) arms one. It is **ready** on the first tick that the
-vehicle is armed, in OFFBOARD and within ``start_radius`` of the task's start (the expert
-distribution's first mean), and **starts** when the vehicle then leaves that sphere: k jumps
+proxy --task C`` or ``POST /session``) arms one. It is **ready** once the vehicle, armed and
+in OFFBOARD, has been within ``start_radius`` of the task's start (the expert distribution's
+first mean) and slower than ``rest_speed`` for ``rest_ticks`` in a row (held there, not
+climbing through it), and **starts** when the vehicle then leaves that sphere: k jumps
 to the reference's own departure, the first tick its mean is ``start_radius`` from the start,
 and from there counts 50 Hz ticks. Starting on arrival instead would run the clock while the
 trainee still holds at the start (``copilot pilot`` holds 3 s after its climb, and a task may
@@ -63,10 +64,13 @@ class Sessions:
 
     paths: dict[str, np.ndarray]
     start_radius: float = 1.0  # m
+    rest_speed: float = 0.5  # m/s
+    rest_ticks: int = 50  # 1 s
     current: Session | None = None
     home: np.ndarray = field(default_factory=lambda: np.zeros(2))  # m N, E where the vehicle last armed
     _left_offboard: bool = field(default=True, repr=False)
     _was_armed: bool = field(default=False, repr=False)
+    _resting: int = field(default=0, repr=False)  # consecutive ticks near the start and slow
 
     def __post_init__(self):
         self.starts = {task: path[0] for task, path in self.paths.items()}
@@ -108,9 +112,10 @@ class Sessions:
                 self._end(s, now, "task complete")
         elif x is not None and flying:
             near = np.linalg.norm(self.relative(x)[:3] - self.starts[s.task]) <= self.start_radius
+            self._resting = self._resting + 1 if near and np.linalg.norm(x[3:6]) < self.rest_speed else 0
             if s.state == "ready" and not near:
                 self._start(s, now, self.departures[s.task])
-            elif s.state != "ready" and near and self._left_offboard:
+            elif s.state != "ready" and self._resting >= self.rest_ticks and self._left_offboard:
                 s.state, s.end_reason = "ready", None
         elif s.state == "ready":
             s.state = "armed"  # it left OFFBOARD (or disarmed) before it left the start
