@@ -200,6 +200,8 @@ def _cmd_train(sub) -> None:
 def _skills_options(parser) -> None:
     parser.add_argument("--data", default="data",
                         help="folder with <dataset>.parquet and .labels.parquet (default: data/)")
+    parser.add_argument("--labels", default=None,
+                        help="folder with <dataset>.labels.parquet, if not --data (`copilot train hsmm --out`)")
     parser.add_argument("--out", default="runs/skills", help="run folder (default: runs/skills)")
     parser.add_argument("--bundle", default=None,
                         help="where `all` writes the bundle (default: <out>/bundle; the shipped one is "
@@ -220,7 +222,8 @@ def _train_skills(args) -> int:
     from trainer.train_skills import SkillsConfig, quick, train
 
     config = SkillsConfig(
-        data=Path(args.data), out=Path(args.out), bundle=Path(args.bundle) if args.bundle else None,
+        data=Path(args.data), labels=Path(args.labels) if args.labels else None, out=Path(args.out),
+        bundle=Path(args.bundle) if args.bundle else None,
         seed=args.seed, device=args.device, threads=args.threads, holdout=tuple(args.holdout or ()),
         progress=not args.no_progress)
     try:

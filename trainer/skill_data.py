@@ -49,21 +49,21 @@ class LabelledRun:
     designed: np.ndarray  # (T,) designed sub-skill index: evaluation only
 
 
-def load_labelled(data: str | Path, dataset: str) -> list[LabelledRun]:
-    """The runs of ``<data>/<dataset>.parquet`` joined with ``<dataset>.labels.parquet``."""
-    path, labels_path = Path(data) / f"{dataset}.parquet", Path(data) / f"{dataset}.labels.parquet"
+def load_labelled(data: str | Path, dataset: str, labels: str | Path | None = None) -> list[LabelledRun]:
+    """The runs of ``<data>/<dataset>.parquet`` joined with ``<labels or data>/<dataset>.labels.parquet``."""
+    path, labels_path = Path(data) / f"{dataset}.parquet", Path(labels or data) / f"{dataset}.labels.parquet"
     if not path.is_file():
         raise DataError(f"dataset not found: {path} (run `copilot data generate --out {data}`)")
     if not labels_path.is_file():
         raise DataError(f"labels not found: {labels_path} (run `copilot train hsmm --data {data} "
                         f"--datasets expert novice ...` with {dataset} among the datasets)")
-    runs, labels = load_runs(path), load_labels(labels_path)
+    runs, table = load_runs(path), load_labels(labels_path)
     lengths = [len(r.time) for r in runs]
-    if len(labels["run"]) != sum(lengths) or not np.array_equal(
-            labels["run"], np.repeat([r.run for r in runs], lengths)):
+    if len(table["run"]) != sum(lengths) or not np.array_equal(
+            table["run"], np.repeat([r.run for r in runs], lengths)):
         raise DataError(f"{labels_path} does not match {path} row for row (relabel after regenerating data)")
     weak = {p["name"]: tuple(p.get("weak", ())) for p in read_metadata(path)["profiles"]}
-    targets = np.split(subskill_index(labels["subskill"]), np.cumsum(lengths)[:-1])
+    targets = np.split(subskill_index(table["subskill"]), np.cumsum(lengths)[:-1])
     return [
         LabelledRun(r.pilot, r.group, r.level, r.task, weak.get(r.pilot, ()),
                     r.features.astype(np.float32), tracking_error(r.state, r.reference).astype(np.float32),

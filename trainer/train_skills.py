@@ -50,6 +50,8 @@ class SkillsConfig:
     """folder with <dataset>.parquet and <dataset>.labels.parquet (expert, novice; progressive, uneven to score)"""
     out: Path = Path("runs/skills")
     """run folder: per-epoch logs, figures, metrics.json"""
+    labels: Path | None = None
+    """folder with <dataset>.labels.parquet (default: the data folder, where `copilot train hsmm` writes them)"""
     bundle: Path | None = None
     """where `all` writes the bundle (default: <out>/bundle)"""
     seed: int = 0
@@ -86,9 +88,10 @@ def _device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def _optional(data: Path, dataset: str) -> list:
-    present = (data / f"{dataset}.parquet").is_file() and (data / f"{dataset}.labels.parquet").is_file()
-    return load_labelled(data, dataset) if present else []
+def _optional(config: SkillsConfig, dataset: str) -> list:
+    labels = config.labels or config.data
+    present = (config.data / f"{dataset}.parquet").is_file() and (labels / f"{dataset}.labels.parquet").is_file()
+    return load_labelled(config.data, dataset, labels) if present else []
 
 
 def train(config: SkillsConfig, part: str = "all") -> dict:
@@ -103,8 +106,8 @@ def train(config: SkillsConfig, part: str = "all") -> dict:
     rng = np.random.default_rng(config.seed)
 
     # --- data, split by pilot
-    expert, novice = load_labelled(config.data, "expert"), load_labelled(config.data, "novice")
-    progressive, uneven = _optional(config.data, "progressive"), _optional(config.data, "uneven")
+    expert, novice = (load_labelled(config.data, name, config.labels) for name in ("expert", "novice"))
+    progressive, uneven = _optional(config, "progressive"), _optional(config, "uneven")
     holdout = config.holdout or default_holdout(expert, novice)
     unknown = set(holdout) - {r.pilot for r in expert + novice}
     if unknown:
@@ -169,6 +172,6 @@ def train(config: SkillsConfig, part: str = "all") -> dict:
 def training_manifest(config: SkillsConfig) -> dict:
     """The bundle's record of how it was trained: the config without machine-local paths."""
     settings = dataclasses.asdict(config)
-    for local in ("data", "out", "bundle", "progress", "device", "threads"):
+    for local in ("data", "labels", "out", "bundle", "progress", "device", "threads"):
         settings.pop(local)
     return json.loads(json.dumps(settings))
