@@ -155,15 +155,15 @@ def train(config: SkillsConfig, part: str = "all") -> dict:
 
     # --- the expert distributions and the bundle
     metrics["train_seconds"] = time.perf_counter() - started
-    settings = {"part": part, "seed": config.seed, **json.loads(json.dumps(dataclasses.asdict(config), default=str))}
-    (config.out / "config.json").write_text(json.dumps(settings, indent=1) + "\n")
+    settings = {"part": part, **dataclasses.asdict(config)}
+    (config.out / "config.json").write_text(json.dumps(settings, indent=1, default=str) + "\n")
     (config.out / "metrics.json").write_text(json.dumps(metrics, indent=1) + "\n")
     print(format_report(metrics))
     if part == "all":
-        expert_runs = [r for r in train_runs if r.group == "expert"]
-        folder = save_bundle(config.bundle or config.out / "bundle", classifier, discriminators,
-                             features, errors, expert_distributions(expert_runs), training=training_manifest(dataclasses.replace(config, holdout=tuple(holdout))),
-                             metrics=metrics)
+        expert_paths = expert_distributions([r for r in train_runs if r.group == "expert"])
+        training = training_manifest(dataclasses.replace(config, holdout=tuple(holdout)))
+        folder = save_bundle(config.bundle or config.out / "bundle", classifier, discriminators, features, errors,
+                             expert_paths, training=training, metrics=metrics)
         print(f"bundle: {folder}")
     print(f"done in {time.perf_counter() - started:.0f} s; run folder {config.out}")
     return metrics
