@@ -12,7 +12,7 @@
    (pass-through). Target p99 <= 6 ms added. The proxy's CPU share over the run is the CPU per
    trainee (target <= 15% of a core).
 3. ``--trainees 1,2,4,8``: that many ``copilot demo`` (sim + proxy + co-pilot) each flown by a
-   ``copilot pilot`` on task C; over ``--fly`` seconds of flight a trainee misses ticks when its
+   ``copilot pilot`` (expert-1, whose session starts by itself) on task C; over ``--fly`` seconds of flight a trainee misses ticks when its
    co-pilot stepped fewer than 50 times a second or answered late (its ``/health``). Target:
    >= 8 with none missed.
 
@@ -168,7 +168,8 @@ def health(url: str) -> dict:
 
 def trainees(counts: list[int], fly: float, bundle_path) -> None:
     print(f"\ntrainees on this machine ({os.cpu_count()} CPUs), each a `copilot demo` (sim + proxy + co-pilot, "
-          f"md-sc) flown by a `copilot pilot` (novice-2, task C); {fly:.0f} s measured in flight")
+          f"md-sc) flown by a `copilot pilot` (expert-1, task C: an expert's session starts by itself, so the "
+          f"MPC runs); {fly:.0f} s measured in flight")
     for n in counts:
         ports = [free_port() for _ in range(n)]
         demos = [subprocess.Popen([sys.executable, "-m", "copilot.cli", "demo", "--pilot", f"udpin:127.0.0.1:{port}",
@@ -180,10 +181,10 @@ def trainees(counts: list[int], fly: float, bundle_path) -> None:
                 if not line:
                     raise SystemExit("a copilot demo exited before it printed its banner")
             urls.append(match.group(1))
-        pilots = [subprocess.Popen([sys.executable, "-m", "copilot.cli", "pilot", "--profile", "novice-2", "--task",
+        pilots = [subprocess.Popen([sys.executable, "-m", "copilot.cli", "pilot", "--profile", "expert-1", "--task",
                                     "C", "--connect", f"udpout:127.0.0.1:{port}"],
                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for port in ports]
-        time.sleep(12.0)  # take-off
+        time.sleep(16.0)  # take-off and the hold at the start
         before, t0 = [health(u) for u in urls], time.monotonic()
         time.sleep(fly)
         after, t1 = [health(u) for u in urls], time.monotonic()
