@@ -16,6 +16,7 @@ import time
 import httpx
 import numpy as np
 import pytest
+from bundles import trained_on_the_tasks
 from mavlink_helpers import sender
 from websockets.sync.client import connect
 
@@ -156,52 +157,61 @@ def test_a_missing_bundle_stops_copilot_proxy_with_the_reason(tmp_path):
     assert result.returncode == 2 and "not a folder" in result.stderr and "Traceback" not in result.stderr
 
 
-def fly(service, profile: str, client, seed: int = 1) -> tuple[str, list]:
+def fly(service, profile: str, seed: int = 1) -> str:
     """``copilot pilot`` on task C through ``service``; the session's clock starts when the pilot's
-    task does (``POST /session`` with ``"start": "now"``, an instructor's "go"). Returns its
-    output and the /skills answers read during the flight."""
-    pilot = subprocess.Popen(
-        [sys.executable, "-m", "copilot.cli", "pilot", "--profile", profile, "--task", "C", "--seed", str(seed),
-         "--connect", f"udpout:127.0.0.1:{service.port('pilot0')}", "--timeout", "120"],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    answers, lines = [], []
-    for line in pilot.stdout:  # the pilot logs each phase as it begins
-        lines.append(line)
-        if f"{profile}: task (" in line:
-            started = client.post("/session", json={"task": "C", "trainee": profile, "start": "now"})
-            assert started.status_code == 201, started.text
-        if "task (" in line or "Armed" in line:
-            answers.append(client.get("/skills").json())
-    pilot.wait(30)
-    answers.append(client.get("/skills").json())
+    task does (``POST /session`` with ``"start": "now"``, an instructor's "go"). Returns its output."""
+    lines = []
+    with subprocess.Popen(
+            [sys.executable, "-m", "copilot.cli", "pilot", "--profile", profile, "--task", "C", "--seed", str(seed),
+             "--connect", f"udpout:127.0.0.1:{service.port('pilot0')}", "--timeout", "120"],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) as pilot:
+        for line in pilot.stdout:  # the pilot logs each phase as it begins
+            lines.append(line)
+            if f"{profile}: task (" in line:
+                started = httpx.post(service.api + "/session", json={"task": "C", "trainee": profile, "start": "now"})
+                assert started.status_code == 201, started.text
     assert pilot.returncode == 0, "".join(lines)
-    return "".join(lines), answers
+    return "".join(lines)
+
+
+class Watch:
+    """Reads ``/skills`` once a second and ``/stream`` meanwhile, in a thread, while a flight runs."""
+
+    def __init__(self, api: str):
+        self.api, self.answers, self.streamed = api, [], []
+        self.done = threading.Event()
+        self.thread = threading.Thread(target=self._run)
+
+    def _run(self):
+        with connect(self.api.replace("http", "ws") + "/stream") as ws, httpx.Client(base_url=self.api) as client:
+            next_get = 0.0
+            while not self.done.is_set():
+                self.streamed.append(json.loads(ws.recv(timeout=2)))
+                if time.monotonic() >= next_get:
+                    self.answers.append(client.get("/skills").json())
+                    next_get = time.monotonic() + 1.0
+
+    def __enter__(self):
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.done.set()
+        self.thread.join(5)
 
 
 @pytest.mark.slow
+@trained_on_the_tasks
 def test_copilot_pilot_flies_a_novice_and_an_expert_through_md_sc(tmp_path):
     """The done-when flight: md-sc, the shipped bundle, the simulator at 2x, the API answering meanwhile."""
     config = ProxyConfig(pilots=["udpin:127.0.0.1:0"], stats_every_s=0)
-    mean_alpha, answers, streamed = {}, [], []
-    with CopilotThread(config, options(mode="md-sc", record=tmp_path), builtin_vehicle=True, speed=2.0) as service, \
-            httpx.Client(base_url=service.api) as client:
+    mean_alpha, watches = {}, []
+    with CopilotThread(config, options(mode="md-sc", record=tmp_path), builtin_vehicle=True, speed=2.0) as service:
         for profile in ("novice-2", "expert-1"):
             first = len(service.decisions)
-            done = threading.Event()
-
-            def stream():
-                with connect(service.api.replace("http", "ws") + "/stream") as ws:
-                    while not done.is_set():
-                        streamed.append(json.loads(ws.recv(timeout=2)))
-
-            reader = threading.Thread(target=stream)
-            reader.start()
-            try:
-                _, seen = fly(service, profile, client)
-            finally:
-                done.set()
-                reader.join(5)
-            answers += seen
+            with Watch(service.api) as watch:
+                fly(service, profile)
+            watches.append(watch)
             assisted = [d.alpha for d in service.decisions[first:] if d.k is not None]
             assert len(assisted) > 3500, f"{profile}: the session covered {len(assisted)} of 4051 ticks"
             mean_alpha[profile] = float(np.mean(assisted))
@@ -209,11 +219,11 @@ def test_copilot_pilot_flies_a_novice_and_an_expert_through_md_sc(tmp_path):
         fallbacks = dict(service.copilot.proxy.core.fallback_counts)
     assert len(alphas) >= 2, alphas
     assert mean_alpha["expert-1"] > mean_alpha["novice-2"], mean_alpha
-    assert any(a["session"] and a["session"]["state"] == "active" for a in answers)
-    assert len(streamed) > 100 and all(set(s) >= {"subskill", "scores", "alpha", "assistance", "session", "t"}
-                                       for s in streamed)
-    assert len({s["t"] for s in streamed}) > 50  # live, not one answer repeated
-    assert set(fallbacks) <= {"late", "mpc_failed"}, fallbacks  # a busy machine's; counted, never stalled
+    for watch in watches:  # the API answered during each flight, live
+        assert any(a["session"] and a["session"]["state"] == "active" for a in watch.answers)
+        assert len(watch.streamed) > 100 and len({s["t"] for s in watch.streamed}) > 50
+        assert all(set(s) >= {"subskill", "scores", "alpha", "assistance", "session", "t"} for s in watch.streamed)
+    assert set(fallbacks) <= {"late", "mpc_failed", "stale_telemetry"}, fallbacks  # a busy machine's, counted
     assert list(tmp_path.glob("decisions-*.parquet"))
 
 

@@ -4,6 +4,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from bundles import trained_on_the_tasks
 from mavlink_helpers import sender
 
 from copilot.conventions import DT, SUBSKILLS
@@ -236,6 +237,7 @@ def fly(bundle, mode: str, profile: str, ticks: int = 1000, seed: int = 3):
     return float(np.sqrt(np.mean(np.sum((trace.states[0, :, :3] - task.position[:ticks]) ** 2, axis=1)))), core
 
 
+@trained_on_the_tasks
 def test_assistance_lowers_a_novices_tracking_error_in_closed_loop(bundle):
     alone, _ = fly(bundle, "nsc", "novice-2")
     assisted, core = fly(bundle, "fixed:0.1", "novice-2")
