@@ -391,7 +391,11 @@ def _cmd_eval(sub) -> None:
         description="Fly the evaluation pilots in closed loop through the shipped decision core under each "
         "variant (nsc, sd-sc, md-sc, ...), with the same pilots and seeds for every variant, and write "
         "<out>/report.md with the tables and figures, the PNGs and runs/ticks Parquet files.")
-    parser.add_argument("scenario", choices=("progressive", "uneven", "all"), help="which scenario to run")
+    parser.add_argument("scenario", choices=("progressive", "uneven", "all"), nargs="?", default="all",
+                        help="which scenario to run (default: all)")
+    parser.add_argument("--over-mavlink", action="store_true",
+                        help="instead: fly uneven-3 on task A through copilot demo and copilot pilot over UDP "
+                        "in real time and compare it with the offline rollout (exit 1 if outside the tolerance)")
     parser.add_argument("--out", default="runs/eval", help="output folder (default: runs/eval)")
     parser.add_argument("--bundle", default=None, help="model bundle folder (default: the shipped one)")
     parser.add_argument("--modes", nargs="+", default=None, metavar="VARIANT",
@@ -412,6 +416,14 @@ def _cmd_eval(sub) -> None:
 def _eval(args) -> int:
     import dataclasses
     from pathlib import Path
+
+    if args.over_mavlink:
+        from trainer.eval_mavlink import TOLERANCE, compare_over_mavlink
+
+        comparison = compare_over_mavlink(bundle=args.bundle)
+        print(comparison.table())
+        print(f"tolerance: |MAVLink - offline mean| <= share * offline mean + floor, (share, floor) = {TOLERANCE}")
+        return 0 if comparison.ok else 1
 
     from trainer.evaluate import SCENARIOS, EvalConfig, evaluate
 

@@ -102,3 +102,14 @@ def test_a_process_pool_and_a_local_ray_fly_what_one_process_flies(tmp_path):
     on_ray = np.load(out)
     np.testing.assert_array_equal(on_ray["error"], np.array([r.error for r in alone]))
     np.testing.assert_array_equal(on_ray["alpha"], np.array([r.alpha for r in alone]))
+
+
+@pytest.mark.slow
+def test_one_run_over_mavlink_flies_like_the_offline_rollout():
+    """copilot demo + copilot pilot over real UDP, in real time (~80 s), against the offline rollout."""
+    from trainer.eval_mavlink import compare_over_mavlink
+
+    comparison = compare_over_mavlink("uneven-3", "A", runs=4)  # weak at hover: the co-pilot assists
+    print("\n" + comparison.table())
+    assert set(comparison.rows) == {"hover", "strafe"}
+    assert comparison.ok

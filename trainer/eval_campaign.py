@@ -111,8 +111,11 @@ class _SameHand:
         return np.repeat(self.rng.standard_normal((1, *shape[1:])), shape[0], axis=0)
 
 
-def fly_job(job: Job, bundle) -> list[RunRecord]:
-    """Fly one job under each of its variants, each through a fresh decision core on ``bundle``."""
+def fly_job(job: Job, bundle, x0: np.ndarray | None = None) -> list[RunRecord]:
+    """Fly one job under each of its variants, each through a fresh decision core on ``bundle``.
+
+    ``x0`` (12,): where the run starts (default: at rest at the task's start).
+    """
     from copilot.skills.decision import DecisionCore
 
     task, n = get_task(job.task), len(job.variants)
@@ -141,7 +144,8 @@ def fly_job(job: Job, bundle) -> list[RunRecord]:
                 u[i] = d.u
         return u
 
-    trace = rollout(start_state(task, n), controller, ticks)
+    start = start_state(task, n) if x0 is None else np.tile(x0, (n, 1))
+    trace = rollout(start, controller, ticks)
     error = np.linalg.norm(trace.states[:, :, :3] - task.position, axis=2)
     return [RunRecord(job, v, error[i], alpha[i], score[i], subskill[i], dict(cores[i].counts))
             for i, v in enumerate(job.variants)]
