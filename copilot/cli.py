@@ -19,6 +19,12 @@ DATASETS = ("expert", "novice", "progressive", "uneven")
 TASKS = ("A", "B", "C")
 
 
+def _fail(command: str, error) -> int:
+    """Say why ``command`` cannot go on, as argparse does, and give its exit status 2."""
+    print(f"{command}: error: {error}", file=sys.stderr)
+    return 2
+
+
 def command(register):
     """Add a subcommand registration function to the CLI."""
     COMMANDS.append(register)
@@ -87,8 +93,7 @@ def _data_generate(args) -> int:
     try:
         results = generate(config)
     except ValueError as error:
-        print(f"copilot data generate: error: {error}", file=sys.stderr)
-        return 2
+        return _fail("copilot data generate", error)
     elapsed = time.perf_counter() - start
     for name, (path, errors) in results.items():
         print(f"\n{name}: {len(errors)} runs -> {path}   position RMSE, m, mean (std) over runs")
@@ -117,8 +122,7 @@ def _data_plot_pilots(args) -> int:
     try:
         baseline = get_profile(args.baseline, extra)
     except ValueError as error:
-        print(f"copilot data plot-pilots: error: {error}", file=sys.stderr)
-        return 2
+        return _fail("copilot data plot-pilots", error)
     signature = measure((baseline, *sets[args.group]), repeats=args.repeats)
     print(f"wrote {plot_pilots(args.out, signature, baseline.name)}")
     return 0
@@ -229,8 +233,7 @@ def _train_skills(args) -> int:
     try:
         train(quick(config) if args.quick else config, args.part)
     except (ValueError, FileNotFoundError) as error:
-        print(f"copilot train {args.part}: error: {error}", file=sys.stderr)
-        return 2
+        return _fail(f"copilot train {args.part}", error)
     return 0
 
 
@@ -256,8 +259,7 @@ def _train_hsmm(args) -> int:
             trace_every=args.trace_every, figure=not args.no_figure, **extra)
         label_datasets(config)
     except (ValueError, FileNotFoundError) as error:
-        print(f"copilot train hsmm: error: {error}", file=sys.stderr)
-        return 2
+        return _fail("copilot train hsmm", error)
     return 0
 
 
@@ -282,8 +284,7 @@ def _bundle_show(args) -> int:
         if bundle.manifest.get("metrics"):
             print(format_report(bundle.manifest["metrics"]))
     except BundleError as error:
-        print(f"copilot bundle show: error: {error}", file=sys.stderr)
-        return 2
+        return _fail("copilot bundle show", error)
     return 0
 
 
@@ -341,8 +342,7 @@ def _pilot(args) -> int:
     try:
         profile = get_profile(args.profile, args.profiles or ())
     except ValueError as error:
-        print(f"copilot pilot: error: {error}", file=sys.stderr)
-        return 2
+        return _fail("copilot pilot", error)
     session = PilotSession(profile, get_task(args.task), seed=args.seed, target_system=args.target_system)
     report = asyncio.run(fly_session(session, args.connect, system_id=args.system_id, timeout=args.timeout))
     print(report.summary())
@@ -379,8 +379,7 @@ def _pilots_show(args) -> int:
     try:
         print(dump_profiles([get_profile(args.name, args.profiles or ())]), end="")
     except ValueError as error:
-        print(f"copilot pilots show: error: {error}", file=sys.stderr)
-        return 2
+        return _fail("copilot pilots show", error)
     return 0
 
 
@@ -442,8 +441,7 @@ def _eval(args) -> int:
     try:
         report = evaluate(config)
     except ValueError as error:
-        print(f"copilot eval: error: {error}", file=sys.stderr)
-        return 2
+        return _fail("copilot eval", error)
     print(f"wrote {report}")
     return 0
 
@@ -616,8 +614,7 @@ def _proxy(args, builtin_vehicle: bool = False) -> int:
         asyncio.run(until_signalled(serve(_proxy_config(args), _copilot_options(args), builtin_vehicle,
                                           speed=getattr(args, "speed", 1.0))))
     except (ValueError, OSError) as error:  # a bad bundle, API address or busy port: say so, no traceback
-        print(f"copilot {args.command}: error: {error}", file=sys.stderr)
-        return 2
+        return _fail(f"copilot {args.command}", error)
     return 0
 
 
