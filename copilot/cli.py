@@ -116,9 +116,7 @@ def _data_plot_pilots(args) -> int:
     extra = args.profiles or ()
     sets = profile_sets(extra)
     if args.group not in sets:
-        print(f"copilot data plot-pilots: error: no profile group {args.group!r} (groups: {', '.join(sets)})",
-              file=sys.stderr)
-        return 2
+        return _fail("copilot data plot-pilots", f"no profile group {args.group!r} (groups: {', '.join(sets)})")
     try:
         baseline = get_profile(args.baseline, extra)
     except ValueError as error:
