@@ -312,6 +312,9 @@ def _cmd_pilot(sub) -> None:
                         help="fly only the vehicle with this system id (default: the first that beats)")
     parser.add_argument("--timeout", type=_positive, default=None,
                         help="give the flight up after this many wall seconds (default: never)")
+    parser.add_argument("--copilot-api", default=None, metavar="URL",
+                        help="the co-pilot's REST API (e.g. http://127.0.0.1:8000): start its session clock when "
+                        "the task begins, so it assists a trainee who never holds still at the start")
     parser.set_defaults(func=_pilot)
 
 
@@ -342,7 +345,8 @@ def _pilot(args) -> int:
     except ValueError as error:
         return _fail("copilot pilot", error)
     session = PilotSession(profile, get_task(args.task), seed=args.seed, target_system=args.target_system)
-    report = asyncio.run(fly_session(session, args.connect, system_id=args.system_id, timeout=args.timeout))
+    report = asyncio.run(fly_session(session, args.connect, system_id=args.system_id, timeout=args.timeout,
+                                     copilot_api=args.copilot_api))
     print(report.summary())
     return 1 if report.error else 0
 

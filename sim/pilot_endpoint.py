@@ -11,13 +11,21 @@
 Setpoints leave as soon as the telemetry that prompts them arrives, so the pilot keeps pace
 with a sped-up or lockstep simulator; the timer only drives heartbeats, command retries and
 the telemetry watchdog.
+
+``copilot_api`` (``--copilot-api URL``): when the task begins, the pilot tells the co-pilot's
+REST API to start its session clock now (``POST /session {"task", "trainee", "start": "now"}``),
+so the co-pilot's tick k is the pilot's. A pilot holding still at the start would start it
+anyway; a novice drifting there would not. An API that does not answer is a warning: the
+flight goes on.
 """
 
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 import time
+import urllib.request
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -53,18 +61,35 @@ class _Pilot:
             self.link.send(msg.pack(self.mav))
 
 
+def start_copilot_session(api: str, task: str, trainee: str) -> None:
+    """``POST {api}/session``: start the co-pilot's session clock on ``task`` now."""
+    body = json.dumps({"task": task, "trainee": trainee, "start": "now"}).encode()
+    request = urllib.request.Request(f"{api.rstrip('/')}/session", data=body, method="POST",
+                                     headers={"content-type": "application/json"})
+    try:
+        urllib.request.urlopen(request, timeout=2.0).read()
+        log.info("co-pilot session started on task %s at %s", task, api)
+    except OSError as error:
+        log.warning("could not start the co-pilot's session at %s: %s", api, error)
+
+
 async def fly_session(session: PilotSession, connect: str, system_id: int = GCS_SYSTEM_ID,
-                      timeout: float | None = None) -> FlightReport:
+                      timeout: float | None = None, copilot_api: str | None = None) -> FlightReport:
     """Fly ``session`` over the link ``connect`` until it is done or failed (or ``timeout`` s pass)."""
     pilot = _Pilot(session, mavlink.MAVLink(None, system_id, GCS_COMPONENT_ID))
     pilot.link = await open_link(connect, pilot.receive)
     log.info("pilot on %s", pilot.link.endpoint)
     deadline = None if timeout is None else time.monotonic() + timeout
+    told = copilot_api is None
     try:
         while session.phase not in (Phase.DONE, Phase.FAILED):
             if deadline is not None and time.monotonic() > deadline:
                 session.fail(f"timed out after {timeout:g} s in {session.phase.value}")
                 break
+            if not told and session.phase is Phase.TASK:
+                told = True
+                asyncio.get_running_loop().run_in_executor(
+                    None, start_copilot_session, copilot_api, session.task.name, session.profile.name)
             pilot.flush()
             await asyncio.sleep(TIMER)
     finally:

@@ -3,9 +3,9 @@
 ``copilot eval --over-mavlink`` starts ``copilot demo`` (the simulator, the proxy, the co-pilot
 under md-sc and its API, recording every decision) and flies ``copilot pilot`` through it over
 UDP on 127.0.0.1, in real time: the proxy steps the decision core on its 50 Hz clock, so a
-lockstep simulator would run ahead of it. The session's clock is started over the API the
-moment the pilot begins the task (``"start": "now"``), so the co-pilot's tick k is the
-pilot's. The decision record gives, per designed sub-skill of the ticks k, the position RMSE
+lockstep simulator would run ahead of it. The pilot starts the session's clock over the API
+the moment it begins the task (``copilot pilot --copilot-api``), so the co-pilot's tick k is
+the pilot's. The decision record gives, per designed sub-skill of the ticks k, the position RMSE
 and the mean alpha; the offline :func:`trainer.eval_campaign.fly_job` of the same profile and
 task gives them for ``runs`` seeds, each started from the state the MAVLink flight had at its
 tick 0 (a pilot weak at hover drifts metres during its takeoff). The pilot's noise over MAVLink
@@ -21,12 +21,10 @@ assisted from its first tick.
 
 from __future__ import annotations
 
-import json
 import signal
 import subprocess
 import sys
 import tempfile
-import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -84,16 +82,10 @@ def _fly(profile: str, task: str, folder: Path, timeout: float) -> Path:
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         pilot = subprocess.Popen(copilot + ["pilot", "--profile", profile, "--task", task, "--connect",
-                                            f"udpin:127.0.0.1:{udp}", "--timeout", str(timeout)],
+                                            f"udpin:127.0.0.1:{udp}", "--timeout", str(timeout),
+                                            "--copilot-api", f"http://127.0.0.1:{api}"],
                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        log = []
-        for line in pilot.stdout:
-            log.append(line)
-            if f"{profile}: task (" in line:  # the pilot begins the task: start the co-pilot's clock
-                request = urllib.request.Request(
-                    f"http://127.0.0.1:{api}/session", data=json.dumps({"task": task, "start": "now"}).encode(),
-                    headers={"content-type": "application/json"}, method="POST")
-                urllib.request.urlopen(request, timeout=5).read()
+        log = list(pilot.stdout)
         pilot.stdout.close()
         if pilot.wait(timeout=30) != 0:
             raise RuntimeError("copilot pilot failed:\n" + "".join(log[-20:]))
