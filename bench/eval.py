@@ -2,7 +2,9 @@
 
 The baseline in the same run is the same job under NSC alone (the pilots and the simulator
 without the models), so the ratio is what the co-pilot costs per tick. ``--campaign`` also
-times the full ``copilot eval all`` campaign (target: <= 20 min on the 2-core machine).
+times the full ``copilot eval all`` campaign (target: <= 20 min on the 2-core machine) and prints
+the README's evaluation figures from it (Spearman per task, reductions and assistance per
+sub-skill).
 
     .venv/bin/python bench/eval.py [--campaign]
 """
@@ -17,6 +19,7 @@ import torch
 from copilot.skills.bundle import load_bundle
 from sim.profile_files import get_profile
 from trainer.eval_campaign import Job, fly_job
+from trainer.eval_report import format_reductions, progression, read_records, summarise, table2
 from trainer.evaluate import EvalConfig, evaluate
 
 TARGET_S = 20 * 60
@@ -45,7 +48,14 @@ def main() -> None:
             start = time.perf_counter()
             evaluate(EvalConfig(out=Path(folder), progress=False))
             elapsed = time.perf_counter() - start
+            records = read_records(Path(folder))
         print(f"copilot eval all: {elapsed / 60:.1f} min wall (target <= {TARGET_S / 60:.0f} min)")
+        # The README's evaluation figures, from this run.
+        summaries = [summarise(r) for r in records]
+        print("Spearman(assistance, level): " + ", ".join(
+            f"{task} {progression(summaries, task).spearman:+.2f}" for task in "ABC"))
+        uneven = [r for r in records if r.job.scenario == "uneven"]
+        print(format_reductions(table2(uneven, ("nsc", "sd-sc", "md-sc", "md-sc-smooth", "md-sc-argmax"))))
 
 
 if __name__ == "__main__":

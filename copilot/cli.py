@@ -409,6 +409,8 @@ def _cmd_eval(sub) -> None:
                         help="run on a Ray cluster: auto, ray://HOST:PORT, or local (needs the [ray] extra)")
     parser.add_argument("--quick", action="store_true",
                         help="a tiny campaign for CI: 1 run, task A, levels 1/4/7/10, nsc/sd-sc/md-sc")
+    parser.add_argument("--report-only", action="store_true",
+                        help="rewrite <out>/report.md from the results already there, without flying")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     _profiles_option(parser)
     parser.set_defaults(func=_eval)
@@ -426,7 +428,7 @@ def _eval(args) -> int:
         print(f"tolerance: |MAVLink - offline mean| <= share * offline mean + floor, (share, floor) = {TOLERANCE}")
         return 0 if comparison.ok else 1
 
-    from trainer.evaluate import SCENARIOS, EvalConfig, evaluate
+    from trainer.evaluate import SCENARIOS, EvalConfig, evaluate, report_again
 
     config = EvalConfig(
         scenarios=SCENARIOS if args.scenario == "all" else (args.scenario,), out=Path(args.out),
@@ -441,7 +443,7 @@ def _eval(args) -> int:
     if args.runs:
         config = dataclasses.replace(config, runs={"progressive": args.runs, "uneven": args.runs})
     try:
-        report = evaluate(config)
+        report = report_again(config) if args.report_only else evaluate(config)
     except ValueError as error:
         return _fail("copilot eval", error)
     print(f"wrote {report}")

@@ -13,7 +13,7 @@ from sim.profile_files import get_profile
 from sim.tasks import get_task
 from trainer.eval_campaign import Job, RunRecord, fly_job
 from trainer.eval_report import summarise, table2
-from trainer.evaluate import EvalConfig, evaluate
+from trainer.evaluate import EvalConfig, evaluate, report_again
 
 
 @pytest.fixture(scope="module")
@@ -65,6 +65,9 @@ def test_a_tiny_campaign_writes_the_report_and_results(tmp_path):
     assert len(runs["run"]) == 2 * 2 + 3 * 2  # progressive 2 levels x 2 variants, uneven 3 pilots x 2
     ticks = pq.read_table(tmp_path / "ticks.parquet", columns=["alpha"])
     assert ticks.num_rows == len(runs["run"]) * len(get_task("A"))
+    # The report rebuilt from the stored results, without flying, says the same.
+    again = report_again(config).read_text()
+    assert again.split("\n", 3)[3] == text.split("\n", 3)[3]
 
 
 def _tiny_jobs():

@@ -19,7 +19,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from scipy.stats import spearmanr
 
-from copilot.conventions import DT, SUBSKILLS
+from copilot.conventions import AUTHORITY_LEVELS, DT, SUBSKILLS
 from sim.tasks import get_task
 from trainer.eval_campaign import RunRecord
 
@@ -32,6 +32,7 @@ __all__ = [
     "format_reductions",
     "progression",
     "write_parquet",
+    "read_records",
 ]
 
 PAPER_TABLE2 = {  # sub-skill -> framework -> (error mean, std, assistance mean, std); paper Table 2
@@ -70,7 +71,9 @@ def summarise(record: RunRecord) -> Summary:
         if mask.any():
             rmse_by[s] = float(np.sqrt(np.mean(record.error[mask] ** 2)))
             assistance_by[s] = float(1.0 - record.alpha[mask].mean())
-    switches = np.count_nonzero(np.diff(record.alpha)) / (len(record.alpha) * DT / 60.0)
+    # A switch is a change of authority level (the nearest of the set), so a slewing alpha counts once.
+    levels = np.argmin(np.abs(record.alpha[:, None] - np.asarray(AUTHORITY_LEVELS)), axis=1)
+    switches = np.count_nonzero(np.diff(levels)) / (len(record.alpha) * DT / 60.0)
     job = record.job
     return Summary(job.scenario, job.profile.name, job.profile.level, job.task, job.run, record.variant,
                    float(np.sqrt(np.mean(record.error**2))), float(1.0 - record.alpha.mean()), float(switches),
@@ -180,6 +183,25 @@ def progression(summaries: Sequence[Summary], task: str, variant: str = "md-sc")
     assistance, assistance_std = stats(lambda s: s.assistance, variant)
     rho = spearmanr(levels, assistance).statistic if len(levels) > 2 and np.ptp(assistance) > 0 else float("nan")
     return Progression(task, levels, rmse, rmse_std, assistance, assistance_std, float(rho))
+
+
+def read_records(folder: Path) -> list[RunRecord]:
+    """The runs ``write_parquet`` stored in ``folder/ticks.parquet``, to report on again without flying."""
+    from sim.profile_files import get_profile
+    from trainer.eval_campaign import Job
+
+    table = pq.read_table(folder / "ticks.parquet")
+    columns = {name: table.column(name).to_numpy() if not pa.types.is_dictionary(table.column(name).type)
+               else np.asarray(table.column(name).to_pylist(), dtype=object) for name in table.column_names}
+    ids = np.stack([columns[c].astype(str) for c in ("scenario", "profile", "task", "run", "variant")], axis=1)
+    starts = np.flatnonzero(np.any(ids[1:] != ids[:-1], axis=1)) + 1
+    records = []
+    for a, b in zip(np.r_[0, starts], np.r_[starts, len(ids)]):
+        scenario, profile, task, run, variant = ids[a]
+        job = Job(scenario, get_profile(profile), task, int(run), (variant,))
+        records.append(RunRecord(job, variant, columns["error"][a:b].astype(float), columns["alpha"][a:b].astype(float),
+                                 columns["score"][a:b].astype(float), columns["predicted_subskill"][a:b], {}))
+    return records
 
 
 def write_parquet(folder: Path, records: Sequence[RunRecord], summaries: Sequence[Summary]) -> tuple[Path, Path]:

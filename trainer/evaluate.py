@@ -34,9 +34,17 @@ from trainer.eval_figures import (
     plot_online_run,
     plot_progression,
 )
-from trainer.eval_report import format_reductions, format_table2, progression, summarise, table2, write_parquet
+from trainer.eval_report import (
+    format_reductions,
+    format_table2,
+    progression,
+    read_records,
+    summarise,
+    table2,
+    write_parquet,
+)
 
-__all__ = ["EvalConfig", "SCENARIOS", "evaluate"]
+__all__ = ["EvalConfig", "SCENARIOS", "evaluate", "report_again"]
 
 SCENARIOS = ("progressive", "uneven")
 PROGRESSIVE_VARIANTS = ("nsc", "md-sc")
@@ -157,23 +165,42 @@ def evaluate(config: EvalConfig) -> Path:
         raise ValueError(f"unknown scenario(s) {unknown}; choose from {', '.join(SCENARIOS)}")
     from copilot.skills.bundle import load_bundle
 
-    bundle = load_bundle(config.bundle)  # a bad bundle fails here, before any flying
-    jobs, variants = _jobs(config)
+    load_bundle(config.bundle)  # a bad bundle fails here, before any flying
+    jobs, _ = _jobs(config)
     started = time.perf_counter()
     records = run_jobs(jobs, config.bundle, config.workers, config.progress, config.ray)
     elapsed = time.perf_counter() - started
+    config.out.mkdir(parents=True, exist_ok=True)
+    write_parquet(config.out, records, [summarise(r) for r in records])
+    return write_report(config, records, f"flown in {elapsed:.0f} s")
+
+
+def report_again(config: EvalConfig) -> Path:
+    """Rewrite ``out/report.md`` from the results a campaign left there, without flying."""
+    path = config.out / "ticks.parquet"
+    if not path.is_file():
+        raise ValueError(f"no results to report on: {path} is missing (run copilot eval first)")
+    return write_report(config, read_records(config.out), "read back from ticks.parquet")
+
+
+def write_report(config: EvalConfig, records: Sequence[RunRecord], provenance: str) -> Path:
+    """``out/report.md`` and its figures from flown runs."""
+    from copilot.skills.bundle import load_bundle
+
+    bundle = load_bundle(config.bundle)
+    _, variants = _jobs(config)
     out = config.out
-    out.mkdir(parents=True, exist_ok=True)
-    write_parquet(out, records, [summarise(r) for r in records])
     lines = ["# Evaluation", "",
              f"Bundle `{config.bundle or 'shipped default'}` (package {bundle.manifest.get('package_version', '?')}, "
              f"training seed {bundle.manifest.get('training', {}).get('seed', '?')}); pilots' seed {config.seed}; "
-             f"{len(records)} runs of {sum(len(r.error) for r in records):,} ticks flown in {elapsed:.0f} s.",
+             f"{len(records)} runs of {sum(len(r.error) for r in records):,} ticks {provenance}.",
              "Per-run and per-tick results: `runs.parquet`, `ticks.parquet`.", ""]
-    if "progressive" in config.scenarios:
+    scenarios = {r.job.scenario for r in records}
+    if "progressive" in scenarios:
         lines += _progressive_section(records, out, config)
     for name in [s for s in config.scenarios if s != "progressive"] + list(dict.fromkeys(p.group for p in config.profiles)):
-        lines += _uneven_section(name, [r for r in records if r.job.scenario == name], variants, out, config)
+        if name in scenarios:
+            lines += _uneven_section(name, [r for r in records if r.job.scenario == name], variants, out, config)
     report = out / "report.md"
     report.write_text("\n".join(lines))
     return report
