@@ -41,7 +41,7 @@ co-pilot blending its commands. The pilot knows the plan it flies, so the sub-sk
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -109,11 +109,10 @@ class Handling:
         for channel, value in zip(CHANNELS, self.noise):
             if not (np.isfinite(value) and value >= 0):
                 problems.append(f"noise.{channel}: must be finite and >= 0, got {value}")
-        for key, low in (("tau", "positive"), ("delay", "nonneg"), ("gain", "positive"), ("lag", "nonneg")):
+        for key, strict in (("tau", True), ("delay", False), ("gain", True), ("lag", False)):
             value = getattr(self, key)
-            ok = np.isfinite(value) and (value > 0 if low == "positive" else value >= 0)
-            if not ok:
-                problems.append(f"{key}: must be finite and {'> 0' if low == 'positive' else '>= 0'}, got {value}")
+            if not (np.isfinite(value) and (value > 0 if strict else value >= 0)):
+                problems.append(f"{key}: must be finite and {'> 0' if strict else '>= 0'}, got {value}")
         if np.isfinite(self.gain) and self.gain > 1.0:
             problems.append(f"gain: must be at most 1 (the expert's correction), got {self.gain}")
         return problems
@@ -131,7 +130,6 @@ class PilotProfile:
     group: str  # "expert", "novice", "progressive", "uneven", or a user's own
     handling: tuple[Handling, ...]
     level: int = 0  # proficiency 1 (novice-like) .. 10 (expert-like) for "progressive", else 0
-    source: str = field(default="", compare=False)  # the file it came from, for messages
 
     def __post_init__(self):
         if len(self.handling) != len(SUBSKILLS):

@@ -132,7 +132,7 @@ def parse_profiles(document: dict, source: str) -> tuple[PilotProfile, ...]:
             raise ProfileFileError(f"{where}: level: expected an integer >= 0, got {level!r}")
         common = _handling(entry.get("all", {}), Handling(), f"{where}: all")
         handling = tuple(_handling(entry.get(s, {}), common, f"{where}: {s}") for s in SUBSKILLS)
-        profiles.append(PilotProfile(name, group, handling, level, source))
+        profiles.append(PilotProfile(name, group, handling, level))
     return tuple(profiles)
 
 

@@ -47,7 +47,7 @@ def test_a_users_file_sets_sub_skills_over_all_key_by_key(tmp_path):
     path = tmp_path / "mine.toml"
     path.write_text(GOOD)
     (ana,) = load_profiles(path)
-    assert ana.group == "trainee" and ana.source == str(path)
+    assert ana.group == "trainee"
     assert ana.of("hover").noise == (0.8, 0.8, 0.8, 0.8) and ana.of("hover").delay == 0.15
     stop = ana.of("slow_stop")
     assert stop.noise == (0.8, 4.0, 0.8, 0.8) and stop.delay == 0.15 and stop.lag == 1.0 and stop.gain == 0.3

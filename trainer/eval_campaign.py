@@ -203,8 +203,9 @@ def run_jobs(jobs: Sequence[Job], bundle_path: str | Path | None = None, workers
         if workers == 1 and ray_address is None:
             _init_worker(path)
             for job in jobs:
-                records += _fly_in_worker(job)
-                bar.update(len(job.variants) * len(get_task(job.task)))
+                flown = _fly_in_worker(job)
+                records += flown
+                bar.update(sum(len(r.error) for r in flown))
             return records
         with _pool(min(workers, len(jobs)), path, ray_address) as pool:
             for flown in pool.imap(_fly_in_worker, jobs, chunksize=1):

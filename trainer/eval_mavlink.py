@@ -31,11 +31,11 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
-from copilot.conventions import SUBSKILLS
 from copilot.skills.record import STATE
 from sim.profile_files import get_profile
 from sim.tasks import get_task
 from trainer.eval_campaign import Job, fly_job
+from trainer.eval_report import by_subskill
 
 __all__ = ["TOLERANCE", "Comparison", "compare_over_mavlink"]
 
@@ -98,12 +98,6 @@ def _fly(profile: str, task: str, folder: Path, timeout: float) -> Path:
     return records[-1]
 
 
-def _per_subskill(task, k: np.ndarray, error: np.ndarray, alpha: np.ndarray) -> dict[str, tuple[float, float]]:
-    designed = task.subskill[k]
-    return {s: (float(np.sqrt(np.mean(error[designed == i] ** 2))), float(alpha[designed == i].mean()))
-            for i, s in enumerate(SUBSKILLS) if (designed == i).any()}
-
-
 def compare_over_mavlink(profile: str = "uneven-3", task_name: str = "A", runs: int = 5, bundle=None,
                          timeout: float = 240.0) -> Comparison:
     """Fly ``profile`` on ``task_name`` over MAVLink and offline ``runs`` times; compare per sub-skill."""
@@ -116,13 +110,12 @@ def compare_over_mavlink(profile: str = "uneven-3", task_name: str = "A", runs: 
     flying = k >= 0
     state = np.column_stack([np.array(table[c], dtype=float)[flying] for c in STATE])
     position, ks = state[:, :3], k[flying]
-    online = _per_subskill(task, ks, np.linalg.norm(position - task.position[ks], axis=1),
-                           np.array(table["alpha"], dtype=float)[flying])
+    online = by_subskill(task.subskill[ks], np.linalg.norm(position - task.position[ks], axis=1),
+                         np.array(table["alpha"], dtype=float)[flying])
     bundle = load_bundle(bundle)
     offline = [fly_job(Job("uneven", get_profile(profile), task_name, run, ("md-sc",)), bundle, state[0])[0]
                for run in range(runs)]
-    ticks = np.arange(len(task))
-    per_run = [_per_subskill(task, ticks, r.error, r.alpha) for r in offline]
+    per_run = [by_subskill(task.subskill, r.error, r.alpha) for r in offline]
     rows = {}
     for s, (rmse, alpha) in online.items():
         row = {}

@@ -11,7 +11,7 @@ its orange line MD-SC's mean assistance.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +26,7 @@ from trainer.eval_campaign import RunRecord
 __all__ = [
     "PAPER_TABLE2",
     "Summary",
+    "by_subskill",
     "summarise",
     "table2",
     "format_table2",
@@ -62,22 +63,21 @@ class Summary:
     assistance_by: dict[str, float]
 
 
+def by_subskill(designed: np.ndarray, error: np.ndarray, alpha: np.ndarray) -> dict[str, tuple[float, float]]:
+    """Per designed sub-skill present: (RMSE of ``error``, mean ``alpha``) over its ticks."""
+    return {s: (float(np.sqrt(np.mean(error[designed == i] ** 2))), float(alpha[designed == i].mean()))
+            for i, s in enumerate(SUBSKILLS) if (designed == i).any()}
+
+
 def summarise(record: RunRecord) -> Summary:
-    task = get_task(record.job.task)
-    designed = task.subskill
-    rmse_by, assistance_by = {}, {}
-    for i, s in enumerate(SUBSKILLS):
-        mask = designed == i
-        if mask.any():
-            rmse_by[s] = float(np.sqrt(np.mean(record.error[mask] ** 2)))
-            assistance_by[s] = float(1.0 - record.alpha[mask].mean())
+    per = by_subskill(get_task(record.job.task).subskill, record.error, record.alpha)
     # A switch is a change of authority level (the nearest of the set), so a slewing alpha counts once.
     levels = np.argmin(np.abs(record.alpha[:, None] - np.asarray(AUTHORITY_LEVELS)), axis=1)
     switches = np.count_nonzero(np.diff(levels)) / (len(record.alpha) * DT / 60.0)
     job = record.job
     return Summary(job.scenario, job.profile.name, job.profile.level, job.task, job.run, record.variant,
                    float(np.sqrt(np.mean(record.error**2))), float(1.0 - record.alpha.mean()), float(switches),
-                   rmse_by, assistance_by)
+                   {k: rmse for k, (rmse, _) in per.items()}, {k: 1.0 - alpha for k, (_, alpha) in per.items()})
 
 
 @dataclass(frozen=True)
@@ -116,9 +116,7 @@ def table2(records: Sequence[RunRecord], variants: Sequence[str], tasks: Sequenc
                                     float(assistance.mean()), float(assistance.std()), len(per_run))
         if "nsc" in row:
             base = row["nsc"].rmse
-            for variant, cell in row.items():
-                if variant != "nsc":
-                    row[variant] = Cell(**{**cell.__dict__, "reduction": 100.0 * (1.0 - cell.rmse / base)})
+            row = {v: c if v == "nsc" else replace(c, reduction=100.0 * (1.0 - c.rmse / base)) for v, c in row.items()}
         if row:
             table[s] = row
     return table
@@ -222,13 +220,17 @@ def write_parquet(folder: Path, records: Sequence[RunRecord], summaries: Sequenc
     def per_tick(values_of, dtype):
         return pa.array(np.concatenate([values_of(r) for r in records]).astype(dtype))
 
-    ids = [(r.job.scenario, r.job.profile.name, r.job.task, r.job.run, r.variant) for r in records]
     lengths = [len(r.error) for r in records]
+
+    def per_run(values):  # one string per run -> a dictionary-encoded column over its ticks
+        return pa.array(np.repeat(np.array(values, dtype=object), lengths).tolist()).dictionary_encode()
+
     ticks = pa.table({
-        name: pa.array(np.repeat(np.array([i[c] for i in ids], dtype=object), lengths).tolist()).dictionary_encode()
-        if c != 3 else pa.array(np.repeat([i[3] for i in ids], lengths).astype(np.int32))
-        for c, name in enumerate(("scenario", "profile", "task", "run", "variant"))
-    } | {
+        "scenario": per_run([r.job.scenario for r in records]),
+        "profile": per_run([r.job.profile.name for r in records]),
+        "task": per_run([r.job.task for r in records]),
+        "run": pa.array(np.repeat([r.job.run for r in records], lengths).astype(np.int32)),
+        "variant": per_run([r.variant for r in records]),
         "step": per_tick(lambda r: np.arange(len(r.error)), np.int32),
         "designed_subskill": per_tick(lambda r: get_task(r.job.task).subskill, np.int8),
         "predicted_subskill": per_tick(lambda r: r.subskill, np.int8),

@@ -82,9 +82,14 @@ class EvalConfig:
     """task, profile and run (0-based) of the Fig. 4 demonstration (paper: C, pilot 2, run 2)"""
 
 
+def _variants(config: EvalConfig) -> tuple[str, ...]:
+    """The uneven scenario's variants: NSC first (the baseline every reduction is against), then the rest."""
+    return ("nsc",) + tuple(v for v in config.variants if v != "nsc")
+
+
 def _jobs(config: EvalConfig):
     sets = profile_sets(config.profiles)
-    variants = ("nsc",) + tuple(v for v in config.variants if v != "nsc")
+    variants = _variants(config)
     jobs = []
     for scenario in config.scenarios:
         chosen = PROGRESSIVE_VARIANTS if scenario == "progressive" else variants
@@ -93,7 +98,7 @@ def _jobs(config: EvalConfig):
         jobs += plan(scenario, profiles, config.tasks, config.runs.get(scenario, 6), chosen, config.seed)
     for group in dict.fromkeys(p.group for p in config.profiles):
         jobs += plan(group, sets[group], config.tasks, config.runs.get("uneven", 6), variants, config.seed)
-    return jobs, variants
+    return jobs
 
 
 def _uneven_section(name: str, records: Sequence[RunRecord], variants, out: Path, config: EvalConfig) -> list[str]:
@@ -165,30 +170,28 @@ def evaluate(config: EvalConfig) -> Path:
         raise ValueError(f"unknown scenario(s) {unknown}; choose from {', '.join(SCENARIOS)}")
     from copilot.skills.bundle import load_bundle
 
-    load_bundle(config.bundle)  # a bad bundle fails here, before any flying
-    jobs, _ = _jobs(config)
+    bundle = load_bundle(config.bundle)  # a bad bundle fails here, before any flying
     started = time.perf_counter()
-    records = run_jobs(jobs, config.bundle, config.workers, config.progress, config.ray)
+    records = run_jobs(_jobs(config), config.bundle, config.workers, config.progress, config.ray)
     elapsed = time.perf_counter() - started
     config.out.mkdir(parents=True, exist_ok=True)
     write_parquet(config.out, records, [summarise(r) for r in records])
-    return write_report(config, records, f"flown in {elapsed:.0f} s")
+    return write_report(config, bundle, records, f"flown in {elapsed:.0f} s")
 
 
 def report_again(config: EvalConfig) -> Path:
     """Rewrite ``out/report.md`` from the results a campaign left there, without flying."""
+    from copilot.skills.bundle import load_bundle
+
     path = config.out / "ticks.parquet"
     if not path.is_file():
         raise ValueError(f"no results to report on: {path} is missing (run copilot eval first)")
-    return write_report(config, read_records(config.out), "read back from ticks.parquet")
+    return write_report(config, load_bundle(config.bundle), read_records(config.out), "read back from ticks.parquet")
 
 
-def write_report(config: EvalConfig, records: Sequence[RunRecord], provenance: str) -> Path:
-    """``out/report.md`` and its figures from flown runs."""
-    from copilot.skills.bundle import load_bundle
-
-    bundle = load_bundle(config.bundle)
-    _, variants = _jobs(config)
+def write_report(config: EvalConfig, bundle, records: Sequence[RunRecord], provenance: str) -> Path:
+    """``out/report.md`` and its figures from flown runs on ``bundle``."""
+    variants = _variants(config)
     out = config.out
     lines = ["# Evaluation", "",
              f"Bundle `{config.bundle or 'shipped default'}` (package {bundle.manifest.get('package_version', '?')}, "
