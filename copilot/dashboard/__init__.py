@@ -1,0 +1,1 @@
+"""The instructor dashboard: static pages served by the API at ``/``, fed by ``WS /stream``."""
