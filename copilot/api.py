@@ -13,6 +13,9 @@ never touch the flight.
     GET  /health            links, telemetry age, fallbacks by reason, bundle id and metrics
     GET  /metrics           Prometheus text: ticks, fallbacks, decision latency, frames per link
     WS   /stream            /skills at 20 Hz
+    GET  /trainees          trainees with stored sessions (``--progress-db``)
+    GET  /trainees/{id}/progress   a trainee's sessions: per-sub-skill score, time, assistance, tracking error
+    GET  /progress          the progress page (copilot/dashboard/static/progress.html)
     GET  /docs              OpenAPI
 
 A listener on a non-loopback address needs a Bearer token (``--api-token``); every route then
@@ -29,10 +32,12 @@ import json
 import math
 import time
 from bisect import bisect_left
+from pathlib import Path
 
 from fastapi import Body, Depends, FastAPI, HTTPException, WebSocket, WebSocketDisconnect
 from fastapi.requests import HTTPConnection
-from fastapi.responses import JSONResponse, PlainTextResponse
+from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
+from fastapi.staticfiles import StaticFiles
 
 from copilot.conventions import SUBSKILLS
 from copilot.skills.decision import ALL_MODES, DecisionCore
@@ -40,6 +45,7 @@ from copilot.skills.decision import ALL_MODES, DecisionCore
 __all__ = ["ApiError", "ApiServer", "CopilotState", "LatencyHistogram", "make_app", "parse_api_address"]
 
 STREAM_HZ = 20.0
+STATIC = Path(__file__).parent / "dashboard" / "static"
 
 
 class ApiError(Exception):
@@ -95,6 +101,7 @@ class CopilotState:
                  clock=time.monotonic):
         self.core, self.proxy, self.clock = core, proxy, clock
         self.latency = latency or LatencyHistogram()
+        self.progress = None  # the service's ProgressRecorder, where sessions are stored
         manifest = None if core.bundle is None else core.bundle.manifest
         self.bundle = {"id": bundle_id(manifest), "metrics": None if manifest is None else manifest.get("metrics")}
 
@@ -148,6 +155,7 @@ class CopilotState:
             "decision_counts": dict(self.core.counts),
             "bundle": self.bundle,
             "mode": self.core.mode,
+            "progress": None if self.progress is None else self.progress.health(),
         }
 
     def metrics(self) -> str:
@@ -168,7 +176,34 @@ class CopilotState:
             for name, c in core.counters.items():
                 lines.append(f'copilot_frames_total{{link="{name}",direction="in"}} {c.frames_in}')
                 lines.append(f'copilot_frames_total{{link="{name}",direction="out"}} {c.frames_out}')
+        if self.progress is not None:
+            lines.append("# TYPE copilot_progress_writes_total counter")
+            lines += [f'copilot_progress_writes_total{{result="{k}"}} {self.progress.counts[k]}'
+                      for k in ("stored", "failed")]
         return "\n".join(lines) + "\n"
+
+    async def trainees(self) -> dict:
+        return {"trainees": await self._progress("trainees")}
+
+    async def trainee_progress(self, trainee_id: str) -> dict:
+        """A trainee's sessions; 404 for an id that is not a positive integer or names no trainee."""
+        if not trainee_id.isascii() or not trainee_id.isdigit() or int(trainee_id) < 1:
+            raise ApiError(404, f"no trainee {trainee_id!r}: a trainee id is a positive integer (GET /trainees)")
+        found = await self._progress("progress", int(trainee_id))
+        if found is None:
+            raise ApiError(404, f"no trainee with id {int(trainee_id)} (GET /trainees lists them)")
+        return found
+
+    async def _progress(self, method: str, *args):
+        """A read of the progress store, on its worker thread; 503 if there is none or it fails."""
+        if self.progress is None:
+            raise ApiError(503, "no progress store: this co-pilot does not store sessions (--progress-db)")
+        from copilot.progress.store import ProgressStoreError
+
+        try:
+            return await self.progress.call(getattr(self.progress.store, method), *args)
+        except ProgressStoreError as error:  # a database down answers 503, the flight goes on
+            raise ApiError(503, str(error)) from None
 
     # -- changes --------------------------------------------------------------------------------
     def start_session(self, body: dict) -> dict:
@@ -244,6 +279,20 @@ def make_app(state: CopilotState, token: str | None = None):
     @app.get("/metrics", response_class=PlainTextResponse)
     async def metrics() -> str:
         return state.metrics()
+
+    @app.get("/trainees")
+    async def trainees() -> dict:
+        return await state.trainees()
+
+    @app.get("/trainees/{trainee_id}/progress")
+    async def trainee_progress(trainee_id: str) -> dict:
+        return await state.trainee_progress(trainee_id)
+
+    @app.get("/progress", include_in_schema=False)
+    async def progress_page() -> FileResponse:
+        return FileResponse(STATIC / "progress.html")
+
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
 
     @app.websocket("/stream")
     async def stream(websocket: WebSocket) -> None:

@@ -315,6 +315,9 @@ def _cmd_pilot(sub) -> None:
     parser.add_argument("--copilot-api", default=None, metavar="URL",
                         help="the co-pilot's REST API (e.g. http://127.0.0.1:8000): start its session clock when "
                         "the task begins, so it assists a trainee who never holds still at the start")
+    parser.add_argument("--trainee", default=None, metavar="NAME",
+                        help="the trainee's name for that session, as `copilot progress` lists it "
+                        "(default: the profile's name)")
     parser.set_defaults(func=_pilot)
 
 
@@ -346,7 +349,7 @@ def _pilot(args) -> int:
         return _fail("copilot pilot", error)
     session = PilotSession(profile, get_task(args.task), seed=args.seed, target_system=args.target_system)
     report = asyncio.run(fly_session(session, args.connect, system_id=args.system_id, timeout=args.timeout,
-                                     copilot_api=args.copilot_api))
+                                     copilot_api=args.copilot_api, trainee=args.trainee))
     print(report.summary())
     return 1 if report.error else 0
 
@@ -574,6 +577,9 @@ def _proxy_options(parser, default_task: str | None = None) -> None:
                          help="Bearer token the API requires; needed for a non-loopback --api")
     copilot.add_argument("--record", metavar="DIR", default=None,
                          help="write one row per decision to DIR/decisions-<time>.parquet")
+    copilot.add_argument("--progress-db", metavar="URL", default=None,
+                         help=f"store each finished session's summary here: a SQLAlchemy URL ({_DB_EXAMPLE}) or "
+                         f"a SQLite file path, 'off' not at all (default: {_DEFAULT_DB})")
 
 
 def _mode(text: str) -> str:
@@ -605,7 +611,57 @@ def _copilot_options(args):
     return CopilotOptions(
         mode=args.mode, bundle=Path(args.bundle) if args.bundle else None, authority=args.authority,
         confidence=args.confidence, task=args.task, trainee=args.trainee, api=args.api, api_token=args.api_token,
-        record=Path(args.record) if args.record else None)
+        record=Path(args.record) if args.record else None, progress_db=_progress_db(args.progress_db))
+
+
+_DB_EXAMPLE = "postgresql://user:password@host/school"
+_DEFAULT_DB = "$COPILOT_PROGRESS_DB, else $XDG_DATA_HOME or ~/.local/share, /skill-copilot/progress.db"
+
+
+def _progress_db(text: str | None) -> str | None:
+    """The progress store's URL: ``text``, the default file where None, nothing where 'off'."""
+    if text == "off":
+        return None
+    from copilot.progress.store import default_url
+
+    return text or default_url()
+
+
+@command
+def _cmd_progress(sub) -> None:
+    parser = sub.add_parser(
+        "progress", help="a trainee's sessions: per-sub-skill score, time, assistance and tracking error; curves",
+        description="Print the stored sessions of TRAINEE (a name, or an id of GET /trainees) in the order "
+        "flown: per sub-skill the mean score and the seconds in it, the mean assistance and the position "
+        "RMSE from the task's expert reference; --plot draws the curves across sessions (PNG).")
+    parser.add_argument("trainee", metavar="TRAINEE", help="the trainee's name (as given to --trainee or "
+                        "POST /session) or id")
+    parser.add_argument("--db", metavar="URL", default=None,
+                        help=f"the progress store: a SQLAlchemy URL or SQLite file path (default: {_DEFAULT_DB})")
+    parser.add_argument("--plot", metavar="FILE", default=None, help="draw the curves to this PNG")
+    parser.set_defaults(func=_progress)
+
+
+def _progress(args) -> int:
+    from copilot.progress.report import format_progress, plot_progress
+    from copilot.progress.store import ProgressStore, default_url
+
+    try:
+        store = ProgressStore(args.db or default_url())
+        try:
+            trainee = store.find(args.trainee)
+            if trainee is None:
+                names = ", ".join(repr(t["name"]) for t in store.trainees()) or "none yet"
+                return _fail("copilot progress", f"no trainee {args.trainee!r} in {store.shown} (trainees: {names})")
+            progress = store.progress(trainee["id"])
+        finally:
+            store.close()
+    except ValueError as error:  # ProgressStoreError: the database cannot be opened, or is too new
+        return _fail("copilot progress", error)
+    print(format_progress(progress))
+    if args.plot:
+        print(f"wrote {plot_progress(progress, args.plot)}")
+    return 0
 
 
 def _proxy(args, builtin_vehicle: bool = False) -> int:

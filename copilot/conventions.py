@@ -9,6 +9,8 @@ from __future__ import annotations
 
 SUBSKILLS = ("hover", "turn", "strafe", "ascend_descend", "slow_stop")
 """The five sub-skills of paper Table 1, in the order every index and one-hot uses."""
+SUBSKILL_COLOURS = dict(zip(SUBSKILLS, ("tab:blue", "tab:purple", "tab:orange", "tab:green", "tab:brown")))
+"""Matplotlib colours of the sub-skills in every figure (the dashboard's style.css uses the same)."""
 
 TICK_HZ = 50
 DT = 1.0 / TICK_HZ  # s, one tick: one pilot command, one simulator step, one co-pilot decision

@@ -44,6 +44,8 @@ class CopilotOptions:
     """Bearer token the API requires (needed for a non-loopback address)."""
     record: Path | None = None
     """Folder for the per-tick decision record (Parquet)."""
+    progress_db: str | None = None
+    """Where finished sessions' summaries go: a SQLAlchemy URL or a SQLite file path (None: not stored)."""
 
 
 def build_core(options: CopilotOptions, vehicle):
@@ -101,6 +103,14 @@ class Copilot:
         self.core = build_core(options, vehicle)
         self.state = CopilotState(self.core)
         self.announcer = Announcer()
+        self.progress = None
+        if options.progress_db is not None:  # opened (and migrated) now: a bad database stops the start
+            from copilot.progress.recorder import ProgressRecorder
+            from copilot.progress.store import ProgressStore
+            from copilot.progress.tracker import SessionTracker
+
+            tracker = SessionTracker(self.core.references, self.state.bundle["id"])
+            self.progress = self.state.progress = ProgressRecorder(ProgressStore(options.progress_db), tracker)
         self.recorder = None
         if options.record is not None:
             from copilot.skills.record import DecisionRecorder
@@ -116,6 +126,8 @@ class Copilot:
         self.state.latency.observe(seconds)
         if self.recorder is not None:
             self.recorder.write(decision)
+        if self.progress is not None:
+            self.progress.on_decision(decision, self.core.sessions.current)
         if (text := self.announcer.update(decision)) is not None:
             self.proxy.announce(text)
 
@@ -149,6 +161,9 @@ class Copilot:
         if self.recorder is not None:
             self.recorder.close()
             self.recorder = None
+        if self.progress is not None:
+            self.progress.close()
+            self.progress = None
 
 
 async def serve(config: ProxyConfig, options: CopilotOptions, builtin_vehicle: bool = False, speed: float = 1.0,
@@ -184,5 +199,7 @@ def banner(config: ProxyConfig, options: CopilotOptions, api_url: str, builtin_v
         lines.append(f"Recording the session to {config.tlog}")
     if options.record:
         lines.append(f"Recording every decision to {options.record}")
+    if options.progress_db:
+        lines.append(f"Trainee progress: each session's summary is stored; {api_url}/progress, copilot progress TRAINEE")
     lines.append("Ctrl-C stops.")
     return "\n".join(lines)

@@ -14,7 +14,8 @@ the telemetry watchdog.
 
 ``copilot_api`` (``--copilot-api URL``): when the task begins, the pilot tells the co-pilot's
 REST API to start its session clock now (``POST /session {"task", "trainee", "start": "now"}``),
-so the co-pilot's tick k is the pilot's. A pilot holding still at the start would start it
+so the co-pilot's tick k is the pilot's; ``trainee`` names the session (default: the profile's
+name), so one trainee's sessions flown as several profiles are one progress record. A pilot holding still at the start would start it
 anyway; a novice drifting there would not. An API that does not answer is a warning: the
 flight goes on.
 """
@@ -74,7 +75,8 @@ def start_copilot_session(api: str, task: str, trainee: str) -> None:
 
 
 async def fly_session(session: PilotSession, connect: str, system_id: int = GCS_SYSTEM_ID,
-                      timeout: float | None = None, copilot_api: str | None = None) -> FlightReport:
+                      timeout: float | None = None, copilot_api: str | None = None,
+                      trainee: str | None = None) -> FlightReport:
     """Fly ``session`` over the link ``connect`` until it is done or failed (or ``timeout`` s pass)."""
     pilot = _Pilot(session, mavlink.MAVLink(None, system_id, GCS_COMPONENT_ID))
     pilot.link = await open_link(connect, pilot.receive)
@@ -89,7 +91,7 @@ async def fly_session(session: PilotSession, connect: str, system_id: int = GCS_
             if not told and session.phase is Phase.TASK:
                 told = True
                 asyncio.get_running_loop().run_in_executor(
-                    None, start_copilot_session, copilot_api, session.task.name, session.profile.name)
+                    None, start_copilot_session, copilot_api, session.task.name, trainee or session.profile.name)
             pilot.flush()
             await asyncio.sleep(TIMER)
     finally:

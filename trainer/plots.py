@@ -11,11 +11,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 import numpy as np  # noqa: E402
 
-from sim.tasks import SUBSKILLS, all_tasks  # noqa: E402
+from copilot.conventions import SUBSKILL_COLOURS  # noqa: E402
+from sim.tasks import all_tasks  # noqa: E402
 
 __all__ = ["SUBSKILL_COLOURS", "plot_tasks"]
 
-SUBSKILL_COLOURS = dict(zip(SUBSKILLS, ("tab:blue", "tab:purple", "tab:orange", "tab:green", "tab:brown")))
 # Sub-skills that stay in place, drawn as markers (turns larger, on top of the hovers around them).
 STATIONARY = {"hover": 1, "turn": 3}
 MARKERS = {"hover": "o", "turn": "D"}
