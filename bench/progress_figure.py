@@ -7,9 +7,9 @@ start-up: each flight's POST /session starts its own). Each session ends with it
 summary is stored in --db (a fresh temporary SQLite file by default); then it prints
 `copilot progress sam` and draws it to --out.
 
-    .venv/bin/python bench/progress_figure.py [--out docs/progress.png] [--speed 2] [--db URL]
+    .venv/bin/python bench/progress_figure.py [--out docs/progress.png] [--speed 1] [--db URL]
 
-About 30 s a flight at --speed 2 on a quiet machine. The sessions' numbers depend on the synthetic
+About 70 s a flight in real time. The sessions' numbers depend on the synthetic
 pilots' noise (seed 0) and on timing (the co-pilot steps in real time), so they vary a little run to run.
 """
 
@@ -55,7 +55,8 @@ def main() -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)-7s %(name)s: %(message)s")
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="docs/progress.png", help="PNG to write (default: docs/progress.png)")
-    parser.add_argument("--speed", type=float, default=2.0, help="simulated seconds per wall second (default: 2)")
+    parser.add_argument("--speed", type=float, default=1.0,
+                        help="simulated seconds per wall second (default: 1; faster trips the failsafe on a busy machine)")
     parser.add_argument("--db", default=None, help="progress store URL or path (default: a fresh temporary file)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:

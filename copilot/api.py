@@ -45,6 +45,7 @@ from copilot.skills.decision import ALL_MODES, DecisionCore
 __all__ = ["ApiError", "ApiServer", "CopilotState", "LatencyHistogram", "make_app", "parse_api_address"]
 
 STREAM_HZ = 20.0
+MAX_ID = 2**31 - 1  # the store's ids are SQL INTEGERs: a larger one names nobody
 STATIC = Path(__file__).parent / "dashboard" / "static"
 
 
@@ -183,21 +184,24 @@ class CopilotState:
         return "\n".join(lines) + "\n"
 
     async def trainees(self) -> dict:
-        return {"trainees": await self._progress("trainees")}
+        """Trainees with stored sessions; none where this co-pilot stores no sessions."""
+        return {"trainees": [] if self.progress is None else await self._read("trainees")}
 
     async def trainee_progress(self, trainee_id: str) -> dict:
         """A trainee's sessions; 404 for an id that is not a positive integer or names no trainee."""
         if not trainee_id.isascii() or not trainee_id.isdigit() or int(trainee_id) < 1:
             raise ApiError(404, f"no trainee {trainee_id!r}: a trainee id is a positive integer (GET /trainees)")
-        found = await self._progress("progress", int(trainee_id))
+        number = int(trainee_id)
+        found = None
+        if self.progress is not None and number <= MAX_ID:
+            found = await self._read("progress", number)
         if found is None:
-            raise ApiError(404, f"no trainee with id {int(trainee_id)} (GET /trainees lists them)")
+            why = "this co-pilot stores no sessions: --progress-db" if self.progress is None else "GET /trainees"
+            raise ApiError(404, f"no trainee with id {number} ({why})")
         return found
 
-    async def _progress(self, method: str, *args):
-        """A read of the progress store, on its worker thread; 503 if there is none or it fails."""
-        if self.progress is None:
-            raise ApiError(503, "no progress store: this co-pilot does not store sessions (--progress-db)")
+    async def _read(self, method: str, *args):
+        """A read of the progress store on its worker thread; 503 if the database fails."""
         from copilot.progress.store import ProgressStoreError
 
         try:

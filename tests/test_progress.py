@@ -231,14 +231,16 @@ def test_the_api_lists_trainees_and_refuses_a_bad_trainee_id_with_a_404_over_a_r
     store.add(summary("ann"))
     state = CopilotState(DecisionCore(None, DecisionConfig(mode="nsc")))
     with ApiThread(state) as client:
-        assert client.get("/trainees").status_code == 503  # no store: said so, not a 500
+        assert client.get("/trainees").json() == {"trainees": []}  # no store: nobody stored, and no 5xx
+        assert "stores no sessions" in client.get("/trainees/1/progress").json()["detail"]
         state.progress = recorder = ProgressRecorder(store, SessionTracker({}))
         [ann] = client.get("/trainees").json()["trainees"]
         assert (ann["name"], ann["sessions"]) == ("ann", 1)
         progress = client.get(f"/trainees/{ann['id']}/progress").json()
         assert progress["sessions"][0]["subskills"]["hover"]["mean_score"] == 0.4
         for bad, reason in (("999", "no trainee with id 999"), ("abc", "a trainee id is a positive integer"),
-                            ("0", "positive integer"), ("-1", "positive integer"), ("１", "positive integer")):
+                            ("0", "positive integer"), ("-1", "positive integer"), ("１", "positive integer"),
+                            ("9" * 30, "no trainee with id 9999")):
             answer = client.get(f"/trainees/{bad}/progress")
             assert answer.status_code == 404 and reason in answer.json()["detail"], (bad, answer.text)
         assert client.get("/health").json()["progress"]["revision"] == "0001"
@@ -300,7 +302,7 @@ def wait_for(condition, seconds):
 
 
 def test_a_real_flight_through_the_service_stores_its_session_when_it_ends(tmp_path):
-    """The simulator behind the co-pilot (md-sc, 2x); `copilot pilot` flies task A, the session's clock
+    """The simulator behind the co-pilot (md-sc, real time); `copilot pilot` flies task A, the session's clock
     starting with the task (its POST /session); the instructor ends the session (DELETE /session) 5 s
     into it. Its summary is in the database at once, and in the file after the service stops."""
     from test_copilot_e2e import CopilotThread, options
@@ -309,7 +311,7 @@ def test_a_real_flight_through_the_service_stores_its_session_when_it_ends(tmp_p
 
     db = tmp_path / "progress.db"
     config = ProxyConfig(pilots=["udpin:127.0.0.1:0"], stats_every_s=0)
-    with CopilotThread(config, options(mode="md-sc", progress_db=str(db)), builtin_vehicle=True, speed=2.0) as service:
+    with CopilotThread(config, options(mode="md-sc", progress_db=str(db)), builtin_vehicle=True, speed=1.0) as service:
         sessions = service.copilot.core.sessions
         command = [sys.executable, "-m", "copilot.cli", "pilot", "--profile", "progressive-3", "--task", "A",
                    "--connect", f"udpout:127.0.0.1:{service.port('pilot0')}", "--copilot-api", service.api,
