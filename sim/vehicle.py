@@ -19,7 +19,13 @@ It speaks enough PX4 that QGroundControl, MAVProxy and MAVSDK treat it as one:
   ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED; GLOBAL_POSITION_INT and GPS_RAW_INT
   from a fixed home (flat-earth NED -> geodetic); EXTENDED_SYS_STATE (landed state);
   ATTITUDE_TARGET, the echo of what the attitude loop is given. SET_MESSAGE_INTERVAL and
-  REQUEST_MESSAGE change or fetch any of them.
+  REQUEST_MESSAGE change or fetch any of them; AUTOPILOT_VERSION and PROTOCOL_VERSION (MAVLink
+  2.0) come on request only. A message it does not have (COMPONENT_METADATA,
+  COMPONENT_INFORMATION, AVAILABLE_MODES: QGroundControl asks on connect) is DENIED at once, as
+  PX4 does, so a ground station moves on instead of waiting.
+* The QGroundControl connect sequence, answered as PX4 answers it: AUTOPILOT_VERSION,
+  PROTOCOL_VERSION (also MAV_CMD_REQUEST_PROTOCOL_VERSION), the parameters, and the mission,
+  fence and rally lists, which are empty (``sim.missions``).
 * Modes: OFFBOARD, HOLD (AUTO.LOITER), TAKEOFF, LAND. Every COMMAND_LONG/COMMAND_INT
   addressed to it gets a COMMAND_ACK (unknown ones MAV_RESULT_UNSUPPORTED).
 * SET_ATTITUDE_TARGET, per its type_mask, becomes ``u = [roll, pitch, yaw_rate, T]``:
@@ -53,8 +59,10 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from copilot.assist.thrust_map import attitude_from_accel  # shared math (design.md allows it)
 from copilot.mavlink.attitude import YAW_P_GAIN  # the heading loop the proxy's decoding models
+from copilot.mavlink.extra_messages import MAVLINK_MSG_ID_PROTOCOL_VERSION, MAVLink_protocol_version_message
 from copilot.rotations import euler_from_quaternion, quaternion_from_euler, wrap_angle
 from sim.dynamics import DT, MultirotorParams, hover_state, is_landed, step
+from sim.missions import MISSION_MESSAGES, EmptyMissionStore
 
 __all__ = [
     "ArmingChanged",
@@ -177,11 +185,15 @@ class _Setpoint:
 
 
 class _Rejected(Exception):
-    """Raised inside a command handler; becomes the ACK result and a CommandRejected."""
+    """Raised inside a command handler; becomes the ACK result and a CommandRejected.
 
-    def __init__(self, result: int, reason: str):
+    ``quiet``: no STATUSTEXT either, for refusals a ground station expects (PX4 sends none when
+    QGroundControl probes for COMPONENT_METADATA on every connect).
+    """
+
+    def __init__(self, result: int, reason: str, quiet: bool = False):
         super().__init__(reason)
-        self.result, self.reason = result, reason
+        self.result, self.reason, self.quiet = result, reason, quiet
 
 
 @dataclass
@@ -241,6 +253,7 @@ class Vehicle:
             mavlink.MAVLINK_MSG_ID_HOME_POSITION: self._home_position,
             mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._extended_sys_state,
             mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
+            MAVLINK_MSG_ID_PROTOCOL_VERSION: self._protocol_version,
         }
         # Default stream intervals, s (0: only on request).
         self.default_intervals = {
@@ -255,6 +268,7 @@ class Vehicle:
             mavlink.MAVLINK_MSG_ID_HOME_POSITION: 2.0,
             mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 0.2,
             mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: 0.0,
+            MAVLINK_MSG_ID_PROTOCOL_VERSION: 0.0,
         }
         self.intervals = dict(self.default_intervals)
         self._next_due = {msg_id: 0.0 for msg_id in self.intervals}
@@ -266,9 +280,11 @@ class Vehicle:
             mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_set_message_interval,
             mavlink.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
             mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_request_autopilot_version,
+            mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION: self._cmd_request_protocol_version,
             mavlink.MAV_CMD_GET_HOME_POSITION: self._cmd_get_home_position,
         }
         self._after_ack: list[int] = []  # messages a command asked for, sent after its ACK
+        self.missions = EmptyMissionStore(self._mav)
 
     # ------------------------------------------------------------------ public API
 
@@ -461,7 +477,11 @@ class Vehicle:
             result = rejected.result
             self._after_ack.clear()
             self.counters["commands_rejected"] += 1
-            self._announce(CommandRejected(msg.command, result, rejected.reason), rejected.reason)
+            event = CommandRejected(msg.command, result, rejected.reason)
+            if rejected.quiet:
+                self._events.append(event)
+            else:
+                self._announce(event, rejected.reason)
         self._send(self._mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
         for msg_id in self._after_ack:
             self._send(self._builders[msg_id]())
@@ -500,6 +520,16 @@ class Vehicle:
             self.counters["read_only_param"] += 1
         self._send_param(msg.param_id)  # the value it now has says whether the set took
 
+    def _on_mission(self, msg, now, link) -> None:
+        """The mission protocol, addressed as PX4 requires: our system, and us, the mission planner or all."""
+        if msg.target_system == self.system_id and msg.target_component in (
+            0, self.component_id, mavlink.MAV_COMP_ID_MISSIONPLANNER
+        ):
+            for answer in self.missions.answer(msg):
+                self._send(answer)
+        else:
+            self.counters["not_for_us"] += 1
+
     def _on_timesync(self, msg, now, link) -> None:
         if msg.tc1 == 0:  # a request: answer with our clock in tc1
             self._send(self._mav.timesync_encode(int(now * 1e9), msg.ts1))
@@ -519,6 +549,7 @@ class Vehicle:
         "PARAM_SET": _on_param_set,
         "TIMESYNC": _on_timesync,
         "PING": _on_ping,
+        **dict.fromkeys(MISSION_MESSAGES, _on_mission),
     }
 
     # ------------------------------------------------------------------ commands (params are p1..p7)
@@ -572,9 +603,9 @@ class Vehicle:
         self._set_mode(FlightMode.LAND, "external command")
         return mavlink.MAV_RESULT_ACCEPTED
 
-    def _message_id(self, value: float) -> int:
+    def _message_id(self, value: float, quiet: bool = False) -> int:
         if int(value) not in self._builders:
-            raise _Rejected(mavlink.MAV_RESULT_DENIED, f"message {int(value)} not available")
+            raise _Rejected(mavlink.MAV_RESULT_DENIED, f"message {int(value)} not available", quiet)
         return int(value)
 
     def _cmd_set_message_interval(self, params) -> int:
@@ -591,11 +622,15 @@ class Vehicle:
 
     def _cmd_request_message(self, params) -> int:
         (msg_id,) = self._finite(params, 1)
-        self._after_ack.append(self._message_id(msg_id))
+        self._after_ack.append(self._message_id(msg_id, quiet=True))  # PX4: DENIED, no text
         return mavlink.MAV_RESULT_ACCEPTED
 
     def _cmd_request_autopilot_version(self, params) -> int:
         self._after_ack.append(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _cmd_request_protocol_version(self, params) -> int:
+        self._after_ack.append(MAVLINK_MSG_ID_PROTOCOL_VERSION)
         return mavlink.MAV_RESULT_ACCEPTED
 
     def _cmd_get_home_position(self, params) -> int:
@@ -701,6 +736,10 @@ class Vehicle:
         normalised = thrust / self.params.max_thrust
         return self._mav.attitude_target_encode(self._boot_ms, mask, q, 0.0, 0.0, yaw_rate, normalised)
 
+    def _protocol_version(self):
+        """MAVLink 2.0, accepting 1.0 to 2.0 (PX4's answer; the spec and library hashes are left 0)."""
+        return MAVLink_protocol_version_message(200, 100, 200, [0] * 8, [0] * 8)
+
     def _home_position(self):
         return self._mav.home_position_encode(
             round(self.home.lat * 1e7), round(self.home.lon * 1e7), round(self.home.alt * 1000),
@@ -725,6 +764,9 @@ class Vehicle:
             | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
             | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
             | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+            | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT  # as PX4: QGroundControl then loads the fence and
+            | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE  # rally lists too (sim.missions answers all three)
+            | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
         )
         version = major << 24 | minor << 16 | patch << 8 | 255  # 255: FIRMWARE_VERSION_TYPE_OFFICIAL
         return self._mav.autopilot_version_encode(

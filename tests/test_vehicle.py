@@ -412,3 +412,61 @@ def test_position_reports_follow_the_flat_earth_conversion():
 def test_quaternion_round_trip():
     for angles in [(0.1, -0.2, 0.3), (-0.5, 0.4, -3.0), (0.0, 0.0, math.pi - 1e-3)]:
         assert euler_from_quaternion(quaternion_from_euler(*angles)) == pytest.approx(angles, abs=1e-9)
+
+
+def test_mission_fence_and_rally_are_empty_as_px4_answers():
+    pilot = Pilot()
+    for mission_type in (0, 1, 2):  # mission, fence, rally: QGroundControl's connect downloads all three
+        pilot.send(pilot.mav.mission_request_list_encode(1, 1, mission_type))
+        (count,) = pilot.take("MISSION_COUNT")
+        assert (count.count, count.mission_type, count.target_system, count.target_component) == (0, mission_type, 255, 190)
+        pilot.send(pilot.mav.mission_ack_encode(1, 1, mavlink.MAV_MISSION_ACCEPTED, mission_type))  # the download's end
+        assert not pilot.inbox
+    answers = {  # (message, expected MISSION_ACK type); every answer echoes the mission type
+        "empty upload": (pilot.mav.mission_count_encode(1, 1, 0, 1), mavlink.MAV_MISSION_ACCEPTED),
+        "upload with items": (pilot.mav.mission_count_encode(1, 1, 3, 0), mavlink.MAV_MISSION_NO_SPACE),
+        "clear all": (pilot.mav.mission_clear_all_encode(1, 1, mavlink.MAV_MISSION_TYPE_ALL), mavlink.MAV_MISSION_ACCEPTED),
+        "item of an empty list": (pilot.mav.mission_request_int_encode(1, 1, 0, 2), mavlink.MAV_MISSION_ERROR),
+        "unknown type": (pilot.mav.mission_request_list_encode(1, 1, 7), mavlink.MAV_MISSION_UNSUPPORTED),
+    }
+    for name, (msg, result) in answers.items():
+        pilot.send(msg)
+        (ack,) = pilot.take("MISSION_ACK")
+        assert (ack.type, ack.mission_type, ack.target_system) == (result, msg.mission_type, 255), name
+    assert pilot.vehicle.missions.refused_uploads == 1
+    # PX4's addressing: the mission planner component is us too; broadcast or another system is not.
+    pilot.send(pilot.mav.mission_request_list_encode(1, mavlink.MAV_COMP_ID_MISSIONPLANNER, 0))
+    assert pilot.take("MISSION_COUNT")
+    pilot.send(pilot.mav.mission_request_list_encode(0, 0, 0))
+    pilot.send(pilot.mav.mission_request_list_encode(2, 1, 0))
+    assert not pilot.inbox and pilot.vehicle.counters["not_for_us"] == 2
+
+
+def test_protocol_version_by_command_and_by_request_message(monkeypatch):
+    from copilot.mavlink.extra_messages import MAVLINK_MSG_ID_PROTOCOL_VERSION as PROTOCOL_VERSION
+    from copilot.mavlink.extra_messages import MAVLink_protocol_version_message
+
+    monkeypatch.setitem(mavlink.mavlink_map, PROTOCOL_VERSION, MAVLink_protocol_version_message)  # pymavlink lacks it
+    pilot = Pilot()
+    for command, params in ((mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION, (1,)), (mavlink.MAV_CMD_REQUEST_MESSAGE, (300,))):
+        pilot.send(pilot.mav.command_long_encode(1, 1, command, 0, *(list(params) + [0] * 7)[:7]))
+        assert [m.get_type() for m in pilot.inbox] == ["COMMAND_ACK", "PROTOCOL_VERSION"]
+        ack, version = pilot.inbox
+        pilot.inbox.clear()
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED and ack.command == command
+        assert (version.version, version.min_version, version.max_version) == (200, 100, 200)
+    version = (pilot.command(mavlink.MAV_CMD_REQUEST_MESSAGE, 148), pilot.take("AUTOPILOT_VERSION")[0])[1]
+    for capability in ("MISSION_INT", "MISSION_FENCE", "MISSION_RALLY", "MAVLINK2", "PARAM_ENCODE_BYTEWISE"):
+        assert version.capabilities & getattr(mavlink, f"MAV_PROTOCOL_CAPABILITY_{capability}"), capability
+    assert not version.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_FTP  # no MAVLink FTP: QGC must not try it
+
+
+def test_component_information_is_denied_at_once_without_a_warning():
+    """QGroundControl probes COMPONENT_METADATA, then COMPONENT_INFORMATION (and AVAILABLE_MODES) on every connect."""
+    pilot = Pilot()
+    for msg_id in (397, 395, 435):
+        assert pilot.command(mavlink.MAV_CMD_REQUEST_MESSAGE, msg_id, 1).result == mavlink.MAV_RESULT_DENIED
+    assert not pilot.take("STATUSTEXT")
+    assert [e.command for e in pilot.vehicle.events_to_handle() if isinstance(e, CommandRejected)] == [512] * 3
+    assert pilot.command(mavlink.MAV_CMD_DO_REPOSITION).result == mavlink.MAV_RESULT_UNSUPPORTED
+    assert pilot.take("STATUSTEXT")  # other refusals still tell the pilot

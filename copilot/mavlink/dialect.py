@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import all as _dialect
 
 from .errors import UnknownMessageError
+from .extra_messages import EXTRA_MESSAGES
 
 __all__ = ["MessageSpec", "FieldSpec", "spec", "CRC_EXTRA", "TARGET_OFFSETS", "read_fields", "field_reader", "msgid_of"]
 
@@ -50,7 +51,8 @@ def _build(cls) -> MessageSpec:
     return MessageSpec(cls.id, cls.msgname, cls.crc_extra, offset, fields)
 
 
-_SPECS: dict[int, MessageSpec] = {msgid: _build(cls) for msgid, cls in _dialect.mavlink_map.items()}
+# The extra messages (PROTOCOL_VERSION) are checksum-verified like the dialect's own.
+_SPECS: dict[int, MessageSpec] = {msgid: _build(cls) for msgid, cls in (EXTRA_MESSAGES | _dialect.mavlink_map).items()}
 _BY_NAME: dict[str, int] = {s.name: msgid for msgid, s in _SPECS.items()}
 
 #: msgid -> CRC_EXTRA byte; a message id not in here cannot be checksum-verified.
