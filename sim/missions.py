@@ -10,7 +10,8 @@ comes back), so every request gets PX4's answer for an empty store
 MISSION_REQUEST_LIST (type 0, 1 or 2)       MISSION_COUNT 0 of that type, opaque_id 0
 MISSION_COUNT 0 (an empty upload)           MISSION_ACK ACCEPTED: the list is cleared, still empty
 MISSION_COUNT n > 0                         MISSION_ACK NO_SPACE, PX4's answer to a count over its
-                                            capacity (ours is 0: nothing here would fly the items)
+                                            capacity (ours is 0: nothing here would fly the items),
+                                            and a STATUSTEXT warning that says why (PX4 sends none)
 MISSION_CLEAR_ALL (any type, 255 all)       MISSION_ACK ACCEPTED
 MISSION_REQUEST(_INT) for any item          MISSION_ACK ERROR: there is no such item
 MISSION_ACK (a download's end)              nothing, the transfer is over
@@ -22,6 +23,8 @@ the sender. Sans-IO: ``answer`` takes a decoded pymavlink message and returns th
 """
 
 from __future__ import annotations
+
+from collections import Counter
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -36,12 +39,17 @@ MISSION_MESSAGES = (
 )
 
 
-class EmptyMissionStore:
-    """Answers the mission protocol for ``mav`` (the vehicle's pymavlink encoder); stores nothing."""
+REFUSED_TEXT = b"Plan refused: the simulator flies no missions"  # fits STATUSTEXT's 50 characters
 
-    def __init__(self, mav: mavlink.MAVLink):
-        self._mav = mav
-        self.refused_uploads = 0  # MISSION_COUNTs with items, answered NO_SPACE
+
+class EmptyMissionStore:
+    """Answers the mission protocol for ``mav`` (the vehicle's pymavlink encoder); stores nothing.
+
+    A refused upload is counted in ``counters["mission_upload_refused"]`` (the vehicle's).
+    """
+
+    def __init__(self, mav: mavlink.MAVLink, counters: Counter):
+        self._mav, self._counters = mav, counters
 
     def answer(self, msg) -> list:
         kind, mission_type = msg.get_type(), msg.mission_type
@@ -52,8 +60,9 @@ class EmptyMissionStore:
         if kind == "MISSION_REQUEST_LIST":
             return [self._mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0, mission_type)]
         if kind == "MISSION_COUNT" and msg.count > 0:
-            self.refused_uploads += 1
-            return [self._ack(msg, mavlink.MAV_MISSION_NO_SPACE)]
+            self._counters["mission_upload_refused"] += 1
+            return [self._ack(msg, mavlink.MAV_MISSION_NO_SPACE),
+                    self._mav.statustext_encode(mavlink.MAV_SEVERITY_WARNING, REFUSED_TEXT)]
         if kind in ("MISSION_COUNT", "MISSION_CLEAR_ALL"):
             return [self._ack(msg, mavlink.MAV_MISSION_ACCEPTED)]
         return [self._ack(msg, mavlink.MAV_MISSION_ERROR)]  # MISSION_REQUEST(_INT): no such item

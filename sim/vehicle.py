@@ -284,7 +284,7 @@ class Vehicle:
             mavlink.MAV_CMD_GET_HOME_POSITION: self._cmd_get_home_position,
         }
         self._after_ack: list[int] = []  # messages a command asked for, sent after its ACK
-        self.missions = EmptyMissionStore(self._mav)
+        self.missions = EmptyMissionStore(self._mav, self.counters)
 
     # ------------------------------------------------------------------ public API
 

@@ -137,11 +137,13 @@ def test_qgroundcontrols_connect_sequence_is_answered_as_px4_answers_it(demo):
         count = qgc.download(mission_type)
         assert count.count == 0 and (count.target_system, count.target_component) == QGC
 
-    # Initial connect complete. What QGC does next with a plan: clearing is accepted, an upload refused.
+    assert not qgc.warnings, qgc.warnings  # initial connect complete, and clean
+
+    # What QGC's plan view does next: clearing is accepted; an upload is refused, and the pilot told why.
     qgc.conn.mav.mission_clear_all_send(*AUTOPILOT, mavlink.MAV_MISSION_TYPE_ALL)
     ack = qgc.wait("MISSION_ACK")
     assert ack is not None and ack.type == mavlink.MAV_MISSION_ACCEPTED
     qgc.conn.mav.mission_count_send(*AUTOPILOT, 2, mavlink.MAV_MISSION_TYPE_MISSION)
     ack = qgc.wait("MISSION_ACK")
     assert ack is not None and ack.type == mavlink.MAV_MISSION_NO_SPACE
-    assert not qgc.warnings, qgc.warnings
+    assert qgc.wait("STATUSTEXT", lambda m: "Plan refused" in m.text) is not None

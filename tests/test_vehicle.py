@@ -433,7 +433,8 @@ def test_mission_fence_and_rally_are_empty_as_px4_answers():
         pilot.send(msg)
         (ack,) = pilot.take("MISSION_ACK")
         assert (ack.type, ack.mission_type, ack.target_system) == (result, msg.mission_type, 255), name
-    assert pilot.vehicle.missions.refused_uploads == 1
+    assert pilot.vehicle.counters["mission_upload_refused"] == 1
+    assert [m.text for m in pilot.take("STATUSTEXT")] == ["Plan refused: the simulator flies no missions"]
     # PX4's addressing: the mission planner component is us too; broadcast or another system is not.
     pilot.send(pilot.mav.mission_request_list_encode(1, mavlink.MAV_COMP_ID_MISSIONPLANNER, 0))
     assert pilot.take("MISSION_COUNT")

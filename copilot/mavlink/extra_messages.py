@@ -3,8 +3,8 @@
 PROTOCOL_VERSION (id 300) is what QGroundControl asks a PX4 vehicle for on connect to pick
 MAVLink 2; none of pymavlink's bundled dialects has it. The class here packs and decodes like a
 generated one: the simulated vehicle sends it, the proxy's dialect table (``dialect.py``) takes
-its CRC_EXTRA so the frame is checksum-verified, and a pymavlink parser decodes it once
-``register``-ed into a dialect module's map.
+its CRC_EXTRA so the frame is checksum-verified, and a pymavlink parser decodes it once the class
+is in its dialect module's ``mavlink_map`` (as the tests put it there).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import struct
 
 from pymavlink.dialects.v20 import common as _common
 
-__all__ = ["EXTRA_MESSAGES", "MAVLINK_MSG_ID_PROTOCOL_VERSION", "MAVLink_protocol_version_message", "register"]
+__all__ = ["EXTRA_MESSAGES", "MAVLINK_MSG_ID_PROTOCOL_VERSION", "MAVLink_protocol_version_message"]
 
 MAVLINK_MSG_ID_PROTOCOL_VERSION = 300
 
@@ -54,9 +54,3 @@ class MAVLink_protocol_version_message(_common.MAVLink_message):
 
 #: msgid -> message class, for the messages this module adds.
 EXTRA_MESSAGES = {MAVLINK_MSG_ID_PROTOCOL_VERSION: MAVLink_protocol_version_message}
-
-
-def register(dialect=_common) -> None:
-    """Let ``dialect``'s parsers decode the extra messages (they look classes up in its ``mavlink_map``)."""
-    for msgid, cls in EXTRA_MESSAGES.items():
-        dialect.mavlink_map.setdefault(msgid, cls)
