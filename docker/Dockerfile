@@ -16,14 +16,15 @@ ENV PYTHONUNBUFFERED=1 \
 RUN pip install --no-cache-dir torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu
 
 # The project (.dockerignore sends only what the image needs). A regular install, so the
-# shipped model bundle lands in site-packages as package data (copilot/skills/default_bundle).
+# shipped model bundle lands in site-packages as package data (copilot/skills/default_bundle);
+# loading it there (-I: not the sources in /src) fails the build if it went missing.
 WORKDIR /src
 COPY pyproject.toml README.md ./
 COPY copilot ./copilot
 COPY sim ./sim
 COPY trainer ./trainer
 RUN pip install --no-cache-dir . \
-    && python -c "from copilot.skills.bundle import load_bundle; load_bundle(None)"
+    && python -I -c "from copilot.skills.bundle import load_bundle; load_bundle()"
 COPY docker/healthcheck.py /usr/local/lib/copilot-healthcheck.py
 
 RUN useradd --create-home --uid 10001 --user-group copilot
