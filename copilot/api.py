@@ -5,7 +5,9 @@ the proxy's core, tested without sockets. ``make_app`` is the thin FastAPI adapt
 ``ApiServer`` runs it on uvicorn inside the proxy's own asyncio loop; every handler is a
 coroutine (FastAPI would run a plain ``def`` in a worker thread), so each runs between two
 proxy callbacks and needs no lock. Bad requests get a 4xx with a reason and
-never touch the flight.
+never touch the flight: a body is a pydantic model (unknown fields, wrong types and values
+outside the schema: 422), over ``MAX_BODY`` bytes it is refused unread (413), and what the core
+still refuses is a 400.
 
     GET  /skills            sub-skill, confidence, scores, alpha, assistance, session, t
     GET  /session           the session (or null); POST|PUT {"task", "trainee", "start"} arms one; DELETE ends it
@@ -15,8 +17,9 @@ never touch the flight.
     WS   /stream            /skills at 20 Hz
     GET  /docs              OpenAPI
 
-A listener on a non-loopback address needs a Bearer token (``--api-token``); every route then
-asks for it.
+A listener on a non-loopback address needs a Bearer token (``--api-token``, at least 16
+characters); with one, every route asks for it, ``/health``, ``/docs`` and ``/stream`` included
+(``copilot.api_security``).
 """
 
 from __future__ import annotations
@@ -29,17 +32,47 @@ import json
 import math
 import time
 from bisect import bisect_left
+from typing import Annotated, Literal
 
-from fastapi import Body, Depends, FastAPI, HTTPException, WebSocket, WebSocketDisconnect
-from fastapi.requests import HTTPConnection
+from fastapi import FastAPI, WebSocket, WebSocketDisconnect
 from fastapi.responses import JSONResponse, PlainTextResponse
+from pydantic import BaseModel, ConfigDict, Field
 
-from copilot.conventions import SUBSKILLS
-from copilot.skills.decision import ALL_MODES, DecisionCore
+from copilot.api_security import BearerAuth, BodyLimit, check_api_token, cut_stalled_writers, document_bearer
+from copilot.conventions import MODES, SUBSKILLS, TASKS
+from copilot.skills.decision import ALL_MODES, REFERENCE_MODE, DecisionCore
 
-__all__ = ["ApiError", "ApiServer", "CopilotState", "LatencyHistogram", "make_app", "parse_api_address"]
+__all__ = ["ApiError", "ApiServer", "CopilotState", "LatencyHistogram", "ModeRequest", "SessionRequest", "make_app",
+           "parse_api_address"]
 
 STREAM_HZ = 20.0
+MAX_BODY = 16 * 1024  # bytes of a request body; the largest valid one is under 200
+MAX_MESSAGE = 4 * 1024  # bytes of a WebSocket message from a client (/stream takes none)
+FIXED_MODE = r"^fixed:(0(\.[0-9]+)?|1(\.0+)?|\.[0-9]+)$"  # fixed:ALPHA, ALPHA a decimal in [0, 1]
+
+
+class SessionRequest(BaseModel):
+    """``POST|PUT /session``: arm a session on ``task``; ``start`` "now" starts its clock on the next tick."""
+
+    model_config = ConfigDict(extra="forbid", strict=True,
+                              json_schema_extra={"examples": [{"task": "C", "trainee": "ann", "start": "at_start"}]})
+    task: Literal[TASKS]
+    trainee: str = Field("", max_length=64, pattern=r"^[^\x00-\x1f\x7f]*$")  # no control characters
+    start: Literal["at_start", "now"] = "at_start"
+
+
+class ModeRequest(BaseModel):
+    """``PUT /mode``: one of the named modes, or ``fixed:ALPHA``."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra={"examples": [{"mode": "sd-sc"}]})
+    mode: Literal[(*MODES, REFERENCE_MODE)] | Annotated[str, Field(pattern=FIXED_MODE)]
+
+
+REFUSALS = {  # what a change may answer besides 2xx, for the OpenAPI schema
+    400: {"description": "the co-pilot refuses it (say, a task this bundle lacks)"},
+    413: {"description": f"body over {MAX_BODY} bytes"},
+    422: {"description": "not JSON, or not the schema: unknown fields, wrong types, values outside it"},
+}
 
 
 class ApiError(Exception):
@@ -171,11 +204,8 @@ class CopilotState:
         return "\n".join(lines) + "\n"
 
     # -- changes --------------------------------------------------------------------------------
-    def start_session(self, body: dict) -> dict:
-        """Arm a session; ``"start": "now"`` starts its clock on the next tick (an instructor's "go")."""
-        task, trainee, start = body.get("task"), body.get("trainee", ""), body.get("start", "at_start")
-        if not isinstance(task, str) or not isinstance(trainee, str) or start not in ("at_start", "now"):
-            raise ApiError(422, 'expected {"task": "A" | "B" | "C", "trainee": "name", "start": "at_start" | "now"}')
+    def start_session(self, task: str, trainee: str = "", start: str = "at_start") -> dict:
+        """Arm a session; ``start="now"`` starts its clock on the next tick (an instructor's "go")."""
         try:
             return self.core.start_session(task, trainee, immediate=start == "now").as_dict()
         except (ValueError, KeyError) as error:
@@ -186,10 +216,7 @@ class CopilotState:
         self.core.stop_session()
         return ended
 
-    def set_mode(self, body: dict) -> dict:
-        mode = body.get("mode")
-        if not isinstance(mode, str):
-            raise ApiError(422, 'expected {"mode": "<mode>"}')
+    def set_mode(self, mode: str) -> dict:
         try:
             self.core.set_mode(mode)
         except ValueError as error:
@@ -199,13 +226,14 @@ class CopilotState:
 
 def make_app(state: CopilotState, token: str | None = None):
     """The FastAPI app over ``state``; with ``token`` every route needs ``Authorization: Bearer <token>``."""
-
-    async def authorised(connection: HTTPConnection) -> None:
-        if token is not None and connection.headers.get("authorization") != f"Bearer {token}":
-            raise HTTPException(401, "missing or wrong bearer token", headers={"WWW-Authenticate": "Bearer"})
-
+    check_api_token(token)
+    responses = {} if token is None else {401: {"description": BearerAuth.REASON}}
     app = FastAPI(title="skill-copilot", summary="Live sub-skill scores and authority of the MAVLink co-pilot",
-                  dependencies=[Depends(authorised)])
+                  responses=responses)
+    app.add_middleware(BodyLimit, limit=MAX_BODY)
+    if token is not None:  # outermost: no body is read before the token is checked
+        app.add_middleware(BearerAuth, token=token)
+        document_bearer(app)
 
     @app.exception_handler(ApiError)
     async def refused(request, error: ApiError):
@@ -219,11 +247,10 @@ def make_app(state: CopilotState, token: str | None = None):
     async def get_session() -> dict:
         return {"session": state.session()}
 
-    @app.post("/session", status_code=201)
-    @app.put("/session", status_code=201)
-    async def start_session(body: dict = Body(..., examples=[{"task": "C", "trainee": "ann", "start": "at_start"}])
-                            ) -> dict:
-        return {"session": state.start_session(body)}
+    @app.post("/session", status_code=201, responses=REFUSALS)
+    @app.put("/session", status_code=201, responses=REFUSALS)
+    async def start_session(body: SessionRequest) -> dict:
+        return {"session": state.start_session(body.task, body.trainee, body.start)}
 
     @app.delete("/session")
     async def stop_session() -> dict:
@@ -233,9 +260,9 @@ def make_app(state: CopilotState, token: str | None = None):
     async def get_mode() -> dict:
         return state.mode()
 
-    @app.put("/mode")
-    async def put_mode(body: dict = Body(..., examples=[{"mode": "sd-sc"}])) -> dict:
-        return state.set_mode(body)
+    @app.put("/mode", responses=REFUSALS)
+    async def put_mode(body: ModeRequest) -> dict:
+        return state.set_mode(body.mode)
 
     @app.get("/health")
     async def health() -> dict:
@@ -247,17 +274,25 @@ def make_app(state: CopilotState, token: str | None = None):
 
     @app.websocket("/stream")
     async def stream(websocket: WebSocket) -> None:
+        """/skills at ``STREAM_HZ``; the stream takes no messages: one from the client closes it (1003).
+        A send waits while the client's buffers are full (``cut_stalled_writers`` ends that wait)."""
         await websocket.accept()
-        with contextlib.suppress(WebSocketDisconnect):
-            while True:
-                await websocket.send_json(state.skills())
-                await asyncio.sleep(1.0 / STREAM_HZ)
+        heard = asyncio.ensure_future(websocket.receive())
+        try:
+            with contextlib.suppress(WebSocketDisconnect):
+                while not heard.done():
+                    await websocket.send_json(state.skills())
+                    await asyncio.wait([heard], timeout=1.0 / STREAM_HZ)
+                if heard.result()["type"] == "websocket.receive":
+                    await websocket.close(1003, "this stream takes no messages")
+        finally:
+            heard.cancel()
 
     return app
 
 
 def parse_api_address(text: str, token: str | None) -> tuple[str, int]:
-    """``HOST:PORT`` of the API listener; a non-loopback host without a token is refused."""
+    """``HOST:PORT`` of the API listener; a non-loopback host without a token, or a weak token, is refused."""
     host, colon, port = text.rpartition(":")
     try:
         if not colon:
@@ -271,8 +306,9 @@ def parse_api_address(text: str, token: str | None) -> tuple[str, int]:
     loopback = host == "localhost"
     with contextlib.suppress(ValueError):
         loopback = loopback or ipaddress.ip_address(host).is_loopback
-    if not loopback and not token:
+    if not loopback and token is None:
         raise ValueError(f"--api {text} listens beyond this machine: give --api-token to require a Bearer token")
+    check_api_token(token)
     return host, number
 
 
@@ -287,8 +323,10 @@ class ApiServer:
             def capture_signals(self):  # the proxy's runner owns SIGINT and SIGTERM
                 yield
 
+        from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
+
         self.server = Server(uvicorn.Config(app, host=host, port=port, log_level="warning", lifespan="off",
-                                            ws="websockets-sansio"))
+                                            ws=cut_stalled_writers(WebSocketsSansIOProtocol), ws_max_size=MAX_MESSAGE))
         self._task: asyncio.Task | None = None
 
     async def start(self) -> None:

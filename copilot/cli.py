@@ -11,12 +11,13 @@ import argparse
 import logging
 import sys
 
+from copilot.conventions import TASKS
+
 COMMANDS: list = []
 
-# trainer.datasets.DATASETS and sim.tasks.TASK_NAMES, spelled out so `copilot --help` imports
-# neither pyarrow nor numpy; tests/test_datasets.py checks that they agree.
+# trainer.datasets.DATASETS, spelled out so `copilot --help` imports neither pyarrow nor numpy;
+# tests/test_datasets.py checks that it and sim.tasks.TASK_NAMES agree with ours.
 DATASETS = ("expert", "novice", "progressive", "uneven")
-TASKS = ("A", "B", "C")
 
 
 def _fail(command: str, error) -> int:

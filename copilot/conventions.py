@@ -26,5 +26,8 @@ AUTHORITY_LEVELS = (0.1, 0.5, 1.0)
 SCORE_THRESHOLDS = (0.3, 0.7)
 """Score upper bounds of low and medium skill: s <= 0.3 low, <= 0.7 medium, else high."""
 
+TASKS = ("A", "B", "C")
+"""The training tasks a bundle's expert distributions are keyed by (sim/tasks.py builds them)."""
+
 MODES = ("nsc", "sd-sc", "md-sc")
 """Co-pilot modes: no shared control, single-dimensional (unconditioned D), multidimensional."""

@@ -8,6 +8,7 @@ import time
 import httpx
 import numpy as np
 import pytest
+from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 
 from copilot.api import ApiError, ApiServer, CopilotState, make_app, parse_api_address
@@ -41,13 +42,10 @@ def test_state_reads_and_refuses_bad_changes_with_a_reason(bundle):
     assert skills["subskill"] in SUBSKILLS and skills["session"]["k"] == 59 and skills["note"] is None
     json.dumps(skills, allow_nan=False)  # plain JSON: no NaN
     with pytest.raises(ApiError) as refused:
-        state.start_session({"task": "Q"})
+        state.start_session("Q")
     assert refused.value.status == 400 and "unknown task" in refused.value.reason
     with pytest.raises(ApiError) as refused:
-        state.start_session({"trainee": 3})
-    assert refused.value.status == 422
-    with pytest.raises(ApiError) as refused:
-        state.set_mode({"mode": "fixed:2"})
+        state.set_mode("fixed:2")
     assert refused.value.status == 400 and state.mode()["mode"] == "fixed:0.5"
     assert state.stop_session()["task"] == "C" and state.session() is None
     assert state.skills()["note"].startswith("no session: scoring only")
@@ -56,12 +54,23 @@ def test_state_reads_and_refuses_bad_changes_with_a_reason(bundle):
     assert state.health()["bundle"]["id"]
 
 
-def test_api_address_beyond_loopback_needs_a_token():
+TOKEN = "kV3q-9xZ_t2LmW7pRb4N"
+
+
+def test_api_address_beyond_loopback_needs_a_strong_token():
     assert parse_api_address("127.0.0.1:8000", None) == ("127.0.0.1", 8000)
     assert parse_api_address("localhost:0", None) == ("localhost", 0)
     with pytest.raises(ValueError, match="--api-token"):
         parse_api_address("0.0.0.0:8000", None)
-    assert parse_api_address("0.0.0.0:8000", "s3cret") == ("0.0.0.0", 8000)
+    assert parse_api_address("0.0.0.0:8000", TOKEN) == ("0.0.0.0", 8000)
+    assert parse_api_address("[::]:8000", TOKEN) == ("::", 8000)
+    for weak in ("", "s3cret", "a" * 32, "abab" * 8):  # empty, short, few different characters
+        with pytest.raises(ValueError, match="too weak"):
+            parse_api_address("0.0.0.0:8000", weak)
+    with pytest.raises(ValueError, match="too weak"):  # a given token must be strong on loopback too
+        parse_api_address("127.0.0.1:8000", "s3cret")
+    with pytest.raises(ValueError, match="letters, digits"):  # it could not travel in a header
+        parse_api_address("0.0.0.0:8000", "kV3q 9xZ t2LmW7pRb4N\n")
     with pytest.raises(ValueError, match="HOST:PORT"):
         parse_api_address("8000", None)
 
@@ -104,14 +113,14 @@ def test_a_real_uvicorn_server_answers_every_route(bundle):
         skills = client.get("/skills").json()
         assert skills["mode"] == "fixed:0.5" and skills["session"]["task"] == "C"
         assert client.put("/mode", json={"mode": "sd-sc"}).json()["mode"] == "sd-sc"
-        bad = client.put("/mode", json={"mode": "autopilot"})
-        assert bad.status_code == 400 and "unknown mode" in bad.json()["detail"]
+        bad = client.put("/mode", json={"mode": "autopilot"})  # outside the schema's enum: 422, naming the modes
+        assert bad.status_code == 422 and "'md-sc'" in bad.json()["detail"][0]["msg"]
         assert client.get("/mode").json()["mode"] == "sd-sc"
         assert client.delete("/session").json()["session"]["task"] == "C"
         assert client.get("/session").json() == {"session": None}
         made = client.post("/session", json={"task": "B", "trainee": "bo"})
         assert made.status_code == 201 and made.json()["session"]["state"] == "armed"
-        assert client.post("/session", json={"task": "Z"}).status_code == 400
+        assert client.post("/session", json={"task": "Z"}).status_code == 422
         assert client.post("/session", json={"task": "C", "start": "later"}).status_code == 422
         go = client.post("/session", json={"task": "C", "trainee": "cy", "start": "now"}).json()["session"]
         assert go["task"] == "C"
@@ -128,7 +137,22 @@ def test_a_real_uvicorn_server_answers_every_route(bundle):
 
 
 def test_with_a_token_every_route_wants_it(bundle):
-    with ServerThread(CopilotState(stepped(bundle, 5)), token="s3cret") as server:
-        assert httpx.get(server.url + "/skills").status_code == 401
-        ok = httpx.get(server.url + "/skills", headers={"Authorization": "Bearer s3cret"})
-        assert ok.status_code == 200
+    with ServerThread(CopilotState(stepped(bundle, 5)), token=TOKEN) as server:
+        for path in ("/skills", "/health", "/metrics", "/docs", "/openapi.json", "/no-such-route"):
+            refused = httpx.get(server.url + path)
+            assert refused.status_code == 401 and refused.headers["www-authenticate"] == "Bearer", path
+            assert httpx.get(server.url + path, headers={"Authorization": f"Bearer {TOKEN}x"}).status_code == 401
+        bearer = {"Authorization": f"Bearer {TOKEN}"}
+        assert httpx.get(server.url + "/skills", headers=bearer).status_code == 200
+        assert httpx.get(server.url + "/skills", params={"access_token": TOKEN}).status_code == 200  # a browser's page
+        assert httpx.put(server.url + "/mode", params={"access_token": TOKEN}, json={"mode": "nsc"}).status_code == 401
+        assert httpx.put(server.url + "/mode", headers=bearer, json={"mode": "nsc"}).json()["mode"] == "nsc"
+        schema = httpx.get(server.url + "/openapi.json", headers=bearer).json()
+        assert schema["security"] == [{"bearer": []}] and "401" in schema["paths"]["/skills"]["get"]["responses"]
+        stream = f"ws://127.0.0.1:{server.server.port}/stream"
+        with pytest.raises(InvalidStatus) as refused:
+            connect(stream).close()
+        assert refused.value.response.status_code == 401
+        for authorised in (connect(stream, additional_headers=bearer), connect(f"{stream}?access_token={TOKEN}")):
+            with authorised as ws:
+                assert json.loads(ws.recv(timeout=2))["mode"] == "nsc"
