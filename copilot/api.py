@@ -32,47 +32,19 @@ import json
 import math
 import time
 from bisect import bisect_left
-from typing import Annotated, Literal
 
 from fastapi import FastAPI, WebSocket, WebSocketDisconnect
 from fastapi.responses import JSONResponse, PlainTextResponse
-from pydantic import BaseModel, ConfigDict, Field
 
+from copilot.api_models import (MAX_BODY, MAX_MESSAGE, REFUSALS, ModeReply, ModeRequest, SessionReply, SessionRequest,
+                                SkillsReply)
 from copilot.api_security import BearerAuth, BodyLimit, check_api_token, cut_stalled_writers, document_bearer
-from copilot.conventions import MODES, SUBSKILLS, TASKS
-from copilot.skills.decision import ALL_MODES, REFERENCE_MODE, DecisionCore
+from copilot.conventions import SUBSKILLS
+from copilot.skills.decision import ALL_MODES, DecisionCore
 
-__all__ = ["ApiError", "ApiServer", "CopilotState", "LatencyHistogram", "ModeRequest", "SessionRequest", "make_app",
-           "parse_api_address"]
+__all__ = ["ApiError", "ApiServer", "CopilotState", "LatencyHistogram", "make_app", "parse_api_address"]
 
 STREAM_HZ = 20.0
-MAX_BODY = 16 * 1024  # bytes of a request body; the largest valid one is under 200
-MAX_MESSAGE = 4 * 1024  # bytes of a WebSocket message from a client (/stream takes none)
-FIXED_MODE = r"^fixed:(0(\.[0-9]+)?|1(\.0+)?|\.[0-9]+)$"  # fixed:ALPHA, ALPHA a decimal in [0, 1]
-
-
-class SessionRequest(BaseModel):
-    """``POST|PUT /session``: arm a session on ``task``; ``start`` "now" starts its clock on the next tick."""
-
-    model_config = ConfigDict(extra="forbid", strict=True,
-                              json_schema_extra={"examples": [{"task": "C", "trainee": "ann", "start": "at_start"}]})
-    task: Literal[TASKS]
-    trainee: str = Field("", max_length=64, pattern=r"^[^\x00-\x1f\x7f]*$")  # no control characters
-    start: Literal["at_start", "now"] = "at_start"
-
-
-class ModeRequest(BaseModel):
-    """``PUT /mode``: one of the named modes, or ``fixed:ALPHA``."""
-
-    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra={"examples": [{"mode": "sd-sc"}]})
-    mode: Literal[(*MODES, REFERENCE_MODE)] | Annotated[str, Field(pattern=FIXED_MODE)]
-
-
-REFUSALS = {  # what a change may answer besides 2xx, for the OpenAPI schema
-    400: {"description": "the co-pilot refuses it (say, a task this bundle lacks)"},
-    413: {"description": f"body over {MAX_BODY} bytes"},
-    422: {"description": "not JSON, or not the schema: unknown fields, wrong types, values outside it"},
-}
 
 
 class ApiError(Exception):
@@ -239,28 +211,28 @@ def make_app(state: CopilotState, token: str | None = None):
     async def refused(request, error: ApiError):
         return JSONResponse({"detail": error.reason}, status_code=error.status)
 
-    @app.get("/skills")
+    @app.get("/skills", response_model=SkillsReply)
     async def skills() -> dict:
         return state.skills()
 
-    @app.get("/session")
+    @app.get("/session", response_model=SessionReply)
     async def get_session() -> dict:
         return {"session": state.session()}
 
-    @app.post("/session", status_code=201, responses=REFUSALS)
-    @app.put("/session", status_code=201, responses=REFUSALS)
+    @app.post("/session", status_code=201, response_model=SessionReply, responses=REFUSALS)
+    @app.put("/session", status_code=201, response_model=SessionReply, responses=REFUSALS)
     async def start_session(body: SessionRequest) -> dict:
         return {"session": state.start_session(body.task, body.trainee, body.start)}
 
-    @app.delete("/session")
+    @app.delete("/session", response_model=SessionReply)
     async def stop_session() -> dict:
         return {"session": state.stop_session()}
 
-    @app.get("/mode")
+    @app.get("/mode", response_model=ModeReply)
     async def get_mode() -> dict:
         return state.mode()
 
-    @app.put("/mode", responses=REFUSALS)
+    @app.put("/mode", response_model=ModeReply, responses=REFUSALS)
     async def put_mode(body: ModeRequest) -> dict:
         return state.set_mode(body.mode)
 
@@ -307,7 +279,8 @@ def parse_api_address(text: str, token: str | None) -> tuple[str, int]:
     with contextlib.suppress(ValueError):
         loopback = loopback or ipaddress.ip_address(host).is_loopback
     if not loopback and token is None:
-        raise ValueError(f"--api {text} listens beyond this machine: give --api-token to require a Bearer token")
+        raise ValueError(f"--api {text} listens beyond this machine: give --api-token (or set COPILOT_API_TOKEN) "
+                         "to require a Bearer token")
     check_api_token(token)
     return host, number
 

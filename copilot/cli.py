@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 
 from copilot.conventions import TASKS
@@ -571,8 +572,9 @@ def _proxy_options(parser, default_task: str | None = None) -> None:
     copilot.add_argument("--trainee", default="", help="the trainee's name for that session")
     copilot.add_argument("--api", default="127.0.0.1:8000", metavar="HOST:PORT",
                          help="REST API listener (default: 127.0.0.1:8000; port 0 picks one)")
-    copilot.add_argument("--api-token", default=None, metavar="TOKEN",
-                         help="Bearer token the API requires; needed for a non-loopback --api")
+    copilot.add_argument("--api-token", default=os.environ.get("COPILOT_API_TOKEN"), metavar="TOKEN",
+                         help="Bearer token the API requires, >= 16 characters; needed for a non-loopback --api "
+                         "(default: $COPILOT_API_TOKEN, which, unlike an argument, other users cannot read in ps)")
     copilot.add_argument("--record", metavar="DIR", default=None,
                          help="write one row per decision to DIR/decisions-<time>.parquet")
 

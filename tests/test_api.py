@@ -2,6 +2,9 @@
 
 import asyncio
 import json
+import os
+import subprocess
+import sys
 import threading
 import time
 
@@ -73,6 +76,12 @@ def test_api_address_beyond_loopback_needs_a_strong_token():
         parse_api_address("0.0.0.0:8000", "kV3q 9xZ t2LmW7pRb4N\n")
     with pytest.raises(ValueError, match="HOST:PORT"):
         parse_api_address("8000", None)
+
+
+def test_copilot_proxy_takes_the_token_from_the_environment_and_refuses_a_weak_one():
+    result = subprocess.run([sys.executable, "-m", "copilot.cli", "proxy", "--api", "0.0.0.0:0"], capture_output=True,
+                            text=True, timeout=60, env={**os.environ, "COPILOT_API_TOKEN": "s3cret"})
+    assert result.returncode == 2 and "--api-token is too weak" in result.stderr and "Traceback" not in result.stderr
 
 
 class ServerThread:

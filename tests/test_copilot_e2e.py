@@ -92,10 +92,10 @@ def options(**kw):
     return CopilotOptions(api="127.0.0.1:0", **kw)
 
 
-def scripted(mode: str, seconds: float = 3.0, pilot_every: int = 1, mpcs=None):
+def scripted(mode: str, seconds: float = 3.0, pilot_every: int = 1, mpcs=None, meanwhile=contextlib.nullcontext):
     """A socket vehicle (50 Hz telemetry, armed, OFFBOARD: at rest at task C's start for 1.2 s, then
     1.5 m above it, so the session is ready, then starts) and a socket pilot (a command every ``pilot_every`` ticks)
-    around a co-pilot; returns (sent, got, fallbacks, session)."""
+    around a co-pilot, ``meanwhile(api_url)`` entered while it runs; returns (sent, got, fallbacks, session)."""
     import socket
 
     vehicle, pilot = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
@@ -104,7 +104,7 @@ def scripted(mode: str, seconds: float = 3.0, pilot_every: int = 1, mpcs=None):
         s.settimeout(0.5)
     config = ProxyConfig(vehicle=f"udpout:127.0.0.1:{vehicle.getsockname()[1]}", pilots=["udpin:127.0.0.1:0"],
                          stats_every_s=0)
-    with vehicle, pilot, CopilotThread(config, options(mode=mode, task="C")) as service:
+    with vehicle, pilot, CopilotThread(config, options(mode=mode, task="C")) as service, meanwhile(service.api):
         core = service.copilot.core
         if mpcs is not None:
             core.mpcs = {task: mpcs(mpc) for task, mpc in core.mpcs.items()}

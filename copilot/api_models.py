@@ -1,0 +1,86 @@
+"""What the API's bodies and answers are: pydantic models, so FastAPI checks them and the OpenAPI schema says them.
+
+A request model forbids unknown fields and is strict (no "1" for 1): anything outside it is a
+422 before a handler runs. An answer model declares the fields clients rely on and lets a field
+added later through (``Reply``), so a new field never breaks an answer before it is documented.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from copilot.conventions import MODES, SUBSKILLS, TASKS
+from copilot.skills.decision import REFERENCE_MODE
+
+__all__ = ["MAX_BODY", "MAX_MESSAGE", "REFUSALS", "ModeReply", "ModeRequest", "SessionReply", "SessionRequest",
+           "SessionView", "SkillsReply"]
+
+MAX_BODY = 16 * 1024  # bytes of a request body; the largest valid one is under 200
+MAX_MESSAGE = 4 * 1024  # bytes of a WebSocket message from a client (/stream takes none)
+FIXED_MODE = r"^fixed:(0(\.[0-9]+)?|1(\.0+)?|\.[0-9]+)$"  # fixed:ALPHA, ALPHA a decimal in [0, 1]
+
+
+class SessionRequest(BaseModel):
+    """``POST|PUT /session``: arm a session on ``task``; ``start`` "now" starts its clock on the next tick."""
+
+    model_config = ConfigDict(extra="forbid", strict=True,
+                              json_schema_extra={"examples": [{"task": "C", "trainee": "ann", "start": "at_start"}]})
+    task: Literal[TASKS]
+    trainee: str = Field("", max_length=64, pattern=r"^[^\x00-\x1f\x7f]*$")  # no control characters
+    start: Literal["at_start", "now"] = "at_start"
+
+
+class ModeRequest(BaseModel):
+    """``PUT /mode``: one of the named modes, or ``fixed:ALPHA``."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra={"examples": [{"mode": "sd-sc"}]})
+    mode: Literal[(*MODES, REFERENCE_MODE)] | Annotated[str, Field(pattern=FIXED_MODE)]
+
+
+class Reply(BaseModel):
+    """An answer's documented fields; a field added later passes through until it is declared here."""
+
+    model_config = ConfigDict(extra="allow")
+
+
+class SessionView(Reply):
+    task: Literal[TASKS]
+    trainee: str
+    state: Literal["armed", "ready", "active", "ended"]
+    k: int | None  # ticks since the task's start
+    length: int  # ticks of the task
+    t: float | None  # s since the task's start
+    end_reason: str | None
+
+
+class SessionReply(Reply):
+    session: SessionView | None
+
+
+class ModeReply(Reply):
+    mode: str
+    modes: list[str]
+
+
+class SkillsReply(Reply):
+    t: float | None
+    subskill: Literal[SUBSKILLS] | None
+    confidence: float | None
+    mode: str
+    alpha: float
+    assistance: float
+    score: float | None
+    scores: dict[Literal[SUBSKILLS], float | None]
+    session: SessionView | None
+    fallback: str | None
+    mpc_status: str | None
+    note: str | None
+
+
+REFUSALS = {  # what a change may answer besides 2xx, for the OpenAPI schema
+    400: {"description": "the co-pilot refuses it (say, a task this bundle lacks)"},
+    413: {"description": f"body over {MAX_BODY} bytes"},
+    422: {"description": "not JSON, or not the schema: unknown fields, wrong types, values outside it"},
+}
