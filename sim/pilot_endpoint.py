@@ -24,6 +24,7 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import os
 import time
 import urllib.request
 
@@ -62,10 +63,13 @@ class _Pilot:
 
 
 def start_copilot_session(api: str, task: str, trainee: str) -> None:
-    """``POST {api}/session``: start the co-pilot's session clock on ``task`` now."""
+    """``POST {api}/session``: start the co-pilot's session clock on ``task`` now (with the
+    ``COPILOT_API_TOKEN`` the co-pilot's API may require)."""
     body = json.dumps({"task": task, "trainee": trainee, "start": "now"}).encode()
-    request = urllib.request.Request(f"{api.rstrip('/')}/session", data=body, method="POST",
-                                     headers={"content-type": "application/json"})
+    headers = {"content-type": "application/json"}
+    if token := os.environ.get("COPILOT_API_TOKEN"):
+        headers["authorization"] = f"Bearer {token}"
+    request = urllib.request.Request(f"{api.rstrip('/')}/session", data=body, method="POST", headers=headers)
     try:
         urllib.request.urlopen(request, timeout=2.0).read()
         log.info("co-pilot session started on task %s at %s", task, api)

@@ -165,3 +165,14 @@ def test_with_a_token_every_route_wants_it(bundle):
         for authorised in (connect(stream, additional_headers=bearer), connect(f"{stream}?access_token={TOKEN}")):
             with authorised as ws:
                 assert json.loads(ws.recv(timeout=2))["mode"] == "nsc"
+
+
+def test_copilot_pilot_sends_the_token_from_the_environment(bundle, monkeypatch):
+    from sim.pilot_endpoint import start_copilot_session
+
+    with ServerThread(CopilotState(stepped(bundle, 5)), token=TOKEN) as server:
+        start_copilot_session(server.url, "B", "bo")  # no token: refused (401), a warning, the flight goes on
+        assert server.state.session()["task"] == "C"
+        monkeypatch.setenv("COPILOT_API_TOKEN", TOKEN)
+        start_copilot_session(server.url, "B", "bo")
+        assert server.state.session()["task"] == "B"
