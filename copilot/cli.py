@@ -572,7 +572,7 @@ def _proxy_options(parser, default_task: str | None = None) -> None:
     copilot.add_argument("--trainee", default="", help="the trainee's name for that session")
     copilot.add_argument("--api", default="127.0.0.1:8000", metavar="HOST:PORT",
                          help="REST API listener (default: 127.0.0.1:8000; port 0 picks one)")
-    copilot.add_argument("--api-token", default=os.environ.get("COPILOT_API_TOKEN"), metavar="TOKEN",
+    copilot.add_argument("--api-token", default=os.environ.get("COPILOT_API_TOKEN") or None, metavar="TOKEN",
                          help="Bearer token the API requires, >= 16 characters; needed for a non-loopback --api "
                          "(default: $COPILOT_API_TOKEN, which, unlike an argument, other users cannot read in ps)")
     copilot.add_argument("--record", metavar="DIR", default=None,
