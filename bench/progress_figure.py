@@ -5,7 +5,9 @@ and -10 (a trainee's stages from novice to expert-like), each through the co-pil
 built-in simulator at --speed, one process like `copilot demo` but with no session armed at
 start-up: each flight's POST /session starts its own). Each session ends with its task and its
 summary is stored in --db (a fresh temporary SQLite file by default); then it prints
-`copilot progress sam` and draws it to --out.
+`copilot progress sam` and draws it to --out. A flight the vehicle's failsafe cuts short (a busy
+machine starving a process for 0.5 s) is flown again, and its partial session left out of the
+table and the figure.
 
     .venv/bin/python bench/progress_figure.py [--out docs/progress.png] [--speed 1] [--db URL]
 
@@ -25,9 +27,12 @@ from copilot.progress.report import format_progress, plot_progress
 from copilot.progress.store import ProgressStore
 from copilot.proxy import ProxyConfig
 from copilot.service import Copilot, CopilotOptions
+from sim.tasks import get_task
 
 PROFILES = ("progressive-1", "progressive-4", "progressive-7", "progressive-10")
 TRAINEE = "sam"
+WHOLE = 0.95  # the figure shows the sessions flown (nearly) to the task's end
+TRIES = 3  # a busy machine can starve a process past the vehicle's 0.5 s failsafe: fly that profile again
 
 
 async def fly_all(db: str, speed: float) -> None:
@@ -38,12 +43,15 @@ async def fly_all(db: str, speed: float) -> None:
     running = asyncio.create_task(copilot.run())
     try:
         for profile in PROFILES:
-            pilot = await asyncio.create_subprocess_exec(
-                sys.executable, "-m", "copilot.cli", "pilot", "--profile", profile, "--task", "A",
-                "--trainee", TRAINEE, "--connect", f"udpout:127.0.0.1:{copilot.proxy.links['pilot0'].address[1]}",
-                "--copilot-api", copilot.api_url, "--timeout", str(120 / speed + 60))
-            if await pilot.wait() != 0:
-                raise SystemExit(f"{profile}'s flight failed (its log above)")
+            for _ in range(TRIES):
+                pilot = await asyncio.create_subprocess_exec(
+                    sys.executable, "-m", "copilot.cli", "pilot", "--profile", profile, "--task", "A",
+                    "--trainee", TRAINEE, "--connect", f"udpout:127.0.0.1:{copilot.proxy.links['pilot0'].address[1]}",
+                    "--copilot-api", copilot.api_url, "--timeout", str(120 / speed + 60))
+                if await pilot.wait() == 0:
+                    break
+            else:
+                raise SystemExit(f"{profile}'s flight failed {TRIES} times (the logs above)")
     finally:
         running.cancel()
         with contextlib.suppress(asyncio.CancelledError):
@@ -67,6 +75,9 @@ def main() -> None:
             progress = store.progress(store.find(TRAINEE)["id"])
         finally:
             store.close()
+    flown = [s for s in progress["sessions"] if s["ticks"] >= WHOLE * len(get_task("A"))]
+    print(f"{len(progress['sessions']) - len(flown)} sessions cut short by a failed flight left out")
+    progress["sessions"] = flown
     print(format_progress(progress))
     print(f"wrote {plot_progress(progress, args.out)}")
 

@@ -5,7 +5,9 @@ the proxy's core, tested without sockets. ``make_app`` is the thin FastAPI adapt
 ``ApiServer`` runs it on uvicorn inside the proxy's own asyncio loop; every handler is a
 coroutine (FastAPI would run a plain ``def`` in a worker thread), so each runs between two
 proxy callbacks and needs no lock. Bad requests get a 4xx with a reason and
-never touch the flight.
+never touch the flight: a body is a pydantic model (unknown fields, wrong types and values
+outside the schema: 422), over ``MAX_BODY`` bytes it is refused unread (413), and what the core
+still refuses is a 400.
 
     GET  /skills            sub-skill, confidence, scores, alpha, assistance, session, t
     GET  /session           the session (or null); POST|PUT {"task", "trainee", "start"} arms one; DELETE ends it
@@ -18,8 +20,9 @@ never touch the flight.
     GET  /progress          the progress page (copilot/dashboard/static/progress.html)
     GET  /docs              OpenAPI
 
-A listener on a non-loopback address needs a Bearer token (``--api-token``); every route then
-asks for it.
+A listener on a non-loopback address needs a Bearer token (``--api-token``, at least 16
+characters); with one, every route asks for it, ``/health``, ``/docs`` and ``/stream`` included
+(``copilot.api_security``).
 """
 
 from __future__ import annotations
@@ -34,11 +37,13 @@ import time
 from bisect import bisect_left
 from pathlib import Path
 
-from fastapi import Body, Depends, FastAPI, HTTPException, WebSocket, WebSocketDisconnect
-from fastapi.requests import HTTPConnection
+from fastapi import FastAPI, WebSocket, WebSocketDisconnect
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
 from fastapi.staticfiles import StaticFiles
 
+from copilot.api_models import (MAX_BODY, MAX_MESSAGE, NO_TRAINEE, REFUSALS, ModeReply, ModeRequest, ProgressReply,
+                                SessionReply, SessionRequest, SkillsReply, TraineesReply)
+from copilot.api_security import BearerAuth, BodyLimit, check_api_token, cut_stalled_writers, document_bearer
 from copilot.conventions import SUBSKILLS
 from copilot.skills.decision import ALL_MODES, DecisionCore
 
@@ -210,11 +215,8 @@ class CopilotState:
             raise ApiError(503, str(error)) from None
 
     # -- changes --------------------------------------------------------------------------------
-    def start_session(self, body: dict) -> dict:
-        """Arm a session; ``"start": "now"`` starts its clock on the next tick (an instructor's "go")."""
-        task, trainee, start = body.get("task"), body.get("trainee", ""), body.get("start", "at_start")
-        if not isinstance(task, str) or not isinstance(trainee, str) or start not in ("at_start", "now"):
-            raise ApiError(422, 'expected {"task": "A" | "B" | "C", "trainee": "name", "start": "at_start" | "now"}')
+    def start_session(self, task: str, trainee: str = "", start: str = "at_start") -> dict:
+        """Arm a session; ``start="now"`` starts its clock on the next tick (an instructor's "go")."""
         try:
             return self.core.start_session(task, trainee, immediate=start == "now").as_dict()
         except (ValueError, KeyError) as error:
@@ -225,10 +227,7 @@ class CopilotState:
         self.core.stop_session()
         return ended
 
-    def set_mode(self, body: dict) -> dict:
-        mode = body.get("mode")
-        if not isinstance(mode, str):
-            raise ApiError(422, 'expected {"mode": "<mode>"}')
+    def set_mode(self, mode: str) -> dict:
         try:
             self.core.set_mode(mode)
         except ValueError as error:
@@ -238,43 +237,43 @@ class CopilotState:
 
 def make_app(state: CopilotState, token: str | None = None):
     """The FastAPI app over ``state``; with ``token`` every route needs ``Authorization: Bearer <token>``."""
-
-    async def authorised(connection: HTTPConnection) -> None:
-        if token is not None and connection.headers.get("authorization") != f"Bearer {token}":
-            raise HTTPException(401, "missing or wrong bearer token", headers={"WWW-Authenticate": "Bearer"})
-
+    check_api_token(token)
+    responses = {} if token is None else {401: {"description": BearerAuth.REASON}}
     app = FastAPI(title="skill-copilot", summary="Live sub-skill scores and authority of the MAVLink co-pilot",
-                  dependencies=[Depends(authorised)])
+                  responses=responses)
+    app.add_middleware(BodyLimit, limit=MAX_BODY)
+    if token is not None:  # outermost: no body is read before the token is checked
+        app.add_middleware(BearerAuth, token=token)
+        document_bearer(app)
 
     @app.exception_handler(ApiError)
     async def refused(request, error: ApiError):
         return JSONResponse({"detail": error.reason}, status_code=error.status)
 
-    @app.get("/skills")
+    @app.get("/skills", response_model=SkillsReply)
     async def skills() -> dict:
         return state.skills()
 
-    @app.get("/session")
+    @app.get("/session", response_model=SessionReply)
     async def get_session() -> dict:
         return {"session": state.session()}
 
-    @app.post("/session", status_code=201)
-    @app.put("/session", status_code=201)
-    async def start_session(body: dict = Body(..., examples=[{"task": "C", "trainee": "ann", "start": "at_start"}])
-                            ) -> dict:
-        return {"session": state.start_session(body)}
+    @app.post("/session", status_code=201, response_model=SessionReply, responses=REFUSALS)
+    @app.put("/session", status_code=201, response_model=SessionReply, responses=REFUSALS)
+    async def start_session(body: SessionRequest) -> dict:
+        return {"session": state.start_session(body.task, body.trainee, body.start)}
 
-    @app.delete("/session")
+    @app.delete("/session", response_model=SessionReply)
     async def stop_session() -> dict:
         return {"session": state.stop_session()}
 
-    @app.get("/mode")
+    @app.get("/mode", response_model=ModeReply)
     async def get_mode() -> dict:
         return state.mode()
 
-    @app.put("/mode")
-    async def put_mode(body: dict = Body(..., examples=[{"mode": "sd-sc"}])) -> dict:
-        return state.set_mode(body)
+    @app.put("/mode", response_model=ModeReply, responses=REFUSALS)
+    async def put_mode(body: ModeRequest) -> dict:
+        return state.set_mode(body.mode)
 
     @app.get("/health")
     async def health() -> dict:
@@ -284,11 +283,11 @@ def make_app(state: CopilotState, token: str | None = None):
     async def metrics() -> str:
         return state.metrics()
 
-    @app.get("/trainees")
+    @app.get("/trainees", response_model=TraineesReply)
     async def trainees() -> dict:
         return await state.trainees()
 
-    @app.get("/trainees/{trainee_id}/progress")
+    @app.get("/trainees/{trainee_id}/progress", response_model=ProgressReply, responses=NO_TRAINEE)
     async def trainee_progress(trainee_id: str) -> dict:
         return await state.trainee_progress(trainee_id)
 
@@ -300,17 +299,25 @@ def make_app(state: CopilotState, token: str | None = None):
 
     @app.websocket("/stream")
     async def stream(websocket: WebSocket) -> None:
+        """/skills at ``STREAM_HZ``; the stream takes no messages: one from the client closes it (1003).
+        A send waits while the client's buffers are full (``cut_stalled_writers`` ends that wait)."""
         await websocket.accept()
-        with contextlib.suppress(WebSocketDisconnect):
-            while True:
-                await websocket.send_json(state.skills())
-                await asyncio.sleep(1.0 / STREAM_HZ)
+        heard = asyncio.ensure_future(websocket.receive())
+        try:
+            with contextlib.suppress(WebSocketDisconnect):
+                while not heard.done():
+                    await websocket.send_json(state.skills())
+                    await asyncio.wait([heard], timeout=1.0 / STREAM_HZ)
+                if heard.result()["type"] == "websocket.receive":
+                    await websocket.close(1003, "this stream takes no messages")
+        finally:
+            heard.cancel()
 
     return app
 
 
 def parse_api_address(text: str, token: str | None) -> tuple[str, int]:
-    """``HOST:PORT`` of the API listener; a non-loopback host without a token is refused."""
+    """``HOST:PORT`` of the API listener; a non-loopback host without a token, or a weak token, is refused."""
     host, colon, port = text.rpartition(":")
     try:
         if not colon:
@@ -324,8 +331,10 @@ def parse_api_address(text: str, token: str | None) -> tuple[str, int]:
     loopback = host == "localhost"
     with contextlib.suppress(ValueError):
         loopback = loopback or ipaddress.ip_address(host).is_loopback
-    if not loopback and not token:
-        raise ValueError(f"--api {text} listens beyond this machine: give --api-token to require a Bearer token")
+    if not loopback and token is None:
+        raise ValueError(f"--api {text} listens beyond this machine: give --api-token (or set COPILOT_API_TOKEN) "
+                         "to require a Bearer token")
+    check_api_token(token)
     return host, number
 
 
@@ -340,8 +349,10 @@ class ApiServer:
             def capture_signals(self):  # the proxy's runner owns SIGINT and SIGTERM
                 yield
 
+        from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
+
         self.server = Server(uvicorn.Config(app, host=host, port=port, log_level="warning", lifespan="off",
-                                            ws="websockets-sansio"))
+                                            ws=cut_stalled_writers(WebSocketsSansIOProtocol), ws_max_size=MAX_MESSAGE))
         self._task: asyncio.Task | None = None
 
     async def start(self) -> None:

@@ -247,7 +247,7 @@ def test_the_api_lists_trainees_and_refuses_a_bad_trainee_id_with_a_404_over_a_r
         assert 'copilot_progress_writes_total{result="failed"} 0' in client.get("/metrics").text
         page = client.get("/progress")
         assert page.status_code == 200 and "progress.js" in page.text
-        assert "trainees/${id}/progress" in client.get("/static/progress.js").text
+        assert "/trainees/${id}/progress" in client.get("/static/progress.js").text
         assert client.get("/static/vendor/uPlot.iife.min.js").status_code == 200
     recorder.close()
 

@@ -1,7 +1,11 @@
 // The progress page: trainees from GET /trainees, one trainee's sessions from
 // GET /trainees/{id}/progress, drawn with the vendored uPlot. No build step.
-// ?trainee=ID in the address picks the trainee shown (so a link can be shared).
+// ?trainee=ID in the address picks the trainee shown (so a link can be shared). Where the API
+// wants a token, give it as /progress#token=... (the fragment never reaches the server); every
+// request then sends it as Authorization: Bearer.
 "use strict";
+
+const TOKEN = new URLSearchParams(location.hash.slice(1)).get("token");
 
 const SUBSKILLS = ["hover", "turn", "strafe", "ascend_descend", "slow_stop"];
 const THRESHOLDS = [0.3, 0.7];
@@ -20,7 +24,9 @@ function status(text, kind) {
 }
 
 async function getJson(path) {
-  const response = await fetch(path, { headers: { accept: "application/json" } });
+  const headers = { accept: "application/json" };
+  if (TOKEN) headers.authorization = `Bearer ${TOKEN}`;
+  const response = await fetch(path, { headers });
   const body = await response.json().catch(() => ({}));
   if (!response.ok) throw new Error(body.detail || `${path}: HTTP ${response.status}`);
   return body;
@@ -36,7 +42,7 @@ function cell(row, text, numeric) {
 const fixed = (value, digits) => (value === null || value === undefined ? "–" : value.toFixed(digits));
 
 async function showTrainees(selected) {
-  const { trainees } = await getJson("trainees");
+  const { trainees } = await getJson("/trainees");
   const body = document.querySelector("#trainees tbody");
   body.replaceChildren();
   document.getElementById("no-trainees").hidden = trainees.length > 0;
@@ -122,12 +128,12 @@ function fillSessions(sessions) {
 }
 
 async function choose(id) {
-  history.replaceState(null, "", `?trainee=${id}`);
+  history.replaceState(null, "", `?trainee=${id}${location.hash}`);
   for (const b of document.querySelectorAll("#trainees button")) {
     b.setAttribute("aria-pressed", String(Number(b.dataset.id) === id));
   }
   try {
-    const { trainee, sessions } = await getJson(`trainees/${id}/progress`);
+    const { trainee, sessions } = await getJson(`/trainees/${id}/progress`);
     document.getElementById("who").textContent = `– ${trainee.name || "(unnamed)"}, ${sessions.length} sessions`;
     drawCharts(sessions);
     fillSessions(sessions);
