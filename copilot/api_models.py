@@ -111,6 +111,7 @@ class SessionProgress(Reply):
     started: str  # ISO 8601 UTC
     duration_s: float  # flight time: ticks x 20 ms
     ticks: int
+    task_fraction: float  # how far into the task it got: (last tick + 1) / the task's ticks
     mean_assistance: float
     tracking_rmse_m: float | None
     modes: list[str]

@@ -51,7 +51,7 @@ def test_the_accumulator_keeps_per_subskill_means_times_and_the_rmse_from_the_re
         acc.add(decision(k, x, alpha, subskill, score, mode="md-sc" if k < 20 else "nsc"))
     s = acc.summary("task complete")
     assert (s.trainee, s.task, s.started, s.ticks, s.bundle, s.modes) == ("ann", "A", T0, 31, "b1", ("md-sc", "nsc"))
-    assert s.duration_s == pytest.approx(31 * DT)
+    assert s.duration_s == pytest.approx(31 * DT) and s.task_fraction == 1.0  # k 45 of 40: capped
     assert s.mean_assistance == pytest.approx(np.mean([1 - t[2] for t in ticks]))
     errors = [np.linalg.norm(x[:3] - reference[k, :3]) for k, x, *_ in ticks if x is not None]
     assert s.tracking_rmse_m == pytest.approx(np.sqrt(np.mean(np.square(errors))))
@@ -85,7 +85,8 @@ def test_a_session_is_summarised_once_per_run_whichever_way_it_ends():
                              clock=iter(T0 + timedelta(minutes=i) for i in range(10)).__next__)
     sessions.arm("A", "ann", immediate=True)
     done = fly_ticks(sessions, tracker, 100)  # the task's end: k reaches T
-    assert [(s.trainee, s.ticks, s.end_reason, s.started) for s in done] == [("ann", 80, "task complete", T0)]
+    assert [(s.trainee, s.ticks, s.end_reason, s.started, s.task_fraction) for s in done] == [
+        ("ann", 80, "task complete", T0, 1.0)]
     sessions.arm("B", "bo", immediate=True)
     assert fly_ticks(sessions, tracker, 30) == []
     sessions.arm("A", "cy", immediate=True)  # armed over the running one
@@ -93,7 +94,7 @@ def test_a_session_is_summarised_once_per_run_whichever_way_it_ends():
     assert (replaced.trainee, replaced.task, replaced.ticks, replaced.end_reason) == ("bo", "B", 30, REPLACED)
     sessions.clear()  # DELETE /session
     [stopped] = fly_ticks(sessions, tracker, 1)
-    assert (stopped.trainee, stopped.ticks, stopped.end_reason) == ("cy", 20, STOPPED)
+    assert (stopped.trainee, stopped.ticks, stopped.end_reason, stopped.task_fraction) == ("cy", 20, STOPPED, 0.25)
     sessions.arm("A", "di", immediate=True)
     fly_ticks(sessions, tracker, 5)
     [landed] = fly_ticks(sessions, tracker, 1, flying=False) or [None]  # only 5 ticks: too short to keep
@@ -104,7 +105,7 @@ def test_a_session_is_summarised_once_per_run_whichever_way_it_ends():
 
 
 def summary(trainee="ann", minutes=0, score=0.4, task="A"):
-    return SessionSummary(trainee, task, T0 + timedelta(minutes=minutes), 49.5, 2475, 0.3, 0.8, ("md-sc",), "b1",
+    return SessionSummary(trainee, task, T0 + timedelta(minutes=minutes), 49.5, 2475, 0.99, 0.3, 0.8, ("md-sc",), "b1",
                           "task complete", {"hover": SubskillSummary(12.0, score, 0.2, 0.5),
                                             "turn": SubskillSummary(4.0, None, 0.6, None)})
 
@@ -131,8 +132,8 @@ def check_round_trip(url):
         assert first_session["subskills"] == {
             "hover": {"seconds": 12.0, "mean_score": 0.3, "mean_assistance": 0.2, "tracking_rmse_m": 0.5},
             "turn": {"seconds": 4.0, "mean_score": None, "mean_assistance": 0.6, "tracking_rmse_m": None}}
-        assert (first_session["task"], first_session["modes"], first_session["started"]) == (
-            "A", ["md-sc"], "2026-12-01T09:00:00Z")
+        assert (first_session["task"], first_session["modes"], first_session["started"], first_session["task_fraction"]
+                ) == ("A", ["md-sc"], "2026-12-01T09:00:00Z", 0.99)
         assert progress["sessions"][1]["task"] == "B" and again.progress(999) is None
         assert again.find("bo")["id"] == again.find(str(again.find("bo")["id"]))["id"] and again.find("zed") is None
     finally:
@@ -285,7 +286,7 @@ def test_copilot_progress_prints_the_table_and_plots_the_curves(tmp_path, capsys
     header = next(line for line in lines if line.startswith("#"))
     assert all(name in header for name in SUBSKILLS)
     rows = [line for line in lines if line[:1].isdigit()]
-    assert len(rows) == 3 and "0.30   12s" in rows[0] and "0.70   12s" in rows[2] and "2026-12-01 09:02" in rows[2]
+    assert len(rows) == 3 and "99%" in rows[0] and "0.30   12s" in rows[0] and "0.70   12s" in rows[2] and "2026-12-01 09:02" in rows[2]
     assert (tmp_path / "ann.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     missing = cli("zed", "--db", db)
     assert missing.returncode == 2 and "no trainee 'zed'" in missing.stderr and "'ann'" in missing.stderr
@@ -325,6 +326,7 @@ def test_a_real_flight_through_the_service_stores_its_session_when_it_ends(tmp_p
         assert started, f"the session did not run 5 s: {sessions.current}\n{log.read_text()}"
         assert wait_for(lambda: service.copilot.progress.counts["stored"] == 1, 5)
         flown = [d for d in service.decisions if d.k is not None]
+        length = len(service.copilot.core.references["A"])
         listed = httpx.get(service.api + "/trainees").json()["trainees"]
     assert [(t["name"], t["sessions"]) for t in listed] == [("sam", 1)]
     store = ProgressStore(str(db))  # the service has stopped: read the file afresh
@@ -334,6 +336,65 @@ def test_a_real_flight_through_the_service_stores_its_session_when_it_ends(tmp_p
         store.close()
     assert session["task"] == "A" and session["end_reason"] == STOPPED and session["modes"] == ["md-sc"]
     assert session["ticks"] == len(flown) >= 250 and session["duration_s"] == pytest.approx(len(flown) * DT)
+    assert session["task_fraction"] == pytest.approx((flown[-1].k + 1) / length)
     assert session["mean_assistance"] == pytest.approx(np.mean([d.assistance for d in flown]))
     assert 0 < session["tracking_rmse_m"] < 5 and sum(p["seconds"] for p in session["subskills"].values()) > 4
     assert all(0 <= p["mean_score"] <= 1 for p in session["subskills"].values() if p["mean_score"] is not None)
+
+
+def test_the_tests_own_sessions_go_to_a_throwaway_store_not_the_users():
+    from copilot.progress.store import default_url
+
+    assert default_url().startswith("sqlite:///") and "copilot-tests-progress-" in default_url()
+
+
+def test_the_default_store_is_a_file_in_the_users_data_folder_and_progress_db_picks_another(monkeypatch, tmp_path):
+    from copilot.cli import _progress_db, build_parser
+    from copilot.progress.store import default_url
+
+    monkeypatch.delenv("COPILOT_PROGRESS_DB")
+    monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path))
+    assert default_url() == f"sqlite:///{tmp_path}/skill-copilot/progress.db"
+    monkeypatch.delenv("XDG_DATA_HOME")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert default_url() == f"sqlite:///{tmp_path}/home/.local/share/skill-copilot/progress.db"
+    args = build_parser().parse_args(["demo", "--progress-db", "off"])
+    assert _progress_db(args.progress_db) is None
+    assert _progress_db(build_parser().parse_args(["proxy"]).progress_db) == default_url()
+    assert _progress_db("postgresql://u@h/school") == "postgresql://u@h/school"
+
+
+CHROMIUM = shutil.which("chromium")
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="no chromium on PATH: install Debian's (`apt-get install chromium`)")
+def test_the_progress_page_lists_the_trainees_and_draws_their_curves_in_a_real_browser(tmp_path):
+    from playwright.sync_api import sync_playwright
+
+    store = ProgressStore(str(tmp_path / "p.db"))
+    for i in range(3):
+        store.add(summary("ann", i, 0.3 + 0.2 * i))
+    store.add(summary("bo", 5))
+    state = CopilotState(DecisionCore(None, DecisionConfig(mode="nsc")))
+    state.progress = recorder = ProgressRecorder(store, SessionTracker({}))
+    errors = []
+    with ApiThread(state) as client, sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        try:
+            page = browser.new_page(viewport={"width": 1200, "height": 900})
+            page.on("pageerror", lambda error: errors.append(str(error)))
+            page.goto(f"{client.base_url}/progress")
+            page.wait_for_function("document.querySelectorAll('#sessions tbody tr').length === 3")
+            assert page.locator("#trainees button").all_inner_texts() == ["ann", "bo"]
+            assert page.locator("#scores canvas").count() == 1 and page.locator("#assist canvas").count() == 1
+            assert "hover 0.70 (12 s)" in page.locator("#sessions tbody tr").nth(2).inner_text()
+            page.locator("#trainees button", has_text="bo").click()
+            page.wait_for_function("document.querySelectorAll('#sessions tbody tr').length === 1")
+            assert "trainee=2" in page.url
+            page.screenshot(path=str(tmp_path / "progress-page.png"), full_page=True)
+            page.goto(f"{client.base_url}/progress?trainee=99")
+            page.wait_for_function("document.getElementById('status').textContent.includes('no trainee with id 99')")
+        finally:
+            browser.close()
+    recorder.close()
+    assert errors == []

@@ -26,13 +26,14 @@ def format_progress(progress: dict) -> str:
     trainee, rows = progress["trainee"], progress["sessions"]
     name = trainee["name"] or "(unnamed)"
     lines = [f"trainee {name} (id {trainee['id']}): {len(rows)} session{'s' * (len(rows) != 1)}",
-             "per sub-skill: mean score (0 novice .. 1 expert) and seconds in it; assist = mean 1 - alpha; "
-             "RMSE = position error from the task's expert reference", ""]
-    header = ["#", "started (UTC)", "task", "time"] + list(SUBSKILLS) + ["assist", "RMSE m", "modes", "ended"]
+             "flown: how far into the task; per sub-skill: mean score (0 novice .. 1 expert) and seconds in it; "
+             "assist: mean 1 - alpha; RMSE: position error from the task's expert reference", ""]
+    header = ["#", "started (UTC)", "task", "flown", "time"] + list(SUBSKILLS) + ["assist", "RMSE m", "modes", "ended"]
     table = [header]
     for i, s in enumerate(rows, start=1):
         rmse = "-" if s["tracking_rmse_m"] is None else f"{s['tracking_rmse_m']:.2f}"
-        table.append([str(i), s["started"][:16].replace("T", " "), s["task"], f"{s['duration_s']:.0f}s",
+        table.append([str(i), s["started"][:16].replace("T", " "), s["task"], f"{s['task_fraction']:.0%}",
+                      f"{s['duration_s']:.0f}s",
                       *(_cell(s["subskills"].get(k)) for k in SUBSKILLS),
                       f"{s['mean_assistance']:.2f}", rmse, ",".join(s["modes"]), s["end_reason"]])
     widths = [max(len(row[c]) for row in table) for c in range(len(header))]
@@ -54,6 +55,8 @@ def plot_progress(progress: dict, path: str | Path) -> Path:
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(8.0, 6.0), sharex=True, height_ratios=(3, 2))
     for k in SUBSKILLS:
         scores = [s["subskills"].get(k, {}).get("mean_score") for s in rows]
+        if all(v is None for v in scores):
+            continue  # never flown (task A has no turn): no empty entry in the legend
         top.plot(number, [float("nan") if v is None else v for v in scores], marker="o", color=SUBSKILL_COLOURS[k],
                  label=k)
     for threshold in SCORE_THRESHOLDS:

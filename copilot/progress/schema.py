@@ -6,7 +6,7 @@ the queries are written against, and a test checks the two agree (Alembic's
 migration fails the suite.
 
     trainees           id, name (unique; "" is the unnamed trainee), created_at
-    sessions           id, trainee_id, task, started_at (UTC), duration_s, ticks, mean_assistance,
+    sessions           id, trainee_id, task, started_at (UTC), duration_s, ticks, task_fraction, mean_assistance,
                        tracking_rmse_m, modes ("md-sc" or "md-sc,nsc" after a switch), bundle, end_reason
     session_subskills  (session_id, subskill), seconds, mean_score, mean_assistance, tracking_rmse_m
 """
@@ -36,6 +36,7 @@ sessions = Table(
     Column("started_at", DateTime(timezone=True), nullable=False),
     Column("duration_s", Float, nullable=False),  # flight time: ticks x 20 ms
     Column("ticks", Integer, nullable=False),
+    Column("task_fraction", Float, nullable=False),  # how far into the task: (last k + 1) / T
     Column("mean_assistance", Float, nullable=False),  # mean of 1 - alpha
     Column("tracking_rmse_m", Float),  # position RMSE from the expert reference, m
     Column("modes", String(200), nullable=False),

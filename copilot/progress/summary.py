@@ -4,7 +4,9 @@
 None); ``summary(end_reason)`` gives the ``SessionSummary`` the store keeps. What is kept:
 
 - the session's trainee, task, start (UTC wall time, passed in) and duration (its ticks x 50 Hz:
-  flight time, so a sped-up simulator's session lasts as long as the task, not the wall clock);
+  flight time, so a sped-up simulator's session lasts as long as the task, not the wall clock),
+  and how far into the task it got (the last tick's k + 1 over the task's length: a landing
+  a few ticks before the end still reads as the whole task, whatever the end reason says);
 - per sub-skill, as the classifier named it tick by tick: seconds in it, the mean of the score
   alpha came from (``decision.score``: the sub-skill's own score under md-sc, the global one under
   sd-sc), the mean assistance (1 - alpha) and the position RMSE;
@@ -46,6 +48,7 @@ class SessionSummary:
     started: datetime  # UTC
     duration_s: float
     ticks: int
+    task_fraction: float  # (last k + 1) / T
     mean_assistance: float
     tracking_rmse_m: float | None
     modes: tuple[str, ...]
@@ -90,6 +93,7 @@ class SummaryAccumulator:
     _total: _Sums = field(default_factory=_Sums)
     _by_subskill: dict[str, _Sums] = field(default_factory=lambda: {s: _Sums() for s in SUBSKILLS})
     _modes: dict[str, None] = field(default_factory=dict)  # in the order first flown
+    _last_k: int = -1
 
     @property
     def ticks(self) -> int:
@@ -107,6 +111,7 @@ class SummaryAccumulator:
         if decision.subskill is not None:
             self._by_subskill[decision.subskill].add(assistance, decision.score, squared_error)
         self._modes.setdefault(decision.mode)
+        self._last_k = decision.k
 
     def summary(self, end_reason: str) -> SessionSummary:
         total = self._total
@@ -116,6 +121,7 @@ class SummaryAccumulator:
             for name, sums in self._by_subskill.items() if sums.ticks}
         return SessionSummary(
             trainee=self.trainee, task=self.task, started=self.started, duration_s=total.ticks * DT,
-            ticks=total.ticks, mean_assistance=total.assistance / total.ticks if total.ticks else 0.0,
+            ticks=total.ticks, task_fraction=min(1.0, (self._last_k + 1) / len(self.reference)),
+            mean_assistance=total.assistance / total.ticks if total.ticks else 0.0,
             tracking_rmse_m=total.rmse, modes=tuple(self._modes), bundle=self.bundle, end_reason=end_reason,
             subskills=subskills)

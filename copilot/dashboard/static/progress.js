@@ -112,6 +112,7 @@ function fillSessions(sessions) {
     cell(row, String(i + 1), true);
     cell(row, s.started.slice(0, 16).replace("T", " "));
     cell(row, s.task);
+    cell(row, `${Math.round(100 * s.task_fraction)}%`, true);
     cell(row, s.duration_s.toFixed(0), true);
     const parts = row.insertCell();
     for (const k of SUBSKILLS) {

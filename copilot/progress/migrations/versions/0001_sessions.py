@@ -30,6 +30,7 @@ def upgrade() -> None:
         sa.Column("started_at", sa.DateTime(timezone=True), nullable=False),
         sa.Column("duration_s", sa.Float, nullable=False),
         sa.Column("ticks", sa.Integer, nullable=False),
+        sa.Column("task_fraction", sa.Float, nullable=False),
         sa.Column("mean_assistance", sa.Float, nullable=False),
         sa.Column("tracking_rmse_m", sa.Float),
         sa.Column("modes", sa.String(200), nullable=False),
