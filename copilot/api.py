@@ -10,8 +10,8 @@ never touch the flight.
     GET  /skills            sub-skill, confidence, scores, alpha, assistance, session, t
     GET  /session           the session (or null); POST|PUT {"task", "trainee", "start"} arms one; DELETE ends it
     GET  /mode              the mode; PUT {"mode": "sd-sc"} changes it
-    GET  /health            links, telemetry age, fallbacks by reason, bundle id and metrics
-    GET  /metrics           Prometheus text: ticks, fallbacks, decision latency, frames per link
+    GET  /health            links (with receive buffers and per-peer counters), telemetry age, fallbacks, bundle
+    GET  /metrics           Prometheus text: ticks, fallbacks, decision latency, frames per link, per-peer traffic
     WS   /stream            /skills at 20 Hz
     GET  /docs              OpenAPI
 
@@ -134,9 +134,12 @@ class CopilotState:
         links, fallbacks, age = {}, {}, None
         if self.proxy is not None:
             core = self.proxy.core
+            peers = self.proxy.peer_stats(now)
             for name, c in core.counters.items():
                 links[name] = {"url": self.proxy.urls.get(name), "frames_in": c.frames_in, "frames_out": c.frames_out,
-                               "parse_errors": c.parse_errors, "drops": c.drops}
+                               "parse_errors": c.parse_errors, "drops": c.drops,
+                               "receive_buffer": getattr(self.proxy.links.get(name), "receive_buffer", None),
+                               "peers": peers.get(name, {})}
             fallbacks = dict(core.fallback_counts)
             age = core.state.age(now)
         stale = age is None or age > self.core.config.stale_after_s
@@ -168,7 +171,25 @@ class CopilotState:
             for name, c in core.counters.items():
                 lines.append(f'copilot_frames_total{{link="{name}",direction="in"}} {c.frames_in}')
                 lines.append(f'copilot_frames_total{{link="{name}",direction="out"}} {c.frames_out}')
+            lines += self._peer_metrics()
         return "\n".join(lines) + "\n"
+
+    def _peer_metrics(self) -> list[str]:
+        """Receive buffers per UDP link; datagrams, bytes, drops and rate per peer."""
+        lines = ["# TYPE copilot_receive_buffer_bytes gauge"]
+        lines += [f'copilot_receive_buffer_bytes{{link="{name}"}} {link.receive_buffer}'
+                  for name, link in self.proxy.links.items() if hasattr(link, "receive_buffer")]
+        series = {"datagrams": ("copilot_peer_datagrams_total", "counter"),
+                  "bytes": ("copilot_peer_bytes_total", "counter"),
+                  "dropped": ("copilot_peer_dropped_datagrams_total", "counter"),  # over the flood budget
+                  "empty": ("copilot_peer_empty_datagrams_total", "counter"),
+                  "rate": ("copilot_peer_datagrams_per_second", "gauge")}
+        peers = self.proxy.peer_stats(self.clock())
+        for key, (name, kind) in series.items():
+            lines.append(f"# TYPE {name} {kind}")
+            lines += [f'{name}{{link="{link}",peer="{peer}"}} {stats[key]}'
+                      for link, by_peer in peers.items() for peer, stats in by_peer.items()]
+        return lines
 
     # -- changes --------------------------------------------------------------------------------
     def start_session(self, body: dict) -> dict:

@@ -9,6 +9,9 @@
 accepted too.) A link only moves bytes: whatever arrives goes to ``on_receive(link, data,
 peer)``, and ``send(data)`` is the one place bytes leave. The MAVLink logic lives in
 ``copilot.mavlink``; a send that fails is reported as 0 peers reached, never raised.
+A UDP link counts what each peer sends and, given a ``Budget``, drops a flooding peer's
+datagrams before they are parsed (``copilot.peers``); its socket asks the kernel for a receive
+buffer that holds a burst, and warns, naming the sysctl, when the kernel grants less.
 ``until_signalled`` runs a service (sim, proxy, demo) until SIGINT/SIGTERM, so links close.
 """
 
@@ -20,11 +23,13 @@ import itertools
 import logging
 import signal
 import socket
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
 from copilot.mavlink.errors import ConnectionStringError
+from copilot.peers import Budget, PeerTable
 
 __all__ = ["PX4_SITL_PEERS", "Endpoint", "parse_connection_string", "open_link", "Link", "until_signalled"]
 
@@ -35,8 +40,15 @@ PX4_SITL_PEERS = ("udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540")
 
 _KINDS = {"udpin": "udpin", "udp": "udpin", "udpout": "udpout", "tcpin": "tcpin", "tcp": "tcp"}
 _MAX_TCP_BUFFER = 1 << 20  # bytes queued for a slow TCP client before its frames are dropped
-_READ_BATCH = 64  # datagrams read per loop wake-up before other callbacks get a turn
-_UDP_RECEIVE_BUFFER = 1 << 21  # bytes; ~100 ms of frames at 20,000 frames/s (capped by net.core.rmem_max)
+# Datagrams read per loop wake-up before the other links and the tick get a turn: a wake-up
+# costs about one datagram's processing, so larger batches save little, while each batch
+# (~1 ms of frames, ~0.1 ms of dropped junk) is what a frame on another link may wait.
+_READ_BATCH = 64
+# Bytes of receive buffer asked per UDP socket. Linux charges ~830 B of buffer per small
+# datagram (its bookkeeping, not the 50 payload bytes) against twice the size asked, so 4 MiB
+# holds ~10,000 datagrams: a burst of that many is read, not dropped, however slowly the loop
+# gets to it. net.core.rmem_max caps it (208 KiB by default: ~500 datagrams).
+_UDP_RECEIVE_BUFFER = 1 << 22
 
 
 @dataclass(frozen=True)
@@ -71,6 +83,7 @@ class Link:
     """One endpoint's transport. ``stream`` says whether ``peer`` chunks form a byte stream."""
 
     stream = False
+    peer_table: PeerTable | None = None  # per-peer counters (UDP links)
 
     def __init__(self, endpoint: Endpoint, on_receive: OnReceive, name: str | None = None):
         self.endpoint = endpoint
@@ -107,12 +120,28 @@ class _UdpLink(Link):
     """
 
     _sock: socket.socket | None = None
+    receive_buffer = 0  # bytes of receive buffer the kernel granted
+
+    def __init__(self, endpoint: Endpoint, on_receive: OnReceive, name: str | None = None, *,
+                 receive_buffer: int = _UDP_RECEIVE_BUFFER, peer_budget: Budget | None = None):
+        super().__init__(endpoint, on_receive, name)
+        self.receive_buffer_asked = receive_buffer
+        self.peer_table = PeerTable(peer_budget)
 
     def _open_socket(self) -> socket.socket:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.setblocking(False)
-        with contextlib.suppress(OSError):  # rides out a scheduling hiccup at high rates
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, _UDP_RECEIVE_BUFFER)
+        asked = self.receive_buffer_asked
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, asked)
+        granted = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+        self.receive_buffer = granted // 2 if sys.platform == "linux" else granted  # Linux reports it doubled
+        if self.receive_buffer < asked:
+            log.warning(
+                "%s: the kernel granted a %d KiB receive buffer of the %d KiB asked, so a burst of more than "
+                "~%d datagrams is lost; raise the cap: sysctl -w net.core.rmem_max=%d",
+                self.name, self.receive_buffer >> 10, asked >> 10, self.receive_buffer // 415, asked,
+            )
         return sock
 
     def _start_reading(self, sock: socket.socket) -> None:
@@ -121,7 +150,7 @@ class _UdpLink(Link):
         self._loop.add_reader(sock.fileno(), self._read_ready)
 
     def _read_ready(self) -> None:
-        recvfrom = self._sock.recvfrom
+        recvfrom, admit, now = self._sock.recvfrom, self.peer_table.admit, time.monotonic()
         for _ in range(_READ_BATCH):
             try:
                 data, addr = recvfrom(65536)
@@ -130,7 +159,8 @@ class _UdpLink(Link):
             except OSError as exc:  # ICMP port unreachable before the other side listens
                 log.debug("%s: %s", self.name, exc)
                 return
-            self._received(data, addr)
+            if admit(addr, len(data), now):
+                self._received(data, addr, now)
 
     @property
     def address(self) -> tuple[str, int]:
@@ -145,8 +175,9 @@ class _UdpLink(Link):
 class UdpInLink(_UdpLink):
     """A UDP server: every address that sent something in the last ``peer_timeout`` s is a peer."""
 
-    def __init__(self, endpoint: Endpoint, on_receive: OnReceive, name: str | None = None, peer_timeout: float = 10.0):
-        super().__init__(endpoint, on_receive, name)
+    def __init__(self, endpoint: Endpoint, on_receive: OnReceive, name: str | None = None, peer_timeout: float = 10.0,
+                 **options):
+        super().__init__(endpoint, on_receive, name, **options)
         self.peer_timeout = peer_timeout
         self.peers: dict[tuple, float] = {}  # address -> time.monotonic() of its last datagram
 
@@ -155,10 +186,10 @@ class UdpInLink(_UdpLink):
         sock.bind((self.endpoint.host, self.endpoint.port))
         self._start_reading(sock)
 
-    def _received(self, data: bytes, addr) -> None:
+    def _received(self, data: bytes, addr, now: float) -> None:
         if addr not in self.peers:
             log.info("%s: new peer %s:%s", self.name, *addr[:2])
-        self.peers[addr] = time.monotonic()
+        self.peers[addr] = now
         self._on_receive(self, data, addr)
 
     def send(self, data: bytes) -> int:
@@ -175,6 +206,7 @@ class UdpInLink(_UdpLink):
         gone = [addr for addr, seen in self.peers.items() if now - seen > self.peer_timeout]
         for addr in gone:
             del self.peers[addr]
+            self.peer_table.forget(addr)
             log.info("%s: peer %s:%s silent for %.0f s, forgotten", self.name, *addr[:2], self.peer_timeout)
         return gone
 
@@ -187,7 +219,7 @@ class UdpOutLink(_UdpLink):
         sock.connect((self.endpoint.host, self.endpoint.port))
         self._start_reading(sock)
 
-    def _received(self, data: bytes, addr) -> None:
+    def _received(self, data: bytes, addr, now: float) -> None:
         self._on_receive(self, data, addr)
 
     def send(self, data: bytes) -> int:
@@ -294,10 +326,15 @@ class TcpLink(_TcpLink):
 _LINKS = {"udpin": UdpInLink, "udpout": UdpOutLink, "tcpin": TcpInLink, "tcp": TcpLink}
 
 
-async def open_link(url: str, on_receive: OnReceive, name: str | None = None) -> Link:
-    """Parse ``url`` and open its transport (binding, listening or connecting)."""
+async def open_link(url: str, on_receive: OnReceive, name: str | None = None, *,
+                    receive_buffer: int = _UDP_RECEIVE_BUFFER, peer_budget: Budget | None = None) -> Link:
+    """Parse ``url`` and open its transport (binding, listening or connecting).
+
+    ``receive_buffer`` (bytes asked of the kernel) and ``peer_budget`` apply to UDP links.
+    """
     endpoint = parse_connection_string(url)
-    link = _LINKS[endpoint.kind](endpoint, on_receive, name)
+    options = {"receive_buffer": receive_buffer, "peer_budget": peer_budget} if endpoint.kind.startswith("udp") else {}
+    link = _LINKS[endpoint.kind](endpoint, on_receive, name, **options)
     await link.open()
     return link
 

@@ -31,6 +31,7 @@ from typing import Protocol
 import numpy as np
 
 from copilot.links import PX4_SITL_PEERS, Link, open_link
+from copilot.peers import Budget
 from copilot.mavlink.core import ProxyCore, Tick, Transmit
 from copilot.mavlink.tlog import TlogWriter
 
@@ -156,6 +157,13 @@ class ProxyConfig:
     """Log the per-endpoint counters this often (0: never)."""
     signing_key: bytes | None = None
     """MAVLink 2 signing secret (32 bytes): lets the proxy re-sign the signed frames it changes."""
+    receive_buffer: int = 1 << 22
+    """Bytes of receive buffer each UDP socket asks the kernel for (net.core.rmem_max caps it)."""
+    peer_rate: float = 1_000_000.0
+    """Bytes/s each pilot-side UDP peer may sustain (a datagram costs its length + 64); over it,
+    its datagrams are dropped unread and counted (0: no limit). ~100x a busy ground station."""
+    peer_burst: float = 2_000_000.0
+    """Bytes such a peer may send at once above ``peer_rate``: a burst of ~15,000 small frames."""
 
 
 class Proxy:
@@ -182,8 +190,11 @@ class Proxy:
         self.tlog.write(raw, time.time())
 
     async def start(self) -> None:
-        for name, url in self.urls.items():
-            link = await open_link(url, self._on_receive, name)
+        config = self.config
+        budget = Budget(config.peer_rate, config.peer_burst) if config.peer_rate else None
+        for name, url in self.urls.items():  # the vehicle is trusted: it has no budget
+            link = await open_link(url, self._on_receive, name, receive_buffer=config.receive_buffer,
+                                   peer_budget=None if name == "vehicle" else budget)
             link.on_peer_gone = self._on_peer_gone
             self.links[name] = link
             log.info("%s: %s", name, url)
@@ -239,12 +250,22 @@ class Proxy:
         if self.config.stats_every_s:
             self.log_counters()
 
+    def peer_stats(self, now: float) -> dict[str, dict[str, dict]]:
+        """Per link, per UDP peer ("host:port"): datagrams, bytes, dropped, empty, rate (datagrams/s)."""
+        return {name: {":".join(map(str, peer[:2])): stats.as_dict(now) for peer, stats in link.peer_table.peers.items()}
+                for name, link in self.links.items() if link.peer_table is not None}
+
     def log_counters(self) -> None:
         for name, c in self.core.counters.items():
             log.info(
                 "%-7s in %d frames/%d B, out %d frames/%d B, parse errors %d, garbage %d B, drops %d",
                 name, c.frames_in, c.bytes_in, c.frames_out, c.bytes_out, c.parse_errors, c.garbage_bytes, c.drops,
             )
+        for name, peers in self.peer_stats(time.monotonic()).items():
+            for peer, stats in peers.items():
+                if stats["dropped"] or stats["empty"]:
+                    log.info("%-7s peer %s: %d datagrams over budget dropped, %d empty, %.0f datagrams/s",
+                                name, peer, stats["dropped"], stats["empty"], stats["rate"])
         if self.core.fallback_counts:
             log.info("assist fallbacks: %s", dict(self.core.fallback_counts))
 

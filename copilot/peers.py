@@ -1,0 +1,90 @@
+"""Per-peer accounting and flood budgets of the UDP links, sans-IO (time is passed in).
+
+A UDP socket hands datagrams over in arrival order, so one peer's flood queues ahead of every
+other peer's frames on the same socket. The link cannot reorder the kernel's queue, but it can
+make a flood cheap: ``PeerTable.admit`` runs before any parsing, and a peer over its budget
+has its datagrams dropped there, counted, for the cost of a dict lookup. The other peers'
+frames, read in the same batches, then wait behind junk that costs ~1 us a datagram instead
+of a parse each, and the reader keeps up, so the kernel has no reason to drop them.
+
+The budget is a token bucket in bytes: a datagram costs its length plus ``DATAGRAM_COST``
+(so empty ones count too), ``rate`` bytes/s refill it up to ``burst``. An empty datagram carries
+nothing MAVLink can use: it is dropped and counted whatever the budget says.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["DATAGRAM_COST", "Budget", "PeerStats", "PeerTable"]
+
+DATAGRAM_COST = 64  # bytes charged per datagram on top of its length: the per-datagram work
+
+
+@dataclass(frozen=True)
+class Budget:
+    rate: float  # bytes/s a peer may sustain (its datagrams' lengths plus DATAGRAM_COST each)
+    burst: float  # bytes it may send at once above the rate (the bucket's size)
+
+
+@dataclass(slots=True)
+class PeerStats:
+    """One peer's counters: datagrams and bytes received, what was dropped and why, its rate."""
+
+    datagrams: int = 0  # received, dropped ones included
+    bytes: int = 0
+    dropped: int = 0  # over the budget
+    empty: int = 0  # empty datagrams (dropped too)
+    rate: float = 0.0  # datagrams/s over the last full second
+    tokens: float = 0.0  # bytes of budget left
+    refilled_at: float = 0.0  # s, when tokens were last topped up
+    window_start: float = 0.0  # s, start of the second being counted for ``rate``
+    window_count: int = 0
+
+    def as_dict(self, now: float) -> dict:
+        rate = self.rate if now - self.window_start < 2.0 else 0.0  # silent for a second: 0
+        return {"datagrams": self.datagrams, "bytes": self.bytes, "dropped": self.dropped, "empty": self.empty,
+                "rate": round(rate, 1)}
+
+
+class PeerTable:
+    """Counters (and, with a ``budget``, a token bucket) per peer of one link."""
+
+    def __init__(self, budget: Budget | None = None):
+        self.budget = budget
+        self.peers: dict[object, PeerStats] = {}
+
+    def admit(self, peer, nbytes: int, now: float) -> bool:
+        """Count a datagram of ``nbytes`` from ``peer``; False: drop it unread (empty, or over budget)."""
+        stats = self.peers.get(peer)
+        if stats is None:
+            burst = 0.0 if self.budget is None else self.budget.burst
+            stats = self.peers[peer] = PeerStats(tokens=burst, refilled_at=now, window_start=now)
+        stats.datagrams += 1
+        stats.bytes += nbytes
+        if now - stats.window_start >= 1.0:
+            stats.rate = stats.window_count / (now - stats.window_start)
+            stats.window_start, stats.window_count = now, 0
+        stats.window_count += 1
+        if not nbytes:
+            stats.empty += 1
+            return False
+        budget = self.budget
+        if budget is None:
+            return True
+        tokens = min(budget.burst, stats.tokens + (now - stats.refilled_at) * budget.rate)
+        stats.refilled_at = now
+        cost = nbytes + DATAGRAM_COST
+        if tokens < cost:
+            stats.tokens = tokens
+            stats.dropped += 1
+            return False
+        stats.tokens = tokens - cost
+        return True
+
+    def forget(self, peer) -> None:
+        self.peers.pop(peer, None)
+
+    def totals(self) -> tuple[int, int]:
+        """(dropped over budget, empty) over every peer still known."""
+        return sum(s.dropped for s in self.peers.values()), sum(s.empty for s in self.peers.values())
