@@ -18,7 +18,7 @@ assist, one udpin pilot link and one udpin vehicle link; this process plays pilo
 Targets (issue 12): burst delivery >= 95% where the kernel grants the buffer asked for;
 p99 added latency <= 2 ms under each kind of junk.
 
-    .venv/bin/python bench/flood.py [--seconds 5] [--junk-rate 20000]
+    .venv/bin/python bench/flood.py [--seconds 5] [--junk-rate 100000] [--policy fifo]
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ def fifo(priority: int) -> bool:
     return os.sched_getscheduler(0) == os.SCHED_FIFO
 
 
-def serve_proxy(pilot_port: int, vehicle_port: int, receive_buffer: int, policy: str) -> None:
+def serve_proxy(pilot_port: int, vehicle_port: int, receive_buffer: int, policy: str, budget: bool) -> None:
     import asyncio
 
     if policy == "fifo":
@@ -63,7 +63,7 @@ def serve_proxy(pilot_port: int, vehicle_port: int, receive_buffer: int, policy:
     from copilot.proxy import Proxy, ProxyConfig
 
     config = ProxyConfig(vehicle=f"udpin:127.0.0.1:{vehicle_port}", pilots=[f"udpin:127.0.0.1:{pilot_port}"],
-                         stats_every_s=0, receive_buffer=receive_buffer)
+                         stats_every_s=0, receive_buffer=receive_buffer, **({} if budget else {"peer_rate": 0}))
     asyncio.run(until_signalled(Proxy(config).run()))
 
 
@@ -107,11 +107,11 @@ def rmem_at_least(size: int):
 
 
 @contextlib.contextmanager
-def running_proxy(cpu: int, receive_buffer: int, policy: str):
+def running_proxy(cpu: int, receive_buffer: int, policy: str, budget: bool = True):
     """(pilot socket, vehicle socket, proxy's pilot address, proxy's vehicle address), connected."""
     pilot_port, vehicle_port = free_port(), free_port()
     code = (f"import os, sys; os.sched_setaffinity(0, {{{cpu}}}); sys.path.insert(0, 'bench'); import flood; "
-            f"flood.serve_proxy({pilot_port}, {vehicle_port}, {receive_buffer}, {policy!r})")
+            f"flood.serve_proxy({pilot_port}, {vehicle_port}, {receive_buffer}, {policy!r}, {budget})")
     proxy = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.DEVNULL)
     pilot, vehicle = big_socket(), big_socket()
     to_pilot, to_vehicle = ("127.0.0.1", pilot_port), ("127.0.0.1", vehicle_port)
@@ -163,35 +163,37 @@ def burst(cpu: int, receive_buffer: int, policy: str) -> tuple[int, float, int]:
     return delivered, took, dropped
 
 
-def junk_source(kind: str, to: tuple[str, int], rate: float, seconds: float, cpu: int) -> None:
-    """Another process: ``kind`` of junk at ``rate`` datagrams/s from its own socket."""
-    os.sched_setaffinity(0, {cpu})
+def junk_pool(kind: str) -> list[bytes]:
     rng = random.Random(1)
-    valid = burst_frames(64)
     if kind == "random bytes":
-        pool = [rng.randbytes(rng.randint(1, 512)) for _ in range(256)]
-    elif kind == "empty datagrams":
-        pool = [b""]
-    else:
-        pool = []
-        for k in range(256):
-            frame = bytearray(valid[k % len(valid)])
-            if k % 2:
-                frame[rng.randrange(1, len(frame))] ^= 1 << rng.randrange(8)  # a bit flipped
-            else:
-                del frame[rng.randrange(1, len(frame)) :]  # cut short
-            pool.append(bytes(frame))
+        return [rng.randbytes(rng.randint(1, 512)) for _ in range(256)]
+    if kind == "empty datagrams":
+        return [b""] * 256
+    pool = []
+    for k, frame in enumerate(map(bytearray, burst_frames(256))):
+        if k % 2:
+            frame[rng.randrange(1, len(frame))] ^= 1 << rng.randrange(8)  # a bit flipped
+        else:
+            del frame[rng.randrange(1, len(frame)) :]  # cut short
+        pool.append(bytes(frame))
+    return pool
+
+
+def junk_source(kind: str, to: tuple[str, int], rate: float, cpu: int, started, stop, sent) -> None:
+    """Another process: ``kind`` of junk from its own socket, ``rate`` datagrams/s (0: as fast as it can)."""
+    os.sched_setaffinity(0, {cpu})
+    pool = junk_pool(kind)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    per_ms = max(1, int(rate / 1000))
-    start, sent = time.perf_counter(), 0
-    while (elapsed := time.perf_counter() - start) < seconds:
-        for _ in range(per_ms):
+    sendto, count, start = sock.sendto, 0, time.perf_counter()
+    started.set()
+    while not stop.is_set():
+        for datagram in pool:
             with contextlib.suppress(OSError):
-                sock.sendto(pool[sent & 0xFF if len(pool) > 1 else 0], to)
-            sent += 1
-        delay = sent / rate - elapsed
-        if delay > 0:
+                sendto(datagram, to)
+        count += len(pool)
+        if rate and (delay := count / rate - (time.perf_counter() - start)) > 0:
             time.sleep(delay)
+    sent.value = count / (time.perf_counter() - start)
 
 
 def timed_commands(pilot, vehicle, to_pilot, to_vehicle, seconds: float) -> np.ndarray:
@@ -213,37 +215,43 @@ def timed_commands(pilot, vehicle, to_pilot, to_vehicle, seconds: float) -> np.n
     return np.array(samples[5:])  # drop the warm-up
 
 
-def latency_under_junk(cpu: int, junk_cpu: int, seconds: float, rate: float, policy: str) -> None:
-    with running_proxy(cpu, ASKED, policy) as (pilot, vehicle, to_pilot, to_vehicle):
+def latency_under_junk(cpu: int, junk_cpu: int, seconds: float, rate: float, policy: str, budget: bool) -> None:
+    with running_proxy(cpu, ASKED, policy, budget) as (pilot, vehicle, to_pilot, to_vehicle):
         quiet = timed_commands(pilot, vehicle, to_pilot, to_vehicle, seconds)
         base = np.percentile(quiet, 50)
-        print(f"\nadded latency of valid SET_ATTITUDE_TARGETs at 50 Hz, us over the quiet median ({base:.0f} us), "
-              f"junk at {rate:,.0f} datagrams/s from another port to the same proxy socket")
-        print(f"{'phase':18s} {'n':>5s} {'p50':>7s} {'p99':>7s} {'max':>7s}")
+        print(f"\nadded latency of valid SET_ATTITUDE_TARGETs at 50 Hz, us over the quiet median ({base:.0f} us); "
+              f"junk {'at ' + format(rate, ',.0f') if rate else 'as fast as one process sends'} datagrams/s from "
+              f"another port to the same proxy socket; "
+              + ("per-peer budget on (the default)" if budget else "no per-peer budget (peer_rate=0, every datagram parsed)"))
+        print(f"{'phase':18s} {'n':>5s} {'p50':>7s} {'p99':>7s} {'max':>7s} {'junk/s':>9s}")
 
-        def row(name: str, values: np.ndarray, verdict: str = "") -> None:
+        def row(name: str, values: np.ndarray, junk: float = 0.0, verdict: str = "") -> None:
             p50, p99, top = np.percentile(values, [50, 99, 100]) - base if len(values) else (np.nan,) * 3
-            print(f"{name:18s} {len(values):5d} {p50:7.0f} {p99:7.0f} {top:7.0f}{verdict}")
+            print(f"{name:18s} {len(values):5d} {p50:7.0f} {p99:7.0f} {top:7.0f} {junk:9,.0f}{verdict}")
 
         row("quiet", quiet)
         ctx = multiprocessing.get_context("spawn")
         for kind in JUNK_KINDS:
-            source = ctx.Process(target=junk_source, args=(kind, to_pilot, rate, seconds + 1.0, junk_cpu))
+            started, stop, sent = ctx.Event(), ctx.Event(), ctx.Value("d", 0.0)
+            source = ctx.Process(target=junk_source, args=(kind, to_pilot, rate, junk_cpu, started, stop, sent))
             source.start()
-            time.sleep(0.5)  # the flood is on before timing starts (its first burst is admitted)
+            started.wait(30)  # timed from the flood's first datagram: its admitted burst included
             under = timed_commands(pilot, vehicle, to_pilot, to_vehicle, seconds)
+            stop.set()
             source.join()
             lost = int(seconds * 50) - 5 - len(under)
             p99 = np.percentile(under, 99) - base if len(under) else np.inf
             verdict = f"  {'ok' if p99 <= 2000 and not lost else 'MISSED'} (target p99 <= 2000)"
-            row(kind, under, verdict + (f", {lost} lost" if lost else ""))
+            row(kind, under, sent.value, verdict + (f", {lost} lost" if lost else ""))
+            time.sleep(1.0)  # the backlog drains
             drain(vehicle, 0.2)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=5.0, help="length of each latency phase (default: 5 s)")
-    parser.add_argument("--junk-rate", type=float, default=20_000.0, help="junk datagrams/s (default: 20,000)")
+    parser.add_argument("--junk-rate", type=float, default=100_000.0,
+                        help="junk datagrams/s, 0: as fast as one process sends (default: 100,000, 5x the proxy's lossless rate)")
     parser.add_argument("--proxy-cpu", type=int, default=0, help="CPU the proxy process is pinned to (default: 0)")
     parser.add_argument("--policy", choices=("fifo", "normal"), default="fifo",
                         help="the proxy's and the timing loop's scheduling: SCHED_FIFO where permitted (default), "
@@ -269,7 +277,8 @@ def main() -> None:
         print(f"{name:12s} buffer {buffer:>8,d} B: delivered {delivered:6,d}/{BURST:,d} ({100 * share:5.1f}%) of a "
               f"burst sent in {1e3 * took:4.0f} ms, {dropped:5,d} dropped by the kernel{verdict}  [{got}]")
 
-    latency_under_junk(args.proxy_cpu, others[0], args.seconds, args.junk_rate, args.policy)
+    for budget in (True, False):  # without it: every datagram parsed, as before the budget
+        latency_under_junk(args.proxy_cpu, others[0], args.seconds, args.junk_rate, args.policy, budget)
     print("(a shared machine's other jobs add their own wake-up delays: compare with the quiet row)")
 
 

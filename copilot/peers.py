@@ -9,16 +9,19 @@ of a parse each, and the reader keeps up, so the kernel has no reason to drop th
 
 The budget is a token bucket in bytes: a datagram costs its length plus ``DATAGRAM_COST``
 (so empty ones count too), ``rate`` bytes/s refill it up to ``burst``. An empty datagram carries
-nothing MAVLink can use: it is dropped and counted whatever the budget says.
+nothing MAVLink can use: it is dropped and counted whatever the budget says. A datagram that
+held no valid frame costs ``JUNK_FACTOR`` times more (``penalise``, told after parsing): junk
+spends a peer's burst in a few thousand datagrams, frames only in tens of thousands.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["DATAGRAM_COST", "Budget", "PeerStats", "PeerTable"]
+__all__ = ["DATAGRAM_COST", "JUNK_FACTOR", "Budget", "PeerStats", "PeerTable"]
 
 DATAGRAM_COST = 64  # bytes charged per datagram on top of its length: the per-datagram work
+JUNK_FACTOR = 8  # a datagram without a valid frame costs this many times more
 
 
 @dataclass(frozen=True)
@@ -82,9 +85,11 @@ class PeerTable:
         stats.tokens = tokens - cost
         return True
 
+    def penalise(self, peer, nbytes: int) -> None:
+        """``peer``'s datagram of ``nbytes`` held no valid frame: charge it ``JUNK_FACTOR`` times (debt allowed)."""
+        stats = self.peers.get(peer)
+        if stats is not None and self.budget is not None:
+            stats.tokens -= (JUNK_FACTOR - 1) * (nbytes + DATAGRAM_COST)
+
     def forget(self, peer) -> None:
         self.peers.pop(peer, None)
-
-    def totals(self) -> tuple[int, int]:
-        """(dropped over budget, empty) over every peer still known."""
-        return sum(s.dropped for s in self.peers.values()), sum(s.empty for s in self.peers.values())

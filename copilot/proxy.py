@@ -15,6 +15,12 @@ may answer with a bare command or with an ``Answer`` that says why not: its ``fa
 reason (a failed MPC solve, say) is recorded like the runner's own. This module ships
 ``PassThroughAssist``; the co-pilot (``copilot.skills.assist``, composed with the API in
 ``copilot.service``) plugs into the same seam.
+
+Floods: each link reads its socket in batches, and the loop serves the links' batches and the
+tick in turn, so a busy link cannot starve another. Each pilot-side UDP peer has a budget
+(``peer_rate``, ``peer_burst``; ``copilot.peers``): over it, its datagrams are dropped before
+parsing and counted, and a datagram that held no valid frame spends the budget faster. The
+vehicle's link has none: its telemetry is trusted and may be fast.
 """
 
 from __future__ import annotations
@@ -200,7 +206,11 @@ class Proxy:
             log.info("%s: %s", name, url)
 
     def _on_receive(self, link: Link, data: bytes, peer) -> None:
+        counters = self.core.counters[link.name]
+        frames = counters.frames_in
         self._dispatch(self.core.receive(link.name, data, time.monotonic(), peer, link.stream))
+        if counters.frames_in == frames and link.peer_table is not None:  # junk: it spends the budget faster
+            link.peer_table.penalise(peer, len(data))
 
     def _on_peer_gone(self, link: Link, peer) -> None:
         self.core.forget(link.name, peer)

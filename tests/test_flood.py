@@ -10,7 +10,7 @@ from mavlink_helpers import ProxyThread, sender
 
 from copilot.links import UdpInLink, parse_connection_string
 from copilot.mavlink.framing import Frame, FrameParser
-from copilot.peers import DATAGRAM_COST, Budget, PeerTable
+from copilot.peers import DATAGRAM_COST, JUNK_FACTOR, Budget, PeerTable
 from copilot.proxy import ProxyConfig
 from copilot.rotations import quaternion_from_euler
 
@@ -28,6 +28,16 @@ def test_budget_admits_a_burst_then_the_rate_and_counts_the_rest():
     assert a.as_dict(2.0)["rate"] == pytest.approx(14 / 2.0) and a.as_dict(10.0)["rate"] == 0.0
     table.forget("a")
     assert "a" not in table.peers
+
+
+def test_junk_spends_the_budget_junk_factor_times_faster():
+    cost = 100 + DATAGRAM_COST
+    table = PeerTable(Budget(rate=cost, burst=2 * JUNK_FACTOR * cost))
+    assert table.admit("a", 100, 0.0)
+    table.penalise("a", 100)  # it held no frame: JUNK_FACTOR datagrams' worth charged in all
+    assert [table.admit("a", 100, 0.0) for _ in range(JUNK_FACTOR + 1)] == [True] * JUNK_FACTOR + [False]
+    table.penalise("a", 100)  # into debt: JUNK_FACTOR - 1 seconds of the rate to pay back
+    assert not table.admit("a", 100, JUNK_FACTOR - 1.5) and table.admit("a", 100, JUNK_FACTOR + 0.5)
 
 
 def test_without_a_budget_only_empty_datagrams_are_dropped():
