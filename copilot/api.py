@@ -10,7 +10,7 @@ never touch the flight.
     GET  /skills            sub-skill, confidence, scores, alpha, assistance, session, t
     GET  /session           the session (or null); POST|PUT {"task", "trainee", "start"} arms one; DELETE ends it
     GET  /mode              the mode; PUT {"mode": "sd-sc"} changes it
-    GET  /health            links, telemetry age, fallbacks by reason, bundle id and metrics
+    GET  /health            links, telemetry age, fallbacks and signing drops by reason, bundle id and metrics
     GET  /metrics           Prometheus text: ticks, fallbacks, decision latency, frames per link
     WS   /stream            /skills at 20 Hz
     GET  /docs              OpenAPI
@@ -131,7 +131,7 @@ class CopilotState:
 
     def health(self) -> dict:
         now = self.clock()
-        links, fallbacks, age = {}, {}, None
+        links, fallbacks, age, signing = {}, {}, None, None
         if self.proxy is not None:
             core = self.proxy.core
             for name, c in core.counters.items():
@@ -139,12 +139,16 @@ class CopilotState:
                                "parse_errors": c.parse_errors, "drops": c.drops}
             fallbacks = dict(core.fallback_counts)
             age = core.state.age(now)
+            check = core.signature_check
+            signing = {"pilot_key": check is not None, "required": check is not None and check.require,
+                       "drops": dict(core.signing_drops)}
         stale = age is None or age > self.core.config.stale_after_s
         return {
             "status": "no_telemetry" if stale else "ok",
             "links": links,
             "telemetry_age_s": None if age is None or math.isinf(age) else age,
             "fallbacks": fallbacks,
+            "signing": signing,
             "decision_counts": dict(self.core.counts),
             "bundle": self.bundle,
             "mode": self.core.mode,
@@ -164,6 +168,8 @@ class CopilotState:
             lines += [f'copilot_ticks_total{{trigger="{k}"}} {v}' for k, v in sorted(core.ticks.items())]
             lines.append("# TYPE copilot_fallbacks_total counter")
             lines += [f'copilot_fallbacks_total{{reason="{k}"}} {v}' for k, v in sorted(core.fallback_counts.items())]
+            lines.append("# TYPE copilot_signing_drops_total counter")
+            lines += [f'copilot_signing_drops_total{{reason="{k}"}} {v}' for k, v in sorted(core.signing_drops.items())]
             lines.append("# TYPE copilot_frames_total counter")
             for name, c in core.counters.items():
                 lines.append(f'copilot_frames_total{{link="{name}",direction="in"}} {c.frames_in}')

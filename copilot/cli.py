@@ -551,9 +551,19 @@ def _proxy_options(parser, default_task: str | None = None) -> None:
                         help="vehicle thrust at normalised thrust 1.0, newtons (default: the simulator's, 29.43)")
     parser.add_argument("--stats-every", type=float, default=10.0, metavar="S",
                         help="log the per-endpoint frame counters every S seconds, 0 never (default: 10)")
-    parser.add_argument("--signing-key", type=_signing_key, default=None, metavar="HEX",
-                        help="MAVLink 2 signing secret as 64 hex digits, to re-sign signed frames the "
-                        "proxy changes (default: none; such frames go out unchanged)")
+    signing = parser.add_argument_group(
+        "MAVLink 2 signing", "A key file holds the 32-byte secret as 64 hex digits (`openssl rand -hex 32`; from a "
+        "MAVProxy passphrase: `printf %%s PASSPHRASE | sha256sum | cut -c1-64`) or as 32 raw bytes, and must be "
+        "readable by its owner only (chmod 600).")
+    signing.add_argument("--pilot-key", metavar="FILE", default=None,
+                         help="check the pilots' signed frames with this key: badly signed or replayed ones are "
+                         "dropped and counted (/health, /metrics)")
+    signing.add_argument("--require-signing", action="store_true",
+                         help="drop unsigned pilot frames too (needs --pilot-key)")
+    signing.add_argument("--vehicle-key", metavar="FILE", default=None,
+                         help="sign what the co-pilot changes or adds for the vehicle with this key (default: "
+                         "--pilot-key; with neither, signed frames it would change go out unchanged); a key "
+                         "other than --pilot-key re-signs every signed pilot frame for the vehicle")
     copilot = parser.add_argument_group("co-pilot")
     copilot.add_argument("--mode", type=_mode, default="md-sc",
                          help="nsc (no shared control), sd-sc, md-sc, md-sc-ref (reference-aware D) or "
@@ -586,10 +596,15 @@ def _mode(text: str) -> str:
 
 
 def _proxy_config(args):
+    from copilot.mavlink.signing import load_key
     from copilot.proxy import DEFAULT_PILOTS, ProxyConfig
 
+    if args.require_signing and not args.pilot_key:
+        raise ValueError("--require-signing needs --pilot-key FILE")
     config = ProxyConfig(pilots=args.pilot or list(DEFAULT_PILOTS), tlog=args.tlog,
-                         stats_every_s=args.stats_every, signing_key=args.signing_key)
+                         stats_every_s=args.stats_every, require_signing=args.require_signing,
+                         pilot_key=load_key(args.pilot_key) if args.pilot_key else None,
+                         vehicle_key=load_key(args.vehicle_key) if args.vehicle_key else None)
     if getattr(args, "vehicle", None):
         config.vehicle = args.vehicle
     if args.max_thrust:
@@ -634,16 +649,6 @@ def _link(text: str) -> str:
     except ValueError as error:
         raise argparse.ArgumentTypeError(str(error)) from None
     return text
-
-
-def _signing_key(text: str) -> bytes:
-    try:
-        key = bytes.fromhex(text)
-    except ValueError:
-        key = b""
-    if len(key) != 32:
-        raise argparse.ArgumentTypeError("a signing key is 32 bytes: 64 hex digits")
-    return key
 
 
 def build_parser() -> argparse.ArgumentParser:

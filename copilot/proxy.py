@@ -154,8 +154,12 @@ class ProxyConfig:
     """A pilot command older than this is not held by the fixed tick (the vehicle's failsafe sees the silence)."""
     stats_every_s: float = 10.0
     """Log the per-endpoint counters this often (0: never)."""
-    signing_key: bytes | None = None
-    """MAVLink 2 signing secret (32 bytes): lets the proxy re-sign the signed frames it changes."""
+    pilot_key: bytes | None = None
+    """MAVLink 2 signing secret (32 bytes) of the pilot links: badly signed or replayed pilot frames are dropped."""
+    vehicle_key: bytes | None = None
+    """Secret the proxy signs with towards the vehicle (None: the pilot key): what it changes or adds."""
+    require_signing: bool = False
+    """Drop unsigned pilot frames too (needs ``pilot_key``)."""
 
 
 class Proxy:
@@ -173,7 +177,10 @@ class Proxy:
             max_thrust=config.max_thrust,
             vehicle_sysid=config.vehicle_sysid,
             stale_after=config.stale_after_s,
-            signing_key=config.signing_key,
+            pilot_key=config.pilot_key,
+            vehicle_key=config.vehicle_key,
+            require_signing=config.require_signing,
+            unix_offset=time.time() - time.monotonic(),
             record=self._record if self.tlog else None,
         )
         self.urls = dict(zip(pilot_names, config.pilots)) | {"vehicle": config.vehicle}
@@ -247,6 +254,8 @@ class Proxy:
             )
         if self.core.fallback_counts:
             log.info("assist fallbacks: %s", dict(self.core.fallback_counts))
+        if self.core.signing_drops:
+            log.info("pilot frames refused by the signature check: %s", dict(self.core.signing_drops))
 
     def close(self) -> None:
         for link in self.links.values():

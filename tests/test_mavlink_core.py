@@ -114,7 +114,7 @@ def test_timer_holds_the_pilot_command_and_renumbers_after_an_insert():
 
 def test_signed_commands_without_the_key_go_out_unchanged_and_with_it_re_signed():
     for key in (None, KEY):
-        core, pilot = make_core(signing_key=key), sender(signed=True)
+        core, pilot = make_core(vehicle_key=key), sender(signed=True)
         command = sat(pilot)
         (tick,) = ticks(core.receive("pilot", command, 0.0))
         (raw,) = sent(core.finish(tick, tick.u_h * [1, 1, 1, 0.9], 0.001))

@@ -15,6 +15,14 @@ every pilot stream in order. Commands the timer inserts take the next sequence n
 pilot they speak for, and that pilot's later frames to the vehicle are renumbered after them
 (CRC recomputed, signatures redone with the key; without it they go out unchanged).
 
+Signing (``copilot.mavlink.signing``). With ``pilot_key``, every frame from a pilot link is
+checked before anything else sees it: a badly signed or replayed one, or with
+``require_signing`` an unsigned one, is dropped and counted in ``signing_drops`` by reason
+(it is not recorded either). ``vehicle_key`` (default: the pilot key) signs what the core
+changes: an edited command keeps the link id and timestamp of the frame it replaces, a
+command the timer adds is signed as the core's own stream. When the two keys differ, every
+signed frame to the vehicle is re-signed with the vehicle key (link id and timestamp kept).
+
 ``announce(text)`` makes a STATUSTEXT for every pilot link in the autopilot's name (its system
 and component id: MAVProxy shows only its target component's text), numbered into the
 autopilot's stream the same way, so a ground station counts no lost frames.
@@ -33,7 +41,7 @@ from .attitude import SET_ATTITUDE_TARGET, decode_attitude_target, encode_attitu
 from .dialect import CRC_EXTRA, msgid_of, spec
 from .framing import Frame, FrameDropped, FrameParser, with_crc
 from .routing import Router, frame_target
-from .signing import check_key, resign
+from .signing import SignatureCheck, Signer, check_key, resign
 from .state import STATE_MSGIDS, StateEstimate
 
 __all__ = ["ProxyCore", "Transmit", "Tick", "Fallback", "EndpointCounters"]
@@ -95,15 +103,29 @@ class ProxyCore:
         max_thrust: float,
         vehicle_sysid: int = 1,
         stale_after: float = 0.5,
-        signing_key: bytes | None = None,
+        pilot_key: bytes | None = None,
+        vehicle_key: bytes | None = None,
+        require_signing: bool = False,
+        unix_offset: float = 0.0,
         record=None,
     ):
-        """``record(raw)`` is called once per frame received and per frame the core makes."""
+        """``record(raw)`` is called once per frame received and per frame the core makes.
+
+        ``unix_offset``: Unix time minus ``now`` (s), the signing timestamps' wall clock.
+        """
         self.vehicle = vehicle
         self.pilots = frozenset(pilots)
         self.max_thrust = max_thrust
         self.stale_after = stale_after  # s; older pilot commands are not held by the timer
-        self.key = None if signing_key is None else check_key(signing_key)
+        if require_signing and pilot_key is None:
+            raise ValueError("requiring signed pilot frames needs the pilot key")
+        vehicle_key = pilot_key if vehicle_key is None else vehicle_key
+        self.key = None if vehicle_key is None else check_key(vehicle_key)  # signs what the core changes
+        self.signature_check = None if pilot_key is None else SignatureCheck(pilot_key, require_signing)
+        self._signer = None if self.key is None else Signer(self.key)
+        self._resign_all = pilot_key is not None and check_key(pilot_key) != self.key
+        self.unix_offset = unix_offset
+        self.signing_drops: Counter[str] = Counter()  # pilot frames refused, by reason
         self._record = record
         self.router = Router([*pilots, vehicle])
         self.state = StateEstimate(vehicle_sysid)
@@ -140,6 +162,11 @@ class ProxyCore:
                     counters.garbage_bytes += item.nbytes
                 continue
             counters.frames_in += 1
+            if self.signature_check is not None and endpoint in self.pilots:
+                refused = self.signature_check.check(item, now + self.unix_offset)
+                if refused is not None:
+                    self.signing_drops[refused] += 1
+                    continue
             if self._record is not None:
                 self._record(item.raw)
             if from_vehicle and item.msgid in STATE_MSGIDS:
@@ -149,10 +176,17 @@ class ProxyCore:
                 counters.drops += 1
             for dest in destinations:
                 if dest == self.vehicle:
-                    self._to_vehicle(item, item.msgid == SET_ATTITUDE_TARGET and self._for_our_vehicle(item, endpoint), now, out)
+                    frame = self._vehicle_signed(item) if self._resign_all and item.signed else item
+                    self._to_vehicle(frame, item.msgid == SET_ATTITUDE_TARGET and self._for_our_vehicle(item, endpoint), now, out)
                 else:
                     self._send(dest, self._renumbered(item, item.raw) if from_vehicle else item.raw, out)
         return out
+
+    def _vehicle_signed(self, frame: Frame) -> Frame:
+        """A pilot's signed frame with the vehicle key's signature instead (the two keys differ)."""
+        raw = bytes(resign(bytearray(frame.raw), self.key))
+        return Frame(raw, frame.version, frame.msgid, frame.sysid, frame.compid, frame.seq, frame.header_len,
+                     frame.payload_len, True, frame.checked)
 
     def _for_our_vehicle(self, frame: Frame, endpoint: str) -> bool:
         """A pilot's command to the vehicle whose state we track (not another system on its link)."""
@@ -210,7 +244,7 @@ class ProxyCore:
             raw = self._encode(frame, u, tick) if changed else None
             self._emit_to_vehicle(frame, out, raw)
         elif changed:
-            self._insert(frame, self._encode(frame, u, tick), out)
+            self._insert(frame, self._encode(frame, u, tick), now, out)
         while self._held and not self._blocks(self._held[0][1]):
             self._forward(*self._held.popleft(), now, out)
         return out
@@ -278,10 +312,17 @@ class ProxyCore:
         """Send a pilot-side frame (or its re-encoding ``raw``) on, renumbered if needed."""
         self._send_new(self._renumbered(frame, frame.raw if raw is None else raw), frame, out)
 
-    def _insert(self, template: Frame, raw: bytes, out: list) -> None:
-        """A new command from the timer, in the name of the pilot whose frame it is based on."""
+    def _insert(self, template: Frame, raw: bytes, now: float, out: list) -> None:
+        """A new command from the timer, in the name of the pilot whose frame it is based on.
+
+        Signed, it cannot reuse the template's timestamp (the vehicle would take it for a
+        replay): it goes out as the core's own signing stream.
+        """
         seq = self._next_seq((template.sysid, template.compid), template.seq)
-        self._send_new(self._with_seq(raw, template, seq), template, out)
+        data = self._with_seq(raw, template, seq)
+        if template.signed:
+            data = self._signer.sign(data, now + self.unix_offset)
+        self._send_new(data, template, out)
 
     def _send_new(self, data: bytes, original: Frame, out: list) -> None:
         """To the vehicle; bytes that differ from what the pilot sent are recorded (the tlog)."""
