@@ -553,7 +553,7 @@ def _proxy_options(parser, default_task: str | None = None) -> None:
                         help="log the per-endpoint frame counters every S seconds, 0 never (default: 10)")
     signing = parser.add_argument_group(
         "MAVLink 2 signing", "A key file holds the 32-byte secret as 64 hex digits (`openssl rand -hex 32`; from a "
-        "MAVProxy passphrase: `printf %%s PASSPHRASE | sha256sum | cut -c1-64`) or as 32 raw bytes, and must be "
+        "MAVProxy passphrase: `printf %s PASSPHRASE | sha256sum | cut -c1-64`) or as 32 raw bytes, and must be "
         "readable by its owner only (chmod 600).")
     signing.add_argument("--pilot-key", metavar="FILE", default=None,
                          help="check the pilots' signed frames with this key: badly signed or replayed ones are "

@@ -179,6 +179,9 @@ def banner(config: ProxyConfig, options: CopilotOptions, api_url: str, builtin_v
             '  MAVSDK-Python      await Mavsdk(config).add_any_connection("udpin://0.0.0.0:14540")  (mavsdk.asyncio)',
             '  pymavlink          mavutil.mavlink_connection("udpin:0.0.0.0:14540")',
         ]
+    if config.pilot_key is not None:
+        lines.append("MAVLink 2 signing: pilot frames checked, badly signed or replayed ones dropped"
+                     + (", unsigned ones too" if config.require_signing else "; unsigned ones pass"))
     lines += [f"Live skills: curl {api_url}/skills    API docs: {api_url}/docs"]
     if config.tlog:
         lines.append(f"Recording the session to {config.tlog}")

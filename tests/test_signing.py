@@ -202,6 +202,16 @@ def test_key_files_hold_64_hex_digits_or_32_raw_bytes(tmp_path):
         load_key(tmp_path / "missing")
 
 
+def test_the_documented_passphrase_recipe_gives_mavproxys_key(tmp_path):
+    import subprocess
+
+    from MAVProxy.modules.mavproxy_signing import SigningModule
+
+    path = tmp_path / "key"
+    subprocess.run(f"(umask 077; printf %s 'my passphrase' | sha256sum | cut -c1-64 > {path})", shell=True, check=True)
+    assert load_key(path) == SigningModule.passphrase_to_key(None, "my passphrase")  # `signing setup my passphrase`
+
+
 @pytest.mark.parametrize("mode", [0o640, 0o604, 0o644, 0o660])
 def test_a_key_file_others_may_read_is_refused(tmp_path, mode):
     with pytest.raises(SigningKeyError, match=f"permissions {mode:04o} .* too open.*chmod 600"):
@@ -235,3 +245,14 @@ def test_health_and_metrics_show_the_drops_by_reason():
     metrics = state.metrics()
     assert 'copilot_signing_drops_total{reason="unsigned"} 1' in metrics
     assert 'copilot_signing_drops_total{reason="bad_signature"} 1' in metrics
+
+
+def test_the_banner_says_how_pilot_frames_are_checked():
+    from copilot.service import CopilotOptions, banner
+
+    def said(**signing):
+        return banner(ProxyConfig(**signing), CopilotOptions(), "http://127.0.0.1:8000", False)
+
+    assert "signing" not in said()
+    assert "unsigned ones pass" in said(pilot_key=KEY)
+    assert "unsigned ones too" in said(pilot_key=KEY, require_signing=True)

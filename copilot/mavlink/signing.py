@@ -74,8 +74,8 @@ def load_key(path: str | Path) -> bytes:
         return data
     raise SigningKeyError(
         f"signing key file {str(path)!r} holds neither 64 hex digits nor 32 raw bytes. Make one with "
-        f"`openssl rand -hex 32 > {path}`, or from a MAVProxy `signing setup` passphrase (its key is the "
-        f"passphrase's SHA-256) with `printf %s PASSPHRASE | sha256sum | cut -c1-64 > {path}`")
+        f"`(umask 077; openssl rand -hex 32 > {path})`, or from a MAVProxy `signing setup` passphrase (its key "
+        f"is the passphrase's SHA-256) with `(umask 077; printf %s PASSPHRASE | sha256sum | cut -c1-64 > {path})`")
 
 
 def mavlink_timestamp(unix_time: float) -> int:
