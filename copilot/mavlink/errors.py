@@ -5,7 +5,7 @@
     │   └── CrcError                     ... because the checksum does not match
     ├── UnknownMessageError (KeyError)   a message id the dialect does not define
     ├── WrongMessageError (ValueError)   a frame of another message than the function handles
-    ├── SigningKeyError (ValueError)     a signing secret that is not 32 bytes
+    ├── SigningKeyError (ValueError)     a signing secret that is not 32 bytes, or a key file not to use
     └── ConnectionStringError (ValueError)  a link URL that is not udpin:/udpout:/tcpin:/tcp:
 
 These are raised only by the one-shot helpers (``parse_frame``, ``decode_attitude_target``,
@@ -48,7 +48,7 @@ class WrongMessageError(MavlinkError, ValueError):
 
 
 class SigningKeyError(MavlinkError, ValueError):
-    """A MAVLink 2 signing secret must be exactly 32 bytes."""
+    """A MAVLink 2 signing secret must be exactly 32 bytes, from a file only its owner may read."""
 
 
 class ConnectionStringError(MavlinkError, ValueError):
