@@ -23,6 +23,7 @@ REPO = Path(__file__).resolve().parents[1]
 DOCKERFILE = REPO / "docker" / "Dockerfile"
 COMPOSE = REPO / "docker" / "compose.yaml"
 HEALTHCHECK = REPO / "docker" / "healthcheck.py"
+TOKEN = "docker-test-token-0123456789"  # strong enough for the API (>= 16 characters, 8 different)
 CPU_INDEX = "https://download.pytorch.org/whl/cpu"
 
 
@@ -146,11 +147,11 @@ def test_compose_runs_the_image_with_its_ports_token_and_healthcheck():
 
 def test_the_healthcheck_probes_a_real_api_with_the_token(tmp_path):
     port = free_tcp_port()
-    env = dict(os.environ, COPILOT_API_TOKEN="s3cret", PYTHONUNBUFFERED="1")
-    log = (tmp_path / "demo.log").open("w")
-    process = subprocess.Popen(
-        [sys.executable, "-m", "copilot.cli", "demo", "--pilot", f"udpin:127.0.0.1:{free_udp_port()}",
-         "--api", f"127.0.0.1:{port}", "--stats-every", "0"], cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
+    env = dict(os.environ, COPILOT_API_TOKEN=TOKEN, PYTHONUNBUFFERED="1")
+    with (tmp_path / "demo.log").open("w") as log:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "copilot.cli", "demo", "--pilot", f"udpin:127.0.0.1:{free_udp_port()}",
+             "--api", f"127.0.0.1:{port}", "--stats-every", "0"], cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
 
     def probe(**change) -> int:
         probe_env = dict(env, COPILOT_HEALTH_URL=f"http://127.0.0.1:{port}/health", **change)
@@ -166,7 +167,6 @@ def test_the_healthcheck_probes_a_real_api_with_the_token(tmp_path):
     finally:
         process.send_signal(signal.SIGINT)
         assert process.wait(timeout=15) == 0
-        log.close()
 
 
 def docker_daemon() -> str | None:
@@ -190,7 +190,7 @@ def test_the_image_builds_runs_and_turns_healthy_where_a_daemon_answers():
 
     tag, name = "skill-copilot:test", f"skill-copilot-test-{uuid.uuid4().hex[:8]}"
     subprocess.run(["docker", "build", "-f", str(DOCKERFILE), "-t", tag, str(REPO)], check=True, timeout=1200)
-    subprocess.run(["docker", "run", "-d", "--name", name, "-e", "COPILOT_API_TOKEN=s3cret",
+    subprocess.run(["docker", "run", "-d", "--name", name, "-e", f"COPILOT_API_TOKEN={TOKEN}",
                     "-p", "127.0.0.1::8000/tcp", "-p", "127.0.0.1::14540/udp", tag], check=True, capture_output=True)
     try:
         deadline, status = time.monotonic() + 180, ""
