@@ -41,6 +41,7 @@ from copilot.api_models import (MAX_BODY, MAX_MESSAGE, REFUSALS, ModeReply, Mode
                                 SkillsReply)
 from copilot.api_security import BearerAuth, BodyLimit, check_api_token, cut_stalled_writers, document_bearer
 from copilot.conventions import SUBSKILLS
+from copilot.peers import peer_stats
 from copilot.skills.decision import ALL_MODES, DecisionCore
 
 __all__ = ["ApiError", "ApiServer", "CopilotState", "LatencyHistogram", "make_app", "parse_api_address"]
@@ -140,11 +141,12 @@ class CopilotState:
         links, fallbacks, age, signing = {}, {}, None, None
         if self.proxy is not None:
             core = self.proxy.core
-            peers = self.proxy.peer_stats(now)
+            links_by_name = getattr(self.proxy, "links", {})  # UDP links keep per-peer counters
+            peers = peer_stats(links_by_name, now)
             for name, c in core.counters.items():
                 links[name] = {"url": self.proxy.urls.get(name), "frames_in": c.frames_in, "frames_out": c.frames_out,
                                "parse_errors": c.parse_errors, "drops": c.drops,
-                               "receive_buffer": getattr(self.proxy.links.get(name), "receive_buffer", None),
+                               "receive_buffer": getattr(links_by_name.get(name), "receive_buffer", None),
                                "peers": peers.get(name, {})}
             fallbacks = dict(core.fallback_counts)
             age = core.state.age(now)
@@ -188,15 +190,16 @@ class CopilotState:
 
     def _peer_metrics(self) -> list[str]:
         """Receive buffers per UDP link; datagrams, bytes, drops and rate per peer."""
+        links = getattr(self.proxy, "links", {})
         lines = ["# TYPE copilot_receive_buffer_bytes gauge"]
         lines += [f'copilot_receive_buffer_bytes{{link="{name}"}} {link.receive_buffer}'
-                  for name, link in self.proxy.links.items() if hasattr(link, "receive_buffer")]
+                  for name, link in links.items() if hasattr(link, "receive_buffer")]
         series = {"datagrams": ("copilot_peer_datagrams_total", "counter"),
                   "bytes": ("copilot_peer_bytes_total", "counter"),
                   "dropped": ("copilot_peer_dropped_datagrams_total", "counter"),  # over the flood budget
                   "empty": ("copilot_peer_empty_datagrams_total", "counter"),
                   "rate": ("copilot_peer_datagrams_per_second", "gauge")}
-        peers = self.proxy.peer_stats(self.clock())
+        peers = peer_stats(links, self.clock())
         for key, (name, kind) in series.items():
             lines.append(f"# TYPE {name} {kind}")
             lines += [f'{name}{{link="{link}",peer="{peer}"}} {stats[key]}'

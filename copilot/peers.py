@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["DATAGRAM_COST", "JUNK_FACTOR", "Budget", "PeerStats", "PeerTable"]
+__all__ = ["DATAGRAM_COST", "JUNK_FACTOR", "Budget", "PeerStats", "PeerTable", "peer_stats"]
 
 DATAGRAM_COST = 64  # bytes charged per datagram on top of its length: the per-datagram work
 JUNK_FACTOR = 8  # a datagram without a valid frame costs this many times more
@@ -93,3 +93,9 @@ class PeerTable:
 
     def forget(self, peer) -> None:
         self.peers.pop(peer, None)
+
+
+def peer_stats(links: dict, now: float) -> dict[str, dict[str, dict]]:
+    """Per link name, per peer ("host:port"), its counters, for the links that keep a ``peer_table``."""
+    return {name: {":".join(map(str, peer[:2])): stats.as_dict(now) for peer, stats in table.peers.items()}
+            for name, link in links.items() if (table := getattr(link, "peer_table", None)) is not None}

@@ -37,7 +37,7 @@ from typing import Protocol
 import numpy as np
 
 from copilot.links import PX4_SITL_PEERS, Link, open_link
-from copilot.peers import Budget
+from copilot.peers import Budget, peer_stats
 from copilot.mavlink.core import ProxyCore, Tick, Transmit
 from copilot.mavlink.tlog import TlogWriter
 
@@ -267,18 +267,13 @@ class Proxy:
         if self.config.stats_every_s:
             self.log_counters()
 
-    def peer_stats(self, now: float) -> dict[str, dict[str, dict]]:
-        """Per link, per UDP peer ("host:port"): datagrams, bytes, dropped, empty, rate (datagrams/s)."""
-        return {name: {":".join(map(str, peer[:2])): stats.as_dict(now) for peer, stats in link.peer_table.peers.items()}
-                for name, link in self.links.items() if link.peer_table is not None}
-
     def log_counters(self) -> None:
         for name, c in self.core.counters.items():
             log.info(
                 "%-7s in %d frames/%d B, out %d frames/%d B, parse errors %d, garbage %d B, drops %d",
                 name, c.frames_in, c.bytes_in, c.frames_out, c.bytes_out, c.parse_errors, c.garbage_bytes, c.drops,
             )
-        for name, peers in self.peer_stats(time.monotonic()).items():
+        for name, peers in peer_stats(self.links, time.monotonic()).items():
             for peer, stats in peers.items():
                 if stats["dropped"] or stats["empty"]:
                     log.info("%-7s peer %s: %d datagrams over budget dropped, %d empty, %.0f datagrams/s",

@@ -10,7 +10,7 @@ from mavlink_helpers import ProxyThread, sender
 
 from copilot.links import UdpInLink, parse_connection_string
 from copilot.mavlink.framing import Frame, FrameParser
-from copilot.peers import DATAGRAM_COST, JUNK_FACTOR, Budget, PeerTable
+from copilot.peers import DATAGRAM_COST, JUNK_FACTOR, Budget, PeerTable, peer_stats
 from copilot.proxy import ProxyConfig
 from copilot.rotations import quaternion_from_euler
 
@@ -91,7 +91,7 @@ def test_a_flooding_peer_is_dropped_and_counted_while_another_peers_frames_flow(
         while len([raw for raw in got if raw in commands]) < len(commands):
             got += [f.raw for f in parser.feed(vehicle.recv(65536)) if isinstance(f, Frame)]
         flooding, flying = table.peers[flooder.getsockname()], table.peers[pilot.getsockname()]
-        peers = proxy.proxy.peer_stats(time.monotonic())["pilot0"]
+        peers = peer_stats(proxy.proxy.links, time.monotonic())["pilot0"]
     assert [raw for raw in got if raw in commands] == commands  # every command, in order
     heartbeats = sum(raw in flood for raw in got)
     assert flooding.dropped > 0 and heartbeats == 3000 - flooding.dropped and flooding.empty == 50
