@@ -206,8 +206,8 @@ class UdpInLink(_UdpLink):
         gone = [addr for addr, seen in self.peers.items() if now - seen > self.peer_timeout]
         for addr in gone:
             del self.peers[addr]
-            self.peer_table.forget(addr)
             log.info("%s: peer %s:%s silent for %.0f s, forgotten", self.name, *addr[:2], self.peer_timeout)
+        self.peer_table.expire(now, self.peer_timeout)  # dropped datagrams keep a flooder's bucket empty
         return gone
 
 

@@ -39,6 +39,7 @@ class PeerStats:
     dropped: int = 0  # over the budget
     empty: int = 0  # empty datagrams (dropped too)
     rate: float = 0.0  # datagrams/s over the last full second
+    seen: float = 0.0  # s, its last datagram (dropped ones too: a flood over budget is not "silent")
     tokens: float = 0.0  # bytes of budget left
     refilled_at: float = 0.0  # s, when tokens were last topped up
     window_start: float = 0.0  # s, start of the second being counted for ``rate``
@@ -65,6 +66,7 @@ class PeerTable:
             stats = self.peers[peer] = PeerStats(tokens=burst, refilled_at=now, window_start=now)
         stats.datagrams += 1
         stats.bytes += nbytes
+        stats.seen = now
         if now - stats.window_start >= 1.0:
             stats.rate = stats.window_count / (now - stats.window_start)
             stats.window_start, stats.window_count = now, 0
@@ -91,8 +93,10 @@ class PeerTable:
         if stats is not None and self.budget is not None:
             stats.tokens -= (JUNK_FACTOR - 1) * (nbytes + DATAGRAM_COST)
 
-    def forget(self, peer) -> None:
-        self.peers.pop(peer, None)
+    def expire(self, now: float, timeout: float) -> None:
+        """Forget peers silent for more than ``timeout`` s (their counters and buckets)."""
+        for peer in [peer for peer, stats in self.peers.items() if now - stats.seen > timeout]:
+            del self.peers[peer]
 
 
 def peer_stats(links: dict, now: float) -> dict[str, dict[str, dict]]:

@@ -26,8 +26,11 @@ def test_budget_admits_a_burst_then_the_rate_and_counts_the_rest():
     a, b = table.peers["a"], table.peers["b"]
     assert (a.datagrams, a.bytes, a.dropped, a.empty) == (15, 1500, 4, 0) and (b.empty, b.dropped) == (1, 0)
     assert a.as_dict(2.0)["rate"] == pytest.approx(14 / 2.0) and a.as_dict(10.0)["rate"] == 0.0
-    table.forget("a")
-    assert "a" not in table.peers
+    table.expire(12.5, 10.0)  # "a" was heard at 2.0, "b" at 0.5; a dropped datagram counts as heard
+    assert table.peers == {}
+    assert not table.admit("b", 0, 20.0) and table.admit("a", 100, 20.0)
+    table.expire(25.0, 10.0)
+    assert set(table.peers) == {"a", "b"}
 
 
 def test_junk_spends_the_budget_junk_factor_times_faster():
