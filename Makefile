@@ -22,8 +22,16 @@ demo: $(STAMP)
 sim: $(STAMP)
 	$(BIN)/copilot sim
 
-test: $(STAMP)
+test: $(STAMP) chromium
 	$(BIN)/python -m pytest -q
+
+# The dashboard's browser test drives Debian's chromium: install it where we may (root with
+# apt-get); elsewhere tests/test_dashboard.py skips and says why.
+.PHONY: chromium
+chromium:
+	@command -v chromium >/dev/null || [ "$$(id -u)" != 0 ] || ! command -v apt-get >/dev/null || \
+	  { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium; } || \
+	  echo "could not install chromium: tests/test_dashboard.py will skip"
 
 bench: $(STAMP)
 	for b in bench/*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done

@@ -14,16 +14,22 @@ never touch the flight.
     GET  /metrics           Prometheus text: ticks, fallbacks, decision latency, frames per link
     WS   /stream            /skills at 20 Hz
     GET  /docs              OpenAPI
+    GET  /                  the instructor dashboard (``copilot.dashboard``)
 
-A listener on a non-loopback address needs a Bearer token (``--api-token``); every route then
-asks for it.
+A listener on a non-loopback address needs a Bearer token (``--api-token``); every API route then
+asks for it, in the ``Authorization`` header or, from a browser's WebSocket (which cannot set
+headers), as the subprotocol ``bearer.<token in base64url>``. The dashboard's pages carry no data
+and need none.
 """
 
 from __future__ import annotations
 
 import asyncio
+import base64
+import binascii
 import contextlib
 import hashlib
+import hmac
 import ipaddress
 import json
 import math
@@ -35,11 +41,14 @@ from fastapi.requests import HTTPConnection
 from fastapi.responses import JSONResponse, PlainTextResponse
 
 from copilot.conventions import SUBSKILLS
+from copilot.dashboard import add_pages
 from copilot.skills.decision import ALL_MODES, DecisionCore
 
 __all__ = ["ApiError", "ApiServer", "CopilotState", "LatencyHistogram", "make_app", "parse_api_address"]
 
 STREAM_HZ = 20.0
+BEARER_PROTOCOL = "bearer."  # + the token in base64url: a WebSocket subprotocol carrying the token
+STREAM_PROTOCOL = "copilot.stream"  # the subprotocol /stream accepts with, never the token's
 
 
 class ApiError(Exception):
@@ -197,11 +206,26 @@ class CopilotState:
         return self.mode()
 
 
+def presented_token(connection: HTTPConnection) -> str | None:
+    """The token a request presents: ``Authorization: Bearer``, or a WebSocket's ``bearer.`` subprotocol."""
+    scheme, _, credentials = connection.headers.get("authorization", "").partition(" ")
+    if scheme == "Bearer":
+        return credentials
+    if connection.scope["type"] == "websocket":
+        for protocol in connection.scope.get("subprotocols", ()):
+            if protocol.startswith(BEARER_PROTOCOL):
+                encoded = protocol[len(BEARER_PROTOCOL):]
+                with contextlib.suppress(binascii.Error, UnicodeDecodeError):
+                    return base64.urlsafe_b64decode(encoded + "=" * (-len(encoded) % 4)).decode()
+    return None
+
+
 def make_app(state: CopilotState, token: str | None = None):
-    """The FastAPI app over ``state``; with ``token`` every route needs ``Authorization: Bearer <token>``."""
+    """The FastAPI app over ``state``; with ``token`` every API route needs it (``presented_token``)."""
 
     async def authorised(connection: HTTPConnection) -> None:
-        if token is not None and connection.headers.get("authorization") != f"Bearer {token}":
+        presented = presented_token(connection)
+        if token is not None and (presented is None or not hmac.compare_digest(presented.encode(), token.encode())):
             raise HTTPException(401, "missing or wrong bearer token", headers={"WWW-Authenticate": "Bearer"})
 
     app = FastAPI(title="skill-copilot", summary="Live sub-skill scores and authority of the MAVLink co-pilot",
@@ -247,12 +271,14 @@ def make_app(state: CopilotState, token: str | None = None):
 
     @app.websocket("/stream")
     async def stream(websocket: WebSocket) -> None:
-        await websocket.accept()
+        offered = STREAM_PROTOCOL in websocket.scope.get("subprotocols", ())
+        await websocket.accept(subprotocol=STREAM_PROTOCOL if offered else None)
         with contextlib.suppress(WebSocketDisconnect):
             while True:
                 await websocket.send_json(state.skills())
                 await asyncio.sleep(1.0 / STREAM_HZ)
 
+    add_pages(app)
     return app
 
 

@@ -1,0 +1,178 @@
+"""The instructor dashboard in a real browser: headless Chromium (Debian's, driven by Playwright)
+on the co-pilot's page while ``copilot pilot`` flies a novice through the service and the
+simulator; then the page behind a Bearer token, and a dropped stream.
+
+``DASHBOARD_PNG=docs/dashboard.png pytest tests/test_dashboard.py -k flight`` flies longer and
+also writes the README's screenshot there.
+"""
+
+import base64
+import contextlib
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import httpx
+import pytest
+from bundles import trained_on_the_tasks
+from test_api import ServerThread, bundle, stepped  # noqa: F401 (bundle: its fixture)
+from test_copilot_e2e import CopilotThread, options
+from websockets.exceptions import InvalidStatus
+from websockets.sync.client import connect
+
+from copilot.api import CopilotState
+from copilot.conventions import SCORE_THRESHOLDS
+from copilot.proxy import ProxyConfig
+
+CHROMIUM = shutil.which("chromium")
+needs_chromium = pytest.mark.skipif(
+    CHROMIUM is None, reason="no chromium on PATH: install Debian's (`apt-get install chromium`; make test does, as root)")
+
+
+@pytest.fixture
+def browser():
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        yield browser
+        browser.close()
+
+
+def open_page(browser, url: str, console: bool = True, streams: list | None = None):
+    """A 1280x800 page at ``url`` in a fresh context; returns it and the list its uncaught errors
+    (and with ``console`` its console errors, failed requests included) go to. With ``streams``
+    each WebSocket the page opens runs through a Playwright route to the server, appended there."""
+    page, errors = browser.new_page(viewport={"width": 1280, "height": 800}), []
+    if streams is not None:
+        page.route_web_socket("**/stream", lambda route: (route.connect_to_server(), streams.append(route)))
+    if console:
+        page.on("console", lambda message: message.type == "error" and errors.append(message.text))
+    page.on("pageerror", lambda error: errors.append(str(error)))
+    page.goto(url)
+    return page, errors
+
+
+@contextlib.contextmanager
+def flying(service, profile: str, log: Path):
+    """``copilot pilot`` flying task C through ``service``; it starts the session's clock (``--copilot-api``)."""
+    with log.open("w") as out, subprocess.Popen(
+            [sys.executable, "-m", "copilot.cli", "pilot", "--profile", profile, "--task", "C", "--seed", "1",
+             "--connect", f"udpout:127.0.0.1:{service.port('pilot0')}", "--copilot-api", service.api,
+             "--timeout", "120"], stdout=out, stderr=subprocess.STDOUT) as pilot:
+        try:
+            yield pilot
+        finally:
+            pilot.terminate()
+
+
+def text(page, selector: str) -> str:
+    return page.locator(selector).text_content()
+
+
+def timeline_colours(page) -> int:
+    """Distinct colours on the score chart's canvas: the sub-skill bands and the line draw several."""
+    return page.evaluate("""() => {
+        const canvas = document.querySelector('#timeline canvas');
+        const pixels = canvas.getContext('2d').getImageData(0, 0, canvas.width, canvas.height).data;
+        const colours = new Set();
+        for (let i = 0; i < pixels.length; i += 4 * 7) colours.add(pixels.slice(i, i + 3).join());
+        return colours.size;
+    }""")
+
+
+def test_the_pages_need_no_token_and_the_stream_takes_it_as_a_subprotocol(bundle):
+    """A browser opens a page without headers, and its WebSocket can only offer subprotocols."""
+    with ServerThread(CopilotState(stepped(bundle, 5)), token="s3cret") as server:
+        page = httpx.get(server.url + "/")
+        assert page.status_code == 200 and 'src="/static/live.js"' in page.text
+        assert "script-src" not in page.headers["content-security-policy"]  # default-src 'self' covers it
+        assert "frame-ancestors 'none'" in page.headers["content-security-policy"]
+        assert httpx.get(server.url + "/static/vendor/uPlot.iife.min.js").status_code == 200
+        assert httpx.get(server.url + "/conventions.json").json()["score_thresholds"] == list(SCORE_THRESHOLDS)
+        assert httpx.get(server.url + "/static/%2e%2e/__init__.py").status_code == 404
+        assert httpx.get(server.url + "/health").status_code == 401  # the data still wants the token
+        stream = f"ws://127.0.0.1:{server.server.port}/stream"
+        bearer = "bearer." + base64.urlsafe_b64encode(b"s3cret").decode().rstrip("=")
+        with connect(stream, subprotocols=["copilot.stream", bearer]) as ws:
+            assert ws.subprotocol == "copilot.stream" and json.loads(ws.recv(timeout=2))["mode"] == "fixed:0.5"
+        for wrong in (["copilot.stream", "bearer.eA"], ["copilot.stream", "bearer.!"], ["copilot.stream"]):
+            with pytest.raises(InvalidStatus, match="401"):
+                connect(stream, subprotocols=wrong)
+        with connect(stream, additional_headers={"Authorization": "Bearer s3cret"}) as ws:  # as before
+            assert ws.subprotocol is None and ws.recv(timeout=2)
+
+
+@needs_chromium
+@trained_on_the_tasks
+def test_the_dashboard_follows_a_live_flight_and_its_mode_buttons_reach_the_co_pilot(browser, tmp_path):
+    from playwright.sync_api import expect
+
+    readme_png = os.environ.get("DASHBOARD_PNG")
+    config = ProxyConfig(pilots=["udpin:127.0.0.1:0"], stats_every_s=0)
+    with CopilotThread(config, options(mode="md-sc"), builtin_vehicle=True, speed=2.0) as service, \
+            flying(service, "novice-2", tmp_path / "pilot.log"):
+        page, errors = open_page(browser, service.api + "/")
+        expect(page.locator("#connection")).to_have_text("live")
+        expect(page.locator("#session-state")).to_have_text("active", timeout=60_000)
+        expect(page.locator("#trainee")).to_have_text("novice-2")
+        expect(page.locator("#assistance")).to_have_text(re.compile(r"^(50|90)%$"), timeout=20_000)  # a novice
+        before = {name: text(page, name) for name in ("#elapsed", "#scores")}
+        page.wait_for_timeout(1500)
+        assert all(text(page, name) != value for name, value in before.items()), before  # live values
+        assert text(page, "#subskill") in {"hover", "turn", "strafe", "ascend/descend", "slow stop"}
+        expect(page.locator("#health")).to_have_text("ok")
+        expect(page.locator("#links tr")).to_have_count(2)  # vehicle and pilot0, frames per second
+        assert int(page.locator("#links tr").first.locator("td").nth(1).text_content()) > 0
+        if readme_png:  # the README's picture: a fuller timeline
+            expect(page.locator("#elapsed")).to_have_text(re.compile(r"^1:1\d of"), timeout=90_000)
+        assert timeline_colours(page) > 6
+        page.screenshot(path=tmp_path / "dashboard.png")
+        if readme_png:
+            shutil.copy(tmp_path / "dashboard.png", readme_png)
+
+        page.get_by_role("button", name="sd-sc").click()
+        expect(page.get_by_role("button", name="sd-sc")).to_have_attribute("aria-pressed", "true")
+        assert service.copilot.core.mode == "sd-sc"  # the page's PUT /mode reached the decision core
+        expect(page.locator("#mode")).to_have_text("sd-sc")
+        page.get_by_role("button", name="nsc").click()
+        expect(page.locator("#assistance")).to_have_text("0%")  # nsc: no assistance, the stream says so
+        assert service.copilot.core.mode == "nsc"
+        assert not errors, errors
+    expect(page.locator("#connection")).to_have_text("disconnected")  # the service stopped: the stream dropped
+
+
+@needs_chromium
+def test_behind_a_token_the_page_asks_for_it_and_a_dropped_stream_reconnects(browser, bundle):
+    from playwright.sync_api import expect
+
+    with ServerThread(CopilotState(stepped(bundle)), token="s3cret") as server:
+        page, errors = open_page(browser, server.url + "/", console=False)  # the refused requests log errors
+        expect(page.locator("#token-form")).to_be_visible()
+        expect(page.locator("#connection")).to_have_text("disconnected")
+        page.get_by_label("API token").fill("s3cret")
+        page.get_by_role("button", name="Connect").click()
+        expect(page.locator("#connection")).to_have_text("live")
+        expect(page.locator("#token-form")).to_be_hidden()
+        expect(page.locator("#health")).to_have_text("no telemetry")  # /health answered: no proxy here
+
+        streams = []  # the instructor's link, its stream through Playwright's WebSocket route, to drop it
+        linked, linked_errors = open_page(browser, server.url + "/#token=s3cret", streams=streams)
+        expect(linked.locator("#connection")).to_have_text("live")
+        assert linked.url == server.url + "/"  # the token left the address bar
+        linked.evaluate("""() => {  // the badge's states from here on
+            const badge = document.getElementById('connection');
+            window.states = [];
+            new MutationObserver(() => states.push(badge.textContent)).observe(badge, {childList: true});
+        }""")
+        streams[-1].close()
+        linked.wait_for_function("() => states.includes('live')")
+        assert linked.evaluate("states") == ["disconnected", "live"] and len(streams) == 2  # reopened
+        linked.get_by_role("button", name="sd-sc").click()
+        expect(linked.get_by_role("button", name="sd-sc")).to_have_attribute("aria-pressed", "true")
+        assert server.state.core.mode == "sd-sc"
+    assert not errors and not linked_errors, (errors, linked_errors)
