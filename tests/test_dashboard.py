@@ -33,7 +33,7 @@ needs_chromium = pytest.mark.skipif(
     CHROMIUM is None, reason="no chromium on PATH: install Debian's (`apt-get install chromium`; make test does, as root)")
 
 
-@pytest.fixture
+@pytest.fixture(scope="module")
 def browser():
     from playwright.sync_api import sync_playwright
 
@@ -121,13 +121,12 @@ def test_the_dashboard_follows_a_live_flight_and_its_mode_buttons_reach_the_co_p
         expect(page.locator("#session-state")).to_have_text("active", timeout=60_000)
         expect(page.locator("#trainee")).to_have_text("novice-2")
         expect(page.locator("#assistance")).to_have_text(re.compile(r"^(50|90)%$"), timeout=20_000)  # a novice
-        before = {name: text(page, name) for name in ("#elapsed", "#scores")}
-        page.wait_for_timeout(1500)
-        assert all(text(page, name) != value for name, value in before.items()), before  # live values
+        for name in ("#elapsed", "#scores"):  # live values
+            expect(page.locator(name)).not_to_have_text(text(page, name), timeout=10_000)
         assert text(page, "#subskill") in {"hover", "turn", "strafe", "ascend/descend", "slow stop"}
         expect(page.locator("#health")).to_have_text("ok")
         expect(page.locator("#links tr")).to_have_count(2)  # vehicle and pilot0, frames per second
-        assert int(page.locator("#links tr").first.locator("td").nth(1).text_content()) > 0
+        expect(page.locator("#links tr").first.locator("td").nth(1)).to_have_text(re.compile(r"^[1-9]\d*$"))
         if readme_png:  # the README's picture: a fuller timeline
             expect(page.locator("#elapsed")).to_have_text(re.compile(r"^1:1\d of"), timeout=90_000)
         assert timeline_colours(page) > 6

@@ -23,34 +23,33 @@ export class Timeline {
     this.t = []; this.score = []; this.assistance = []; this.z = [];
     this.pending = false;
     const sync = uPlot.sync("timeline");
-    const width = container.clientWidth;
-    this.charts = [
-      this.chart(container, width, "score", cssVar("--score"), this.score, true, sync),
-      this.chart(container, width, "assistance", cssVar("--assistance"), this.assistance, false, sync),
+    this.charts = [  // Fig. 4a and 4b; the time axis is named under the lower one
+      this.chart(container, sync, "score", this.score, { thresholds: true, height: 110 }),
+      this.chart(container, sync, "assistance", this.assistance,
+        { paths: uPlot.paths.stepped({ align: 1 }), xLabel: "seconds ago", height: 130 }),
     ];
     new ResizeObserver(() => this.charts.forEach((c) => c.setSize({ width: container.clientWidth, height: c.height })))
       .observe(container);
   }
 
-  chart(container, width, label, colour, values, thresholds, sync) {
-    const stepped = label === "assistance" ? { paths: uPlot.paths.stepped({ align: 1 }) } : {};
+  chart(container, sync, name, values, { thresholds = false, paths, xLabel, height }) {
+    const ago = Array.from({ length: SECONDS / 10 + 1 }, (_, i) => SECONDS - 10 * i);
     const opts = {
-      width, height: thresholds ? 110 : 130,
+      width: container.clientWidth, height,
       legend: { show: false },
       cursor: { sync: { key: sync.key }, y: false },
       scales: { x: { time: false, range: (u, min, max) => [max - SECONDS, max] }, y: { auto: false, range: [0, 1] } },
       axes: [
-        { label: thresholds ? undefined : "seconds ago", size: 28, labelSize: 16,
-          splits: () => [60, 50, 40, 30, 20, 10, 0].map((ago) => this.latest() - ago),
+        { label: xLabel, size: 28, labelSize: 16, splits: () => ago.map((s) => this.latest() - s),
           values: (u, splits) => splits.map((t) => String(Math.round(this.latest() - t))) },
-        { label, size: 46, labelSize: 16, splits: () => [0, 0.5, 1] },
+        { label: name, size: 46, labelSize: 16, splits: () => [0, 0.5, 1] },
       ],
-      series: [{}, { label, stroke: colour, width: 2, spanGaps: false, ...stepped }],
+      series: [{}, { label: name, stroke: cssVar(`--${name}`), width: 2, ...(paths ? { paths } : {}) }],
       hooks: { drawClear: [(u) => this.paint(u, thresholds)] },
     };
     const element = document.createElement("div");
     element.setAttribute("role", "img");
-    element.setAttribute("aria-label", `${label} over the last ${SECONDS} s, background coloured by predicted sub-skill`);
+    element.setAttribute("aria-label", `${name} over the last ${SECONDS} s, background coloured by predicted sub-skill`);
     container.append(element);
     const chart = new uPlot(opts, [this.t, values], element);
     sync.sub(chart);
