@@ -180,6 +180,7 @@ def banner(config: ProxyConfig, options: CopilotOptions, api_url: str, builtin_v
             '  pymavlink          mavutil.mavlink_connection("udpin:0.0.0.0:14540")',
         ]
     lines += [f"Live skills: curl {api_url}/skills    API docs: {api_url}/docs"]
+    lines.append(f"Instructor dashboard: {api_url}/" + ("#token=<the --api-token>" if options.api_token else ""))
     if config.tlog:
         lines.append(f"Recording the session to {config.tlog}")
     if options.record:
