@@ -5,50 +5,48 @@ the proxy's core, tested without sockets. ``make_app`` is the thin FastAPI adapt
 ``ApiServer`` runs it on uvicorn inside the proxy's own asyncio loop; every handler is a
 coroutine (FastAPI would run a plain ``def`` in a worker thread), so each runs between two
 proxy callbacks and needs no lock. Bad requests get a 4xx with a reason and
-never touch the flight.
+never touch the flight: a body is a pydantic model (unknown fields, wrong types and values
+outside the schema: 422), over ``MAX_BODY`` bytes it is refused unread (413), and what the core
+still refuses is a 400.
 
     GET  /skills            sub-skill, confidence, scores, alpha, assistance, session, t
     GET  /session           the session (or null); POST|PUT {"task", "trainee", "start"} arms one; DELETE ends it
     GET  /mode              the mode; PUT {"mode": "sd-sc"} changes it
-    GET  /health            links, telemetry age, fallbacks by reason, bundle id and metrics
+    GET  /health            links, telemetry age, fallbacks and signing drops by reason, bundle id and metrics
     GET  /metrics           Prometheus text: ticks, fallbacks, decision latency, frames per link
     WS   /stream            /skills at 20 Hz
     GET  /docs              OpenAPI
     GET  /                  the instructor dashboard (``copilot.dashboard``)
 
-A listener on a non-loopback address needs a Bearer token (``--api-token``); every API route then
-asks for it, in the ``Authorization`` header or, from a browser's WebSocket (which cannot set
-headers), as the subprotocol ``bearer.<token in base64url>``. The dashboard's pages carry no data
-and need none.
+A listener on a non-loopback address needs a Bearer token (``--api-token``, at least 16
+characters); with one, every route asks for it, ``/health``, ``/docs`` and ``/stream`` included
+(``copilot.api_security``), but the dashboard's pages, which carry no data (``copilot.dashboard.is_public``).
 """
 
 from __future__ import annotations
 
 import asyncio
-import base64
-import binascii
 import contextlib
 import hashlib
-import hmac
 import ipaddress
 import json
 import math
 import time
 from bisect import bisect_left
 
-from fastapi import Body, Depends, FastAPI, HTTPException, WebSocket, WebSocketDisconnect
-from fastapi.requests import HTTPConnection
+from fastapi import FastAPI, WebSocket, WebSocketDisconnect
 from fastapi.responses import JSONResponse, PlainTextResponse
 
+from copilot.api_models import (MAX_BODY, MAX_MESSAGE, REFUSALS, ModeReply, ModeRequest, SessionReply, SessionRequest,
+                                SkillsReply)
+from copilot.api_security import BearerAuth, BodyLimit, check_api_token, cut_stalled_writers, document_bearer
 from copilot.conventions import SUBSKILLS
-from copilot.dashboard import add_pages
+from copilot.dashboard import add_pages, is_public
 from copilot.skills.decision import ALL_MODES, DecisionCore
 
 __all__ = ["ApiError", "ApiServer", "CopilotState", "LatencyHistogram", "make_app", "parse_api_address"]
 
 STREAM_HZ = 20.0
-BEARER_PROTOCOL = "bearer."  # + the token in base64url: a WebSocket subprotocol carrying the token
-STREAM_PROTOCOL = "copilot.stream"  # the subprotocol /stream accepts with, never the token's
 
 
 class ApiError(Exception):
@@ -140,7 +138,7 @@ class CopilotState:
 
     def health(self) -> dict:
         now = self.clock()
-        links, fallbacks, age = {}, {}, None
+        links, fallbacks, age, signing = {}, {}, None, None
         if self.proxy is not None:
             core = self.proxy.core
             for name, c in core.counters.items():
@@ -148,12 +146,16 @@ class CopilotState:
                                "parse_errors": c.parse_errors, "drops": c.drops}
             fallbacks = dict(core.fallback_counts)
             age = core.state.age(now)
+            check = core.signature_check
+            signing = {"pilot_key": check is not None, "required": check is not None and check.require,
+                       "drops": dict(core.signing_drops)}
         stale = age is None or age > self.core.config.stale_after_s
         return {
             "status": "no_telemetry" if stale else "ok",
             "links": links,
             "telemetry_age_s": None if age is None or math.isinf(age) else age,
             "fallbacks": fallbacks,
+            "signing": signing,
             "decision_counts": dict(self.core.counts),
             "bundle": self.bundle,
             "mode": self.core.mode,
@@ -173,6 +175,8 @@ class CopilotState:
             lines += [f'copilot_ticks_total{{trigger="{k}"}} {v}' for k, v in sorted(core.ticks.items())]
             lines.append("# TYPE copilot_fallbacks_total counter")
             lines += [f'copilot_fallbacks_total{{reason="{k}"}} {v}' for k, v in sorted(core.fallback_counts.items())]
+            lines.append("# TYPE copilot_signing_drops_total counter")
+            lines += [f'copilot_signing_drops_total{{reason="{k}"}} {v}' for k, v in sorted(core.signing_drops.items())]
             lines.append("# TYPE copilot_frames_total counter")
             for name, c in core.counters.items():
                 lines.append(f'copilot_frames_total{{link="{name}",direction="in"}} {c.frames_in}')
@@ -180,11 +184,8 @@ class CopilotState:
         return "\n".join(lines) + "\n"
 
     # -- changes --------------------------------------------------------------------------------
-    def start_session(self, body: dict) -> dict:
-        """Arm a session; ``"start": "now"`` starts its clock on the next tick (an instructor's "go")."""
-        task, trainee, start = body.get("task"), body.get("trainee", ""), body.get("start", "at_start")
-        if not isinstance(task, str) or not isinstance(trainee, str) or start not in ("at_start", "now"):
-            raise ApiError(422, 'expected {"task": "A" | "B" | "C", "trainee": "name", "start": "at_start" | "now"}')
+    def start_session(self, task: str, trainee: str = "", start: str = "at_start") -> dict:
+        """Arm a session; ``start="now"`` starts its clock on the next tick (an instructor's "go")."""
         try:
             return self.core.start_session(task, trainee, immediate=start == "now").as_dict()
         except (ValueError, KeyError) as error:
@@ -195,10 +196,7 @@ class CopilotState:
         self.core.stop_session()
         return ended
 
-    def set_mode(self, body: dict) -> dict:
-        mode = body.get("mode")
-        if not isinstance(mode, str):
-            raise ApiError(422, 'expected {"mode": "<mode>"}')
+    def set_mode(self, mode: str) -> dict:
         try:
             self.core.set_mode(mode)
         except ValueError as error:
@@ -206,60 +204,45 @@ class CopilotState:
         return self.mode()
 
 
-def presented_token(connection: HTTPConnection) -> str | None:
-    """The token a request presents: ``Authorization: Bearer``, or a WebSocket's ``bearer.`` subprotocol."""
-    scheme, _, credentials = connection.headers.get("authorization", "").partition(" ")
-    if scheme == "Bearer":
-        return credentials
-    if connection.scope["type"] == "websocket":
-        for protocol in connection.scope.get("subprotocols", ()):
-            if protocol.startswith(BEARER_PROTOCOL):
-                encoded = protocol[len(BEARER_PROTOCOL):]
-                with contextlib.suppress(binascii.Error, UnicodeDecodeError):
-                    return base64.urlsafe_b64decode(encoded + "=" * (-len(encoded) % 4)).decode()
-    return None
-
-
 def make_app(state: CopilotState, token: str | None = None):
-    """The FastAPI app over ``state``; with ``token`` every API route needs it (``presented_token``)."""
-
-    async def authorised(connection: HTTPConnection) -> None:
-        presented = presented_token(connection)
-        if token is not None and (presented is None or not hmac.compare_digest(presented.encode(), token.encode())):
-            raise HTTPException(401, "missing or wrong bearer token", headers={"WWW-Authenticate": "Bearer"})
-
+    """The FastAPI app over ``state``; with ``token`` every route needs ``Authorization: Bearer <token>``."""
+    check_api_token(token)
+    responses = {} if token is None else {401: {"description": BearerAuth.REASON}}
     app = FastAPI(title="skill-copilot", summary="Live sub-skill scores and authority of the MAVLink co-pilot",
-                  dependencies=[Depends(authorised)])
+                  responses=responses)
+    app.add_middleware(BodyLimit, limit=MAX_BODY)
+    if token is not None:  # outermost: no body is read before the token is checked
+        app.add_middleware(BearerAuth, token=token, public=is_public)
+        document_bearer(app)
 
     @app.exception_handler(ApiError)
     async def refused(request, error: ApiError):
         return JSONResponse({"detail": error.reason}, status_code=error.status)
 
-    @app.get("/skills")
+    @app.get("/skills", response_model=SkillsReply)
     async def skills() -> dict:
         return state.skills()
 
-    @app.get("/session")
+    @app.get("/session", response_model=SessionReply)
     async def get_session() -> dict:
         return {"session": state.session()}
 
-    @app.post("/session", status_code=201)
-    @app.put("/session", status_code=201)
-    async def start_session(body: dict = Body(..., examples=[{"task": "C", "trainee": "ann", "start": "at_start"}])
-                            ) -> dict:
-        return {"session": state.start_session(body)}
+    @app.post("/session", status_code=201, response_model=SessionReply, responses=REFUSALS)
+    @app.put("/session", status_code=201, response_model=SessionReply, responses=REFUSALS)
+    async def start_session(body: SessionRequest) -> dict:
+        return {"session": state.start_session(body.task, body.trainee, body.start)}
 
-    @app.delete("/session")
+    @app.delete("/session", response_model=SessionReply)
     async def stop_session() -> dict:
         return {"session": state.stop_session()}
 
-    @app.get("/mode")
+    @app.get("/mode", response_model=ModeReply)
     async def get_mode() -> dict:
         return state.mode()
 
-    @app.put("/mode")
-    async def put_mode(body: dict = Body(..., examples=[{"mode": "sd-sc"}])) -> dict:
-        return state.set_mode(body)
+    @app.put("/mode", response_model=ModeReply, responses=REFUSALS)
+    async def put_mode(body: ModeRequest) -> dict:
+        return state.set_mode(body.mode)
 
     @app.get("/health")
     async def health() -> dict:
@@ -271,19 +254,26 @@ def make_app(state: CopilotState, token: str | None = None):
 
     @app.websocket("/stream")
     async def stream(websocket: WebSocket) -> None:
-        offered = STREAM_PROTOCOL in websocket.scope.get("subprotocols", ())
-        await websocket.accept(subprotocol=STREAM_PROTOCOL if offered else None)
-        with contextlib.suppress(WebSocketDisconnect):
-            while True:
-                await websocket.send_json(state.skills())
-                await asyncio.sleep(1.0 / STREAM_HZ)
+        """/skills at ``STREAM_HZ``; the stream takes no messages: one from the client closes it (1003).
+        A send waits while the client's buffers are full (``cut_stalled_writers`` ends that wait)."""
+        await websocket.accept()
+        heard = asyncio.ensure_future(websocket.receive())
+        try:
+            with contextlib.suppress(WebSocketDisconnect):
+                while not heard.done():
+                    await websocket.send_json(state.skills())
+                    await asyncio.wait([heard], timeout=1.0 / STREAM_HZ)
+                if heard.result()["type"] == "websocket.receive":
+                    await websocket.close(1003, "this stream takes no messages")
+        finally:
+            heard.cancel()
 
     add_pages(app)
     return app
 
 
 def parse_api_address(text: str, token: str | None) -> tuple[str, int]:
-    """``HOST:PORT`` of the API listener; a non-loopback host without a token is refused."""
+    """``HOST:PORT`` of the API listener; a non-loopback host without a token, or a weak token, is refused."""
     host, colon, port = text.rpartition(":")
     try:
         if not colon:
@@ -297,8 +287,10 @@ def parse_api_address(text: str, token: str | None) -> tuple[str, int]:
     loopback = host == "localhost"
     with contextlib.suppress(ValueError):
         loopback = loopback or ipaddress.ip_address(host).is_loopback
-    if not loopback and not token:
-        raise ValueError(f"--api {text} listens beyond this machine: give --api-token to require a Bearer token")
+    if not loopback and token is None:
+        raise ValueError(f"--api {text} listens beyond this machine: give --api-token (or set COPILOT_API_TOKEN) "
+                         "to require a Bearer token")
+    check_api_token(token)
     return host, number
 
 
@@ -313,8 +305,10 @@ class ApiServer:
             def capture_signals(self):  # the proxy's runner owns SIGINT and SIGTERM
                 yield
 
+        from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
+
         self.server = Server(uvicorn.Config(app, host=host, port=port, log_level="warning", lifespan="off",
-                                            ws="websockets-sansio"))
+                                            ws=cut_stalled_writers(WebSocketsSansIOProtocol), ws_max_size=MAX_MESSAGE))
         self._task: asyncio.Task | None = None
 
     async def start(self) -> None:

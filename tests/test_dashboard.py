@@ -6,12 +6,12 @@ simulator; then the page behind a Bearer token, and a dropped stream.
 also writes the README's screenshot there.
 """
 
-import base64
 import contextlib
 import json
 import os
 import re
 import shutil
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -19,9 +19,8 @@ from pathlib import Path
 import httpx
 import pytest
 from bundles import trained_on_the_tasks
-from test_api import ServerThread, bundle, stepped  # noqa: F401 (bundle: its fixture)
+from test_api import TOKEN, ServerThread, bundle, stepped  # noqa: F401 (bundle: its fixture)
 from test_copilot_e2e import CopilotThread, options
-from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 
 from copilot.api import CopilotState
@@ -49,7 +48,7 @@ def open_page(browser, url: str, console: bool = True, streams: list | None = No
     each WebSocket the page opens runs through a Playwright route to the server, appended there."""
     page, errors = browser.new_page(viewport={"width": 1280, "height": 800}), []
     if streams is not None:
-        page.route_web_socket("**/stream", lambda route: (route.connect_to_server(), streams.append(route)))
+        page.route_web_socket(re.compile(r"/stream(\?|$)"), lambda route: (route.connect_to_server(), streams.append(route)))
     if console:
         page.on("console", lambda message: message.type == "error" and errors.append(message.text))
     page.on("pageerror", lambda error: errors.append(str(error)))
@@ -85,26 +84,29 @@ def timeline_colours(page) -> int:
     }""")
 
 
-def test_the_pages_need_no_token_and_the_stream_takes_it_as_a_subprotocol(bundle):
-    """A browser opens a page without headers, and its WebSocket can only offer subprotocols."""
-    with ServerThread(CopilotState(stepped(bundle, 5)), token="s3cret") as server:
+def raw_get(port: int, target: str) -> int:
+    """The status of ``GET target`` sent as is (httpx would normalise ``..`` away)."""
+    with socket.create_connection(("127.0.0.1", port), timeout=5) as s:
+        s.sendall(f"GET {target} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n".encode())
+        return int(s.recv(65536).split()[1])
+
+
+def test_behind_a_token_the_pages_need_none_and_the_data_still_does(bundle):
+    """A browser opens a page, and the scripts it loads, with no way to add the token."""
+    with ServerThread(CopilotState(stepped(bundle, 5)), token=TOKEN) as server:
         page = httpx.get(server.url + "/")
         assert page.status_code == 200 and 'src="/static/live.js"' in page.text
-        assert "script-src" not in page.headers["content-security-policy"]  # default-src 'self' covers it
         assert "frame-ancestors 'none'" in page.headers["content-security-policy"]
+        assert "script-src" not in page.headers["content-security-policy"]  # default-src 'self' covers scripts
         assert httpx.get(server.url + "/static/vendor/uPlot.iife.min.js").status_code == 200
         assert httpx.get(server.url + "/conventions.json").json()["score_thresholds"] == list(SCORE_THRESHOLDS)
-        assert httpx.get(server.url + "/static/%2e%2e/__init__.py").status_code == 404
-        assert httpx.get(server.url + "/health").status_code == 401  # the data still wants the token
-        stream = f"ws://127.0.0.1:{server.server.port}/stream"
-        bearer = "bearer." + base64.urlsafe_b64encode(b"s3cret").decode().rstrip("=")
-        with connect(stream, subprotocols=["copilot.stream", bearer]) as ws:
-            assert ws.subprotocol == "copilot.stream" and json.loads(ws.recv(timeout=2))["mode"] == "fixed:0.5"
-        for wrong in (["copilot.stream", "bearer.eA"], ["copilot.stream", "bearer.!"], ["copilot.stream"]):
-            with pytest.raises(InvalidStatus, match="401"):
-                connect(stream, subprotocols=wrong)
-        with connect(stream, additional_headers={"Authorization": "Bearer s3cret"}) as ws:  # as before
-            assert ws.subprotocol is None and ws.recv(timeout=2)
+        for path in ("/health", "/skills", "/static", "//static/style.css", "/docs"):  # data, and near misses
+            assert httpx.get(server.url + path).status_code == 401, path
+        assert httpx.post(server.url + "/").status_code == 401  # a public path is public to GET only
+        for target in ("/static/../skills", "/static/%2e%2e/api.py", "/static/../../api.py"):
+            assert raw_get(server.server.port, target) == 404, target  # never past the static folder
+        with connect(f"ws://127.0.0.1:{server.server.port}/stream?access_token={TOKEN}") as ws:  # as the page does
+            assert json.loads(ws.recv(timeout=2))["mode"] == "fixed:0.5"
 
 
 @needs_chromium
@@ -149,18 +151,18 @@ def test_the_dashboard_follows_a_live_flight_and_its_mode_buttons_reach_the_co_p
 def test_behind_a_token_the_page_asks_for_it_and_a_dropped_stream_reconnects(browser, bundle):
     from playwright.sync_api import expect
 
-    with ServerThread(CopilotState(stepped(bundle)), token="s3cret") as server:
+    with ServerThread(CopilotState(stepped(bundle)), token=TOKEN) as server:
         page, errors = open_page(browser, server.url + "/", console=False)  # the refused requests log errors
         expect(page.locator("#token-form")).to_be_visible()
         expect(page.locator("#connection")).to_have_text("disconnected")
-        page.get_by_label("API token").fill("s3cret")
+        page.get_by_label("API token").fill(TOKEN)
         page.get_by_role("button", name="Connect").click()
         expect(page.locator("#connection")).to_have_text("live")
         expect(page.locator("#token-form")).to_be_hidden()
         expect(page.locator("#health")).to_have_text("no telemetry")  # /health answered: no proxy here
 
         streams = []  # the instructor's link, its stream through Playwright's WebSocket route, to drop it
-        linked, linked_errors = open_page(browser, server.url + "/#token=s3cret", streams=streams)
+        linked, linked_errors = open_page(browser, server.url + f"/#token={TOKEN}", streams=streams)
         expect(linked.locator("#connection")).to_have_text("live")
         assert linked.url == server.url + "/"  # the token left the address bar
         linked.evaluate("""() => {  // the badge's states from here on

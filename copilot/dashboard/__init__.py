@@ -2,9 +2,10 @@
 
 ``add_pages(app)`` adds the pages (``PAGES``), ``/conventions.json`` (the constants they draw
 with, from ``copilot.conventions``) and ``/static``. These carry no flight data, so they need no
-Bearer token: a browser cannot send one when it opens a page. Every request the page then makes
-for data sends the token (``static/api.js``), which it reads from the address's fragment
-(``/#token=...``, never sent to the server) or asks for.
+Bearer token (``is_public``; ``copilot.api_security.BearerAuth`` lets them through): a browser
+cannot send one when it opens a page, nor with the scripts that page loads. Every request the
+page then makes for data sends the token (``static/api.js``), which it reads from the address's
+fragment (``/#token=...``, never sent to the server) or asks for.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from starlette.staticfiles import StaticFiles
 
 from copilot.conventions import DT, MODES, SCORE_THRESHOLDS, SUBSKILLS
 
-__all__ = ["PAGES", "STATIC", "add_pages"]
+__all__ = ["PAGES", "STATIC", "add_pages", "is_public"]
 
 STATIC = Path(__file__).parent / "static"
 
@@ -32,6 +33,11 @@ PAGE_HEADERS = {  # scripts and styles only from the co-pilot itself; not framed
 }
 
 CONVENTIONS = {"subskills": SUBSKILLS, "score_thresholds": SCORE_THRESHOLDS, "modes": MODES, "tick_s": DT}
+
+
+def is_public(path: str) -> bool:
+    """Whether a GET of ``path`` is the dashboard's (a page, its constants, a file under ``/static/``)."""
+    return path in PAGES or path == "/conventions.json" or path.startswith("/static/")
 
 
 def _page(name: str):

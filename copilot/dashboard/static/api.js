@@ -3,8 +3,8 @@
 // Where the API wants a token (a non-loopback --api), the instructor opens /#token=TOKEN: the
 // fragment never reaches the server; the token moves to this tab's sessionStorage and out of the
 // address bar. A request answered 401 shows the page's #token-form to enter it instead. HTTP
-// requests send it as "Authorization: Bearer"; the WebSocket, which cannot set headers, offers
-// it as the subprotocol "bearer.<base64url>" next to "copilot.stream", which the server picks.
+// requests send it as "Authorization: Bearer"; the WebSocket, which cannot set headers, as
+// ?access_token= (RFC 6750 2.3; copilot/api_security.py).
 
 const KEY = "copilot.token";
 
@@ -18,11 +18,6 @@ function tokenFromFragment() {
 
 export function token() {
   return sessionStorage.getItem(KEY);
-}
-
-function base64url(text) {
-  const bytes = new TextEncoder().encode(text);
-  return btoa(String.fromCharCode(...bytes)).replace(/\+/g, "-").replace(/\//g, "_").replace(/=+$/, "");
 }
 
 export class ApiError extends Error {
@@ -60,12 +55,13 @@ export async function request(method, path, body) {
 // Open WS /stream; onMessage(json) per message, onState("live" | "disconnected") on each change.
 // A closed or silent (3 s) stream is reopened, 0.5 s after the first failure, up to 5 s apart.
 export function stream(onMessage, onState) {
-  const url = `${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/stream`;
+  const query = token() ? `?access_token=${encodeURIComponent(token())}` : "";
+  const url = `${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/stream${query}`;
   let delay = 500, socket = null, watchdog = null, state = null;
   const report = (next) => { if (next !== state) onState(state = next); };
 
   function open() {
-    socket = new WebSocket(url, token() ? ["copilot.stream", `bearer.${base64url(token())}`] : []);
+    socket = new WebSocket(url);
     socket.onmessage = (event) => {
       delay = 500;
       clearTimeout(watchdog);
