@@ -8,6 +8,8 @@ import string
 from pymavlink.dialects.v10 import all as mavlink1
 from pymavlink.dialects.v20 import all as mavlink2
 
+from copilot.rotations import quaternion_from_euler
+
 KEY = bytes(range(32))  # a MAVLink 2 signing secret for the tests
 _V1 = sorted(mavlink1.mavlink_map.values(), key=lambda cls: cls.id)
 _V2 = sorted(mavlink2.mavlink_map.values(), key=lambda cls: cls.id)
@@ -46,10 +48,16 @@ def random_frame(rng: random.Random, mav, targets: tuple[int, ...] = (0,), messa
     """A valid frame of a random message type the sender's protocol version can carry.
 
     A ``target_system`` field, where the message has one, is drawn from ``targets``;
-    ``message`` (e.g. "SET_ATTITUDE_TARGET") fixes the type instead.
+    ``message`` (e.g. "SET_ATTITUDE_TARGET") fixes the type instead. A SET_ATTITUDE_TARGET
+    comes only when asked for, and then as a command the guard passes as it is.
     """
+    if message == "SET_ATTITUDE_TARGET":
+        return valid_attitude_target(rng, mav, rng.choice(targets))
     classes = _V2 if isinstance(mav, mavlink2.MAVLink) else _V1
-    cls = rng.choice(classes) if message is None else next(c for c in classes if c.msgname == message)
+    if message is None:
+        cls = rng.choice([c for c in classes if c.msgname != "SET_ATTITUDE_TARGET"])
+    else:
+        cls = next(c for c in classes if c.msgname == message)
     values = []
     for i, (name, ftype) in enumerate(zip(cls.fieldnames, cls.fieldtypes)):
         if name == "target_system":
@@ -58,6 +66,20 @@ def random_frame(rng: random.Random, mav, targets: tuple[int, ...] = (0,), messa
             values.append(_value(rng, ftype, cls.array_lengths[cls.orders[i]]))
     raw = cls(*values).pack(mav)
     mav.seq = (mav.seq + 1) % 256  # as pymavlink's send() would
+    return raw
+
+
+FLYABLE_MASKS = (0, 4, 7, 128, 132)  # attitude (+ yaw rate or heading), attitude only, body rates (PX4 flies these)
+
+
+def valid_attitude_target(rng: random.Random, mav, target_system: int = 1, target_component: int = 0) -> bytes:
+    """A SET_ATTITUDE_TARGET a vehicle can fly: unit quaternion, finite rates, thrust 0..1, a flyable mask."""
+    q = quaternion_from_euler(rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), rng.uniform(-3.1, 3.1))
+    rates = [rng.uniform(-1, 1) for _ in range(3)]
+    mask, thrust = rng.choice(FLYABLE_MASKS), rng.uniform(0, 1)
+    fields = [rng.randint(0, 2**32 - 1), target_system, target_component, mask, q, *rates, thrust]
+    raw = mav.set_attitude_target_encode(*fields).pack(mav)
+    mav.seq = (mav.seq + 1) % 256
     return raw
 
 

@@ -48,10 +48,13 @@ def test_other_frames_pass_as_their_bytes_and_the_seam_sees_only_attitude_target
 
 
 def test_only_commands_for_the_tracked_vehicle_reach_the_seam():
-    core, pilot = make_core(vehicle_sysid=1), sender()
+    core, pilot, other_vehicle = make_core(vehicle_sysid=1), sender(), sender(2, 2, 1)
+    core.receive("vehicle", other_vehicle.heartbeat_encode(2, 12, 0, 0, 0).pack(other_vehicle), 0.0)
     other = pilot.set_attitude_target_encode(0, 2, 1, 0, [1, 0, 0, 0], 0, 0, 0, 0.5).pack(pilot)
-    out = core.receive("pilot", other, 0.0)  # system 2 is unknown, so it is flooded, untouched
+    out = core.receive("pilot", other, 0.0)  # system 2 lives behind the vehicle link: routed, untouched
     assert sent(out) == [other] and not ticks(out)
+    nobody = pilot.set_attitude_target_encode(0, 3, 1, 0, [1, 0, 0, 0], 0, 0, 0, 0.5).pack(pilot)
+    assert sent(core.receive("pilot", nobody, 0.0)) == [] and core.guard_counts["pilot"] == {"bad_target": 1}
 
 
 def test_frames_behind_a_pending_tick_wait_and_keep_their_order():
@@ -82,14 +85,6 @@ def test_assist_command_is_patched_in_and_fallbacks_are_recorded():
         assert sent(core.finish(tick, answer, 1.01, fallback)) == [command]
         assert core.fallbacks[-1].reason.startswith(reason)
     assert core.fallback_counts == {"late": 1, "bad_command": 2, "raised": 1}
-
-
-def test_non_finite_pilot_command_goes_through_without_the_assist():
-    core, pilot = make_core(), sender()
-    mav_frame = pilot.set_attitude_target_encode(0, 1, 1, 0, [1, 0, 0, 0], 0, 0, 0, float("nan")).pack(pilot)
-    out = core.receive("pilot", mav_frame, 0.0)
-    assert sent(out) == [mav_frame] and not ticks(out)
-    assert core.fallbacks[-1].reason == "non_finite_pilot"
 
 
 def test_timer_holds_the_pilot_command_and_renumbers_after_an_insert():

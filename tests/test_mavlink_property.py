@@ -1,6 +1,6 @@
 """Property: thousands of random valid frames both ways come out byte-identical and in order.
 
-Frames of every message type of the dialect, MAVLink 1 and 2, signed and unsigned, with
+Frames of every message type of the dialect (commands the vehicle can fly), MAVLink 1 and 2, signed and unsigned, with
 garbage between them, cut into datagrams or stream chunks at random, through ``ProxyCore``
 (the pass-through assist answering every intercepted SET_ATTITUDE_TARGET, sometimes late
 enough that later frames queue behind it).
@@ -50,7 +50,9 @@ def test_every_frame_out_byte_identical_and_in_order(plan, seed, stream):
 
     for source, (version, signed), garbage, delay, kind in plan:
         message = "SET_ATTITUDE_TARGET" if kind == 0 else None
-        raw = random_frame(rng, senders[(source, version, signed)], targets[source], message)
+        # a pilot's command for nobody is a bad target the guard drops (test_guard.py), not a valid frame
+        to = (0, VEHICLE_SYSTEM) if message and source == "pilot" else targets[source]
+        raw = random_frame(rng, senders[(source, version, signed)], to, message)
         expected["vehicle" if source == "pilot" else "pilot"].append(raw)
         data = garbage + raw
         cut = rng.randrange(len(data) + 1)  # a stream chunk may end anywhere
@@ -64,4 +66,5 @@ def test_every_frame_out_byte_identical_and_in_order(plan, seed, stream):
     for endpoint in ("pilot", "vehicle"):
         assert received[endpoint] == expected[endpoint]
     assert core.counters["pilot"].drops == core.counters["vehicle"].drops == 0
-    assert not core.fallbacks
+    assert set(core.fallback_counts) <= {"rate_command"}  # body-rate commands pass by the assist
+    assert not any(core.guard_counts.values())

@@ -34,6 +34,7 @@ __all__ = [
     "YAW_P_GAIN",
     "decode_attitude_target",
     "encode_attitude_target",
+    "with_payload",
 ]
 
 SET_ATTITUDE_TARGET = msgid_of("SET_ATTITUDE_TARGET")
@@ -83,8 +84,6 @@ def encode_attitude_target(frame: Frame, u, max_thrust: float, yaw: float | None
     """
     if frame.msgid != SET_ATTITUDE_TARGET:
         raise WrongMessageError(f"message id {frame.msgid} is not SET_ATTITUDE_TARGET ({SET_ATTITUDE_TARGET})")
-    if frame.signed and key is None:
-        raise SigningKeyError("this SET_ATTITUDE_TARGET is signed; re-encoding it needs the signing key")
     roll, pitch, yaw_rate, thrust_n = (float(v) for v in u)
     mask = _full_payload(frame)[_TYPE_MASK]
     plen = max(frame.payload_len, _FULL_LEN if mask & THRUST_BODY_SET else _SPEC.length)
@@ -100,10 +99,21 @@ def encode_attitude_target(frame: Frame, u, max_thrust: float, yaw: float | None
         struct.pack_into("<f", p, _THRUST_BODY_Z, -thrust)
     else:
         struct.pack_into("<f", p, _THRUST, thrust)
+    return with_payload(frame, bytes(p), key)
+
+
+def with_payload(frame: Frame, payload: bytes, key: bytes | None = None) -> bytes:
+    """The bytes of a SET_ATTITUDE_TARGET ``frame`` with ``payload`` in place of its own.
+
+    Header (sequence, source ids) and signature link id and timestamp are kept; the length,
+    the CRC and (with ``key``) the signature are redone.
+    """
+    if frame.signed and key is None:
+        raise SigningKeyError("this SET_ATTITUDE_TARGET is signed; re-encoding it needs the signing key")
     hl, raw = frame.header_len, frame.raw
-    out = bytearray(raw[:hl]) + p + bytes(2) + raw[hl + frame.payload_len + 2 :]
-    out[1] = plen
-    with_crc(out, hl, plen, _SPEC.crc_extra)
+    out = bytearray(raw[:hl]) + payload + bytes(2) + raw[hl + frame.payload_len + 2 :]
+    out[1] = len(payload)
+    with_crc(out, hl, len(payload), _SPEC.crc_extra)
     if frame.signed:
         resign(out, key)
     return bytes(out)

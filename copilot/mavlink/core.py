@@ -15,6 +15,12 @@ every pilot stream in order. Commands the timer inserts take the next sequence n
 pilot they speak for, and that pilot's later frames to the vehicle are renumbered after them
 (CRC recomputed, signatures redone with the key; without it they go out unchanged).
 
+Every SET_ATTITUDE_TARGET for the vehicle, the pilots' and the co-pilot's, passes the command
+guard (``copilot.mavlink.guard``) in every mode: a bad one is dropped (nothing is sent in its
+place, and the timer stops holding it), a repairable one re-encoded, each counted by reason in
+``guard_counts``. A command must also target the vehicle (system and autopilot component, or
+broadcast) or a system the router has seen behind the vehicle link; others are ``bad_target``.
+
 ``announce(text)`` makes a STATUSTEXT for every pilot link in the autopilot's name (its system
 and component id: MAVProxy shows only its target component's text), numbered into the
 autopilot's stream the same way, so a ground station counts no lost frames.
@@ -29,9 +35,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .attitude import SET_ATTITUDE_TARGET, decode_attitude_target, encode_attitude_target
+from .attitude import SET_ATTITUDE_TARGET, decode_attitude_target, encode_attitude_target, with_payload
 from .dialect import CRC_EXTRA, msgid_of, spec
-from .framing import Frame, FrameDropped, FrameParser, with_crc
+from .framing import Frame, FrameDropped, FrameParser, parse_frame, with_crc
+from .guard import check_attitude_target, check_command
 from .routing import Router, frame_target
 from .signing import check_key, resign
 from .state import STATE_MSGIDS, StateEstimate
@@ -71,7 +78,8 @@ class Fallback:
 
     now: float
     trigger: str
-    reason: str  # "late", "busy", "raised: ...", "bad_command", "non_finite_pilot", "signed_no_key"
+    reason: str  # "late", "busy", "raised: ...", "bad_command", "non_finite_pilot", "signed_no_key",
+    # "rate_command" (a body-rate command: the co-pilot blends attitudes), "guard: ..." (its encoding failed the guard)
 
 
 @dataclass(slots=True)
@@ -111,6 +119,8 @@ class ProxyCore:
         self.fallbacks: deque[Fallback] = deque(maxlen=1000)
         self.fallback_counts: Counter[str] = Counter()
         self.ticks: Counter[str] = Counter()  # answered ticks by trigger, plus "stale" timer skips
+        # what the command guard dropped or repaired, by reason: the pilots' frames, the co-pilot's commands
+        self.guard_counts: dict[str, Counter[str]] = {"pilot": Counter(), "assist": Counter()}
         self._parsers: dict[tuple[str, object], FrameParser] = {}
         self._pending: Tick | None = None
         self._pending_frame: Frame | None = None
@@ -197,8 +207,9 @@ class ProxyCore:
         frame, self._pending, self._pending_frame = self._pending_frame, None, None
         self.ticks[tick.trigger] += 1
         if fallback is None and u is not None:
-            u = np.asarray(u, dtype=float)
-            if u.shape != (4,) or not np.isfinite(u).all():
+            u, reasons = check_command(u, self.max_thrust)
+            self.guard_counts["assist"].update(reasons)
+            if u is None:
                 fallback = "bad_command"
             elif frame.signed and self.key is None:
                 fallback = "signed_no_key"
@@ -206,11 +217,11 @@ class ProxyCore:
             self._fall_back(now, tick.trigger, fallback)
         out: list = []
         changed = fallback is None and u is not None and not np.array_equal(u, tick.u_h)
+        raw = self._encode(frame, u, tick, now) if changed else None
         if tick.trigger == "pilot":
-            raw = self._encode(frame, u, tick) if changed else None
             self._emit_to_vehicle(frame, out, raw)
-        elif changed:
-            self._insert(frame, self._encode(frame, u, tick), out)
+        elif raw is not None:
+            self._insert(frame, raw, out)
         while self._held and not self._blocks(self._held[0][1]):
             self._forward(*self._held.popleft(), now, out)
         return out
@@ -231,13 +242,21 @@ class ProxyCore:
             self._forward(frame, intercept, now, out)
 
     def _forward(self, frame: Frame, intercept: bool, now: float, out: list) -> None:
+        attitude = True
+        if frame.msgid == SET_ATTITUDE_TARGET:  # every command for the vehicle passes the guard
+            frame, attitude = self._guard(frame)
+            if frame is None:
+                if intercept:
+                    self._release_hold()
+                return
         if not intercept:
             self._emit_to_vehicle(frame, out)
             return
         yaw = None if (x := self.state.x) is None else x[8]
-        u_h = decode_attitude_target(frame, self.max_thrust, yaw)
-        if not all(map(math.isfinite, u_h)):
-            self._fall_back(now, "pilot", "non_finite_pilot")
+        u_h = decode_attitude_target(frame, self.max_thrust, yaw) if attitude else None
+        if u_h is None or not all(map(math.isfinite, u_h)):
+            self._release_hold()
+            self._fall_back(now, "pilot", "non_finite_pilot" if attitude else "rate_command")
             self._emit_to_vehicle(frame, out)
             return
         self._pilot_frame, self._pilot_u, self._pilot_at = frame, u_h, now
@@ -245,13 +264,56 @@ class ProxyCore:
         self._pending_frame = frame
         out.append(self._pending)
 
+    def _guard(self, frame: Frame) -> tuple[Frame | None, bool]:
+        """A pilot's command as the vehicle may get it (maybe repaired), or ``None``: dropped and counted.
+
+        The second value says whether it is an attitude (not a body-rate) command.
+        """
+        counts = self.guard_counts["pilot"]
+        if not self._target_ok(frame):
+            counts["bad_target"] += 1
+            return None, False
+        verdict = check_attitude_target(frame.payload)
+        if verdict.drop is not None:
+            counts[verdict.drop] += 1
+            return None, False
+        if verdict.payload is None:
+            return frame, verdict.attitude
+        if frame.signed and self.key is None:
+            counts["cannot_resign"] += 1
+            return None, False
+        counts.update(verdict.repairs)
+        raw = with_payload(frame, verdict.payload, self.key)
+        if self._record is not None:
+            self._record(raw)
+        return parse_frame(raw), verdict.attitude
+
+    def _target_ok(self, frame: Frame) -> bool:
+        """PX4's rule for our vehicle (its system and autopilot, or 0); another system must live behind the vehicle link."""
+        system, component = frame_target(frame)
+        if system in (0, self.state.sysid):
+            return component in (0, self.state.compid)
+        return system in self.router.systems_behind(self.vehicle)
+
+    def _release_hold(self) -> None:
+        """The latest pilot command is not one the timer may hold: after it, the vehicle hears silence."""
+        self._pilot_frame, self._pilot_u = None, None
+
     def _tick(self, now: float, u_h: np.ndarray, x: np.ndarray | None, age: float, trigger: str) -> Tick:
         state = self.state
         return Tick(now, u_h, x, age, trigger, state.age(now), state.armed, state.custom_mode)
 
-    def _encode(self, frame: Frame, u: np.ndarray, tick: Tick) -> bytes:
+    def _encode(self, frame: Frame, u: np.ndarray, tick: Tick, now: float) -> bytes | None:
+        """``u`` encoded into ``frame``; ``None`` (a recorded fallback) if the guard would not send that as it is."""
         yaw = None if tick.x is None else tick.x[8]
-        return encode_attitude_target(frame, u, self.max_thrust, yaw, self.key)
+        raw = encode_attitude_target(frame, u, self.max_thrust, yaw, self.key)
+        verdict = check_attitude_target(raw[frame.header_len : frame.header_len + raw[1]])
+        if verdict.drop is None and not verdict.repairs:
+            return raw
+        reason = verdict.drop or verdict.repairs[0]
+        self.guard_counts["assist"][reason] += 1
+        self._fall_back(now, tick.trigger, f"guard: {reason}")
+        return None
 
     def _send(self, endpoint: str, raw: bytes, out: list) -> None:
         counters = self.counters[endpoint]

@@ -8,6 +8,9 @@
 accepted when its checksum (X.25 over header and payload, then the message's CRC_EXTRA)
 matches; after a bad one the parser resynchronises one byte further on. A candidate cut off
 by the end of a datagram, or one in a stream that a checked frame starts inside of, is noise.
+So is a signed frame that a checked frame starts inside the signature of: the checksum does
+not cover the signature, so a signed frame cut short there would otherwise pass and swallow
+the start of the valid frame behind it.
 
 A message id the dialect does not know cannot be checked. Like mavlink-router the parser
 still forwards it, but only while in sync (nothing skipped since the last good frame or the
@@ -156,9 +159,10 @@ def _followed_by_frame(data: bytes, j: int, datagram: bool) -> bool | None:
     return True
 
 
-def _checked_frame_after(data: bytes, j: int) -> bool:
-    """Whether a complete frame of a known message with a good checksum starts at or after ``j``."""
-    while (j := _next_magic(data, j)) < len(data):
+def _checked_frame_after(data: bytes, j: int, end: int | None = None) -> bool:
+    """Whether a complete frame of a known message with a good checksum starts in ``data[j:end]``."""
+    end = len(data) if end is None else end
+    while (j := _next_magic(data, j, end)) < end:
         head = _candidate(data, j)
         if head is not None and head != "bad_flags" and j + head[0] <= len(data):
             extra = _EXTRA.get(head[3])
@@ -228,6 +232,8 @@ class FrameParser:
                 if not ok:
                     out.append(FrameDropped("bad_crc", 0))
                     self.errors += 1
+                elif signed and _checked_frame_after(data, i + hl + plen + 2, i + flen):
+                    ok = False  # the CRC does not cover the signature: it was cut short by the next frame
             if not ok:
                 skipped += 1
                 i += 1
@@ -277,12 +283,13 @@ def _frame(raw: bytes, data: bytes, i: int, head: tuple, checked: bool) -> Frame
     return Frame(raw, 2 if hl == HEADER_V2 else 1, msgid, data[o + 3], data[o + 4], data[o + 2], hl, plen, signed, checked)
 
 
-def _next_magic(data: bytes, i: int) -> int:
-    """Index of the next magic byte at or after ``i``, or ``len(data)``."""
-    a = data.find(b"\xfd", i)
-    b = data.find(b"\xfe", i)
+def _next_magic(data: bytes, i: int, end: int | None = None) -> int:
+    """Index of the next magic byte in ``data[i:end]``, or ``end`` (default ``len(data)``)."""
+    end = len(data) if end is None else end
+    a = data.find(b"\xfd", i, end)
+    b = data.find(b"\xfe", i, end)
     if a < 0:
-        return len(data) if b < 0 else b
+        return end if b < 0 else b
     return a if b < 0 or a < b else b
 
 
