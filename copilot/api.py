@@ -10,8 +10,8 @@ never touch the flight.
     GET  /skills            sub-skill, confidence, scores, alpha, assistance, session, t
     GET  /session           the session (or null); POST|PUT {"task", "trainee", "start"} arms one; DELETE ends it
     GET  /mode              the mode; PUT {"mode": "sd-sc"} changes it
-    GET  /health            links, telemetry age, fallbacks by reason, bundle id and metrics
-    GET  /metrics           Prometheus text: ticks, fallbacks, decision latency, frames per link
+    GET  /health            links, telemetry age, fallbacks and guard drops/repairs by reason, bundle id and metrics
+    GET  /metrics           Prometheus text: ticks, fallbacks, guard, decision latency, frames per link
     WS   /stream            /skills at 20 Hz
     GET  /docs              OpenAPI
 
@@ -35,6 +35,7 @@ from fastapi.requests import HTTPConnection
 from fastapi.responses import JSONResponse, PlainTextResponse
 
 from copilot.conventions import SUBSKILLS
+from copilot.mavlink.guard import REPAIRS
 from copilot.skills.decision import ALL_MODES, DecisionCore
 
 __all__ = ["ApiError", "ApiServer", "CopilotState", "LatencyHistogram", "make_app", "parse_api_address"]
@@ -131,13 +132,14 @@ class CopilotState:
 
     def health(self) -> dict:
         now = self.clock()
-        links, fallbacks, age = {}, {}, None
+        links, fallbacks, guard, age = {}, {}, {}, None
         if self.proxy is not None:
             core = self.proxy.core
             for name, c in core.counters.items():
                 links[name] = {"url": self.proxy.urls.get(name), "frames_in": c.frames_in, "frames_out": c.frames_out,
                                "parse_errors": c.parse_errors, "drops": c.drops}
             fallbacks = dict(core.fallback_counts)
+            guard = {source: dict(counts) for source, counts in core.guard_counts.items()}
             age = core.state.age(now)
         stale = age is None or age > self.core.config.stale_after_s
         return {
@@ -145,6 +147,7 @@ class CopilotState:
             "links": links,
             "telemetry_age_s": None if age is None or math.isinf(age) else age,
             "fallbacks": fallbacks,
+            "guard": guard,
             "decision_counts": dict(self.core.counts),
             "bundle": self.bundle,
             "mode": self.core.mode,
@@ -164,6 +167,9 @@ class CopilotState:
             lines += [f'copilot_ticks_total{{trigger="{k}"}} {v}' for k, v in sorted(core.ticks.items())]
             lines.append("# TYPE copilot_fallbacks_total counter")
             lines += [f'copilot_fallbacks_total{{reason="{k}"}} {v}' for k, v in sorted(core.fallback_counts.items())]
+            lines.append("# TYPE copilot_guard_total counter")  # commands the guard dropped or repaired
+            lines += [f'copilot_guard_total{{source="{source}",action="{"repaired" if k in REPAIRS else "dropped"}",reason="{k}"}} {v}'
+                      for source, counts in core.guard_counts.items() for k, v in sorted(counts.items())]
             lines.append("# TYPE copilot_frames_total counter")
             for name, c in core.counters.items():
                 lines.append(f'copilot_frames_total{{link="{name}",direction="in"}} {c.frames_in}')
