@@ -69,6 +69,20 @@ def random_frame(rng: random.Random, mav, targets: tuple[int, ...] = (0,), messa
     return raw
 
 
+def mutate(rng: random.Random, raw: bytes) -> bytes:
+    """What a fuzzer makes of a frame: one to three bit flips (header bytes often), or the frame cut short."""
+    out = bytearray(raw)
+    kind = rng.randrange(3)
+    if kind == 0:
+        for _ in range(rng.randint(1, 3)):
+            out[rng.randrange(len(out))] ^= 1 << rng.randrange(8)
+    elif kind == 1:
+        out[rng.randrange(min(10, len(out)))] ^= 1 << rng.randrange(8)
+    else:
+        del out[rng.randrange(1, len(out)) :]
+    return bytes(out)
+
+
 FLYABLE_MASKS = (0, 4, 7, 128, 132)  # attitude (+ yaw rate or heading), attitude only, body rates (PX4 flies these)
 
 
