@@ -40,7 +40,7 @@ def with_thrust_body(raw: bytes, thrust_body) -> bytes:
 def fields(raw: bytes) -> dict:
     hl = 10 if raw[0] == 0xFD else 6
     p = raw[hl : hl + raw[1]].ljust(_LAYOUT.size, b"\0")
-    _, w, x, y, z, rr, pr, yr, thrust, ts, tc, mask, bx, by, bz = _LAYOUT.unpack(p)
+    _, w, x, y, z, rr, pr, yr, thrust, ts, tc, mask, bx, by, bz = _LAYOUT.unpack_from(p)
     return {"q": (w, x, y, z), "rates": (rr, pr, yr), "thrust": thrust, "target": (ts, tc), "mask": mask,
             "thrust_body": (bx, by, bz)}
 
