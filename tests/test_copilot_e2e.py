@@ -217,6 +217,8 @@ def test_copilot_pilot_flies_a_novice_and_an_expert_through_md_sc(tmp_path):
             mean_alpha[profile] = float(np.mean(assisted))
         alphas = {d.alpha for d in service.decisions if d.k is not None}
         fallbacks = dict(service.copilot.proxy.core.fallback_counts)
+        guarded = {source: dict(c) for source, c in service.copilot.proxy.core.guard_counts.items()}
+    assert guarded == {"pilot": {}, "assist": {}}, guarded  # a normal flight trips no guard, nor does the co-pilot
     assert len(alphas) >= 2, alphas
     assert mean_alpha["expert-1"] > mean_alpha["novice-2"], mean_alpha
     for watch in watches:  # the API answered during each flight, live

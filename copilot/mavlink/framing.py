@@ -21,6 +21,7 @@ valid frames behind it. After noise, only a checked frame resynchronises.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 from fastcrc.crc16 import mcrf4xx  # CRC-16/MCRF4XX is MAVLink's X.25 checksum; pymavlink requires fastcrc
@@ -50,6 +51,7 @@ IFLAG_SIGNED = 0x01  # the only incompatibility flag MAVLink 2 defines
 SIGNATURE_LEN = 13  # link id (1) + timestamp (6) + truncated SHA-256 (6)
 _MAX_PENDING = 2 * (HEADER_V2 + 255 + 2 + SIGNATURE_LEN)  # stream bytes kept while waiting
 _EXTRA = {msgid: bytes((extra,)) for msgid, extra in CRC_EXTRA.items()}  # ready to feed the CRC
+_MAGIC = re.compile(b"[\xfd\xfe]")
 
 
 class Frame:
@@ -232,7 +234,8 @@ class FrameParser:
                 if not ok:
                     out.append(FrameDropped("bad_crc", 0))
                     self.errors += 1
-                elif signed and _checked_frame_after(data, i + hl + plen + 2, i + flen):
+                elif signed and _MAGIC.search(data, i + hl + plen + 2, i + flen) and _checked_frame_after(
+                        data, i + hl + plen + 2, i + flen):
                     ok = False  # the CRC does not cover the signature: it was cut short by the next frame
             if not ok:
                 skipped += 1
@@ -285,7 +288,8 @@ def _frame(raw: bytes, data: bytes, i: int, head: tuple, checked: bool) -> Frame
 
 def _next_magic(data: bytes, i: int, end: int | None = None) -> int:
     """Index of the next magic byte in ``data[i:end]``, or ``end`` (default ``len(data)``)."""
-    end = len(data) if end is None else end
+    if end is None:
+        end = len(data)
     a = data.find(b"\xfd", i, end)
     b = data.find(b"\xfe", i, end)
     if a < 0:
