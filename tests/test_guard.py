@@ -142,7 +142,7 @@ def test_repaired_commands_are_re_encoded_and_counted():
 
 def test_a_signed_command_is_repaired_only_with_the_key():
     for key in (None, KEY):
-        core = make_core(signing_key=key)
+        core = make_core(vehicle_key=key)
         raw = command(sender(signed=True), Q, thrust=2.0)
         out = through(core, raw)
         if key is None:
