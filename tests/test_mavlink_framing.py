@@ -103,7 +103,7 @@ def test_valid_frames_after_corrupt_ones_are_still_found(stream):
 
     A signed frame cut short inside its signature still has a good CRC (the signature is not
     covered); it must not swallow the start of the frame behind it (before that fix: 2.3% of
-    the valid frames lost in datagrams, 3.1% in a stream; now 0% and 0.5%).
+    the valid frames lost in datagrams, 3.1% in a stream; now 0% and 0.07%).
     """
     rng = random.Random(11)
     senders = [sender(v, signed=s) for v, s in [(1, False), (2, False), (2, True)]]

@@ -10,7 +10,9 @@ matches; after a bad one the parser resynchronises one byte further on. A candid
 by the end of a datagram, or one in a stream that a checked frame starts inside of, is noise.
 So is a signed frame that a checked frame starts inside the signature of: the checksum does
 not cover the signature, so a signed frame cut short there would otherwise pass and swallow
-the start of the valid frame behind it.
+the start of the valid frame behind it. In a stream that next frame may not have arrived in
+full yet: the signed frame goes out, and the bytes from the magic byte in its signature are
+kept until the rest tells whether a frame started there.
 
 A message id the dialect does not know cannot be checked. Like mavlink-router the parser
 still forwards it, but only while in sync (nothing skipped since the last good frame or the
@@ -161,17 +163,51 @@ def _followed_by_frame(data: bytes, j: int, datagram: bool) -> bool | None:
     return True
 
 
+def _checked_at(data: bytes, j: int) -> bool:
+    """Whether a complete frame of a known message with a good checksum starts at ``data[j]``."""
+    if j >= len(data) or (data[j] != MAGIC_V1 and data[j] != MAGIC_V2):
+        return False
+    head = _candidate(data, j)
+    if head is None or head == "bad_flags" or j + head[0] > len(data):
+        return False
+    extra = _EXTRA.get(head[3])
+    return extra is not None and _crc_ok(data, j, head[1], head[2], extra)
+
+
 def _checked_frame_after(data: bytes, j: int, end: int | None = None) -> bool:
-    """Whether a complete frame of a known message with a good checksum starts in ``data[j:end]``."""
+    """Whether a checked frame (``_checked_at``) starts in ``data[j:end]``."""
     end = len(data) if end is None else end
     while (j := _next_magic(data, j, end)) < end:
-        head = _candidate(data, j)
-        if head is not None and head != "bad_flags" and j + head[0] <= len(data):
-            extra = _EXTRA.get(head[3])
-            if extra is not None and _crc_ok(data, j, head[1], head[2], extra):
-                return True
+        if _checked_at(data, j):
+            return True
         j += 1
     return False
+
+
+def _undecided(data: bytes, j: int, end: int) -> int:
+    """The first magic byte in ``data[j:end]`` that may start a frame of a known message the data
+    does not hold yet (a stream must wait to tell), or -1."""
+    while (j := _next_magic(data, j, end)) < end:
+        head = _candidate(data, j)
+        if head is None or (head != "bad_flags" and j + head[0] > len(data) and head[3] in _EXTRA):
+            return j
+        j += 1
+    return -1
+
+
+def _resume(data: bytes, overlap: int) -> int | None:
+    """Where a stream goes on when its first ``overlap`` bytes ended a signed frame already sent
+    but may also start the next frame (its signature was cut short); ``None``: wait for more."""
+    if _checked_at(data, overlap):  # the signed frame was whole
+        return overlap
+    j = 0
+    while (j := _next_magic(data, j, overlap)) < overlap:
+        if _checked_at(data, j):
+            return j
+        j += 1
+    if len(data) <= _MAX_PENDING and _undecided(data, 0, overlap) >= 0:
+        return None
+    return overlap
 
 
 class FrameParser:
@@ -184,6 +220,7 @@ class FrameParser:
     def __init__(self, datagram: bool = False):
         self.datagram = datagram
         self._pending = b""
+        self._overlap = 0  # leading bytes of _pending that end a frame already returned
         self._synced = True  # nothing skipped since the last good frame
         self.garbage_bytes = 0
         self.errors = 0  # bad-CRC and bad-flag candidates
@@ -194,13 +231,20 @@ class FrameParser:
             if frame is not None:
                 self._synced = True
                 return [frame]
+        i = 0
         if self._pending:
             data = self._pending + data
             self._pending = b""
+            if self._overlap:
+                i = _resume(data, self._overlap)
+                if i is None:
+                    self._pending = data
+                    return []
+                self._overlap = 0
         elif self.datagram:
             self._synced = True
         out: list[Frame | FrameDropped] = []
-        i, n, skipped = 0, len(data), 0
+        n, skipped = len(data), 0
         while i < n:
             b = data[i]
             if b != MAGIC_V2 and b != MAGIC_V1:
@@ -224,7 +268,7 @@ class FrameParser:
                 i += 1
                 continue
             flen, hl, plen, msgid, signed = head
-            extra = _EXTRA.get(msgid)
+            extra, tail = _EXTRA.get(msgid), None  # tail: a magic byte in the signature
             if extra is None:
                 ok = skipped == 0 and self._synced and _followed_by_frame(data, i + flen, self.datagram)
                 if ok is None:
@@ -234,9 +278,9 @@ class FrameParser:
                 if not ok:
                     out.append(FrameDropped("bad_crc", 0))
                     self.errors += 1
-                elif signed and _MAGIC.search(data, i + hl + plen + 2, i + flen) and _checked_frame_after(
-                        data, i + hl + plen + 2, i + flen):
-                    ok = False  # the CRC does not cover the signature: it was cut short by the next frame
+                elif signed and (tail := _MAGIC.search(data, i + hl + plen + 2, i + flen)):
+                    # The CRC does not cover the signature: a checked frame starting in it cut it short.
+                    ok = not _checked_frame_after(data, tail.start(), i + flen)
             if not ok:
                 skipped += 1
                 i += 1
@@ -249,6 +293,11 @@ class FrameParser:
             out.append(_frame(raw, data, i, head, extra is not None))
             self._synced = True
             i += flen
+            if tail and not self.datagram and (m := _undecided(data, tail.start(), i)) >= 0 and not _checked_at(data, i):
+                # A stream's next frame may have begun inside this signature and not be here
+                # in full yet: keep those bytes, to tell when the rest comes (``_resume``).
+                self._pending, self._overlap = data[m:], i - m
+                return out
         if skipped:
             out.append(FrameDropped("garbage", skipped))
             self.garbage_bytes += skipped
