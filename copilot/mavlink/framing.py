@@ -205,7 +205,8 @@ def _resume(data: bytes, overlap: int) -> int | None:
         if _checked_at(data, j):
             return j
         j += 1
-    if len(data) <= _MAX_PENDING and _undecided(data, 0, overlap) >= 0:
+    # Still undecided, unless a checked frame further on shows the would-be frame was noise.
+    if len(data) <= _MAX_PENDING and _undecided(data, 0, overlap) >= 0 and not _checked_frame_after(data, overlap):
         return None
     return overlap
 
