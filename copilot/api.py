@@ -12,8 +12,9 @@ still refuses is a 400.
     GET  /skills            sub-skill, confidence, scores, alpha, assistance, session, t
     GET  /session           the session (or null); POST|PUT {"task", "trainee", "start"} arms one; DELETE ends it
     GET  /mode              the mode; PUT {"mode": "sd-sc"} changes it
-    GET  /health            links, telemetry age, fallbacks and signing drops by reason, bundle id and metrics
-    GET  /metrics           Prometheus text: ticks, fallbacks, decision latency, frames per link
+    GET  /health            links, telemetry age, fallbacks, guard drops/repairs and signing drops by reason,
+                            bundle id and metrics
+    GET  /metrics           Prometheus text: ticks, fallbacks, guard, signing drops, decision latency, frames per link
     WS   /stream            /skills at 20 Hz
     GET  /docs              OpenAPI
     GET  /                  the instructor dashboard (``copilot.dashboard``)
@@ -42,6 +43,7 @@ from copilot.api_models import (MAX_BODY, MAX_MESSAGE, REFUSALS, ModeReply, Mode
 from copilot.api_security import BearerAuth, BodyLimit, check_api_token, cut_stalled_writers, document_bearer
 from copilot.conventions import SUBSKILLS
 from copilot.dashboard import add_pages, is_public
+from copilot.mavlink.guard import REPAIRS
 from copilot.skills.decision import ALL_MODES, DecisionCore
 
 __all__ = ["ApiError", "ApiServer", "CopilotState", "LatencyHistogram", "make_app", "parse_api_address"]
@@ -138,13 +140,14 @@ class CopilotState:
 
     def health(self) -> dict:
         now = self.clock()
-        links, fallbacks, age, signing = {}, {}, None, None
+        links, fallbacks, guard, age, signing = {}, {}, {}, None, None
         if self.proxy is not None:
             core = self.proxy.core
             for name, c in core.counters.items():
                 links[name] = {"url": self.proxy.urls.get(name), "frames_in": c.frames_in, "frames_out": c.frames_out,
                                "parse_errors": c.parse_errors, "drops": c.drops}
             fallbacks = dict(core.fallback_counts)
+            guard = {source: dict(counts) for source, counts in core.guard_counts.items()}
             age = core.state.age(now)
             check = core.signature_check
             signing = {"pilot_key": check is not None, "required": check is not None and check.require,
@@ -155,6 +158,7 @@ class CopilotState:
             "links": links,
             "telemetry_age_s": None if age is None or math.isinf(age) else age,
             "fallbacks": fallbacks,
+            "guard": guard,
             "signing": signing,
             "decision_counts": dict(self.core.counts),
             "bundle": self.bundle,
@@ -175,6 +179,9 @@ class CopilotState:
             lines += [f'copilot_ticks_total{{trigger="{k}"}} {v}' for k, v in sorted(core.ticks.items())]
             lines.append("# TYPE copilot_fallbacks_total counter")
             lines += [f'copilot_fallbacks_total{{reason="{k}"}} {v}' for k, v in sorted(core.fallback_counts.items())]
+            lines.append("# TYPE copilot_guard_total counter")  # commands the guard dropped or repaired
+            lines += [f'copilot_guard_total{{source="{source}",action="{"repaired" if k in REPAIRS else "dropped"}",reason="{k}"}} {v}'
+                      for source, counts in core.guard_counts.items() for k, v in sorted(counts.items())]
             lines.append("# TYPE copilot_signing_drops_total counter")
             lines += [f'copilot_signing_drops_total{{reason="{k}"}} {v}' for k, v in sorted(core.signing_drops.items())]
             lines.append("# TYPE copilot_frames_total counter")
