@@ -12,15 +12,17 @@ still refuses is a 400.
     GET  /skills            sub-skill, confidence, scores, alpha, assistance, session, t
     GET  /session           the session (or null); POST|PUT {"task", "trainee", "start"} arms one; DELETE ends it
     GET  /mode              the mode; PUT {"mode": "sd-sc"} changes it
-    GET  /health            links (receive buffers, per-peer counters), telemetry age, fallbacks and signing drops
-                            by reason, bundle id and metrics
-    GET  /metrics           Prometheus text: ticks, fallbacks, decision latency, frames per link, per-peer traffic
+    GET  /health            links (receive buffers, per-peer counters), telemetry age, fallbacks, guard
+                            drops/repairs and signing drops by reason, bundle id and metrics
+    GET  /metrics           Prometheus text: ticks, fallbacks, guard, signing drops, decision latency, frames per
+                            link, per-peer traffic
     WS   /stream            /skills at 20 Hz
     GET  /docs              OpenAPI
+    GET  /                  the instructor dashboard (``copilot.dashboard``)
 
 A listener on a non-loopback address needs a Bearer token (``--api-token``, at least 16
 characters); with one, every route asks for it, ``/health``, ``/docs`` and ``/stream`` included
-(``copilot.api_security``).
+(``copilot.api_security``), but the dashboard's pages, which carry no data (``copilot.dashboard.is_public``).
 """
 
 from __future__ import annotations
@@ -41,6 +43,8 @@ from copilot.api_models import (MAX_BODY, MAX_MESSAGE, REFUSALS, ModeReply, Mode
                                 SkillsReply)
 from copilot.api_security import BearerAuth, BodyLimit, check_api_token, cut_stalled_writers, document_bearer
 from copilot.conventions import SUBSKILLS
+from copilot.dashboard import add_pages, is_public
+from copilot.mavlink.guard import REPAIRS
 from copilot.peers import peer_stats
 from copilot.skills.decision import ALL_MODES, DecisionCore
 
@@ -138,7 +142,7 @@ class CopilotState:
 
     def health(self) -> dict:
         now = self.clock()
-        links, fallbacks, age, signing = {}, {}, None, None
+        links, fallbacks, guard, age, signing = {}, {}, {}, None, None
         if self.proxy is not None:
             core = self.proxy.core
             links_by_name = getattr(self.proxy, "links", {})  # UDP links keep per-peer counters
@@ -149,6 +153,7 @@ class CopilotState:
                                "receive_buffer": getattr(links_by_name.get(name), "receive_buffer", None),
                                "peers": peers.get(name, {})}
             fallbacks = dict(core.fallback_counts)
+            guard = {source: dict(counts) for source, counts in core.guard_counts.items()}
             age = core.state.age(now)
             check = core.signature_check
             signing = {"pilot_key": check is not None, "required": check is not None and check.require,
@@ -159,6 +164,7 @@ class CopilotState:
             "links": links,
             "telemetry_age_s": None if age is None or math.isinf(age) else age,
             "fallbacks": fallbacks,
+            "guard": guard,
             "signing": signing,
             "decision_counts": dict(self.core.counts),
             "bundle": self.bundle,
@@ -179,6 +185,9 @@ class CopilotState:
             lines += [f'copilot_ticks_total{{trigger="{k}"}} {v}' for k, v in sorted(core.ticks.items())]
             lines.append("# TYPE copilot_fallbacks_total counter")
             lines += [f'copilot_fallbacks_total{{reason="{k}"}} {v}' for k, v in sorted(core.fallback_counts.items())]
+            lines.append("# TYPE copilot_guard_total counter")  # commands the guard dropped or repaired
+            lines += [f'copilot_guard_total{{source="{source}",action="{"repaired" if k in REPAIRS else "dropped"}",reason="{k}"}} {v}'
+                      for source, counts in core.guard_counts.items() for k, v in sorted(counts.items())]
             lines.append("# TYPE copilot_signing_drops_total counter")
             lines += [f'copilot_signing_drops_total{{reason="{k}"}} {v}' for k, v in sorted(core.signing_drops.items())]
             lines.append("# TYPE copilot_frames_total counter")
@@ -235,7 +244,7 @@ def make_app(state: CopilotState, token: str | None = None):
                   responses=responses)
     app.add_middleware(BodyLimit, limit=MAX_BODY)
     if token is not None:  # outermost: no body is read before the token is checked
-        app.add_middleware(BearerAuth, token=token)
+        app.add_middleware(BearerAuth, token=token, public=is_public)
         document_bearer(app)
 
     @app.exception_handler(ApiError)
@@ -291,6 +300,7 @@ def make_app(state: CopilotState, token: str | None = None):
         finally:
             heard.cancel()
 
+    add_pages(app)
     return app
 
 

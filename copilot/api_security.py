@@ -7,7 +7,9 @@ dependency would miss all but the declared routes:
 - ``BearerAuth`` answers 401 unless the request carries ``Authorization: Bearer <token>``
   (compared in constant time). A browser cannot set that header on a page load or a WebSocket,
   so a GET or a WebSocket handshake may carry the token as ``?access_token=`` instead
-  (RFC 6750 section 2.3); a change (POST, PUT, DELETE) needs the header.
+  (RFC 6750 section 2.3); a change (POST, PUT, DELETE) needs the header. The paths ``public``
+  names (the dashboard's pages and scripts, which carry no data) are served to any GET: a page
+  cannot put the token in the URLs of the scripts it loads.
 - ``BodyLimit`` answers 413 to a body over the limit: a declared ``Content-Length`` is refused
   unread, a chunked body is read only up to the limit.
 
@@ -61,11 +63,13 @@ class BearerAuth:
 
     REASON = "missing or wrong bearer token"
 
-    def __init__(self, app, token: str):
-        self.app = app
+    def __init__(self, app, token: str, public=lambda path: False):
+        self.app, self.public = app, public
         self.header, self.token = f"Bearer {token}".encode(), token.encode()
 
     def _authorised(self, scope) -> bool:
+        if scope["type"] == "http" and scope["method"] in ("GET", "HEAD") and self.public(scope["path"]):
+            return True
         header = _header(scope, b"authorization")
         if header is not None:
             return hmac.compare_digest(header, self.header)
