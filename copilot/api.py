@@ -12,17 +12,20 @@ still refuses is a 400.
     GET  /skills            sub-skill, confidence, scores, alpha, assistance, session, t
     GET  /session           the session (or null); POST|PUT {"task", "trainee", "start"} arms one; DELETE ends it
     GET  /mode              the mode; PUT {"mode": "sd-sc"} changes it
-    GET  /health            links, telemetry age, fallbacks by reason, bundle id and metrics
-    GET  /metrics           Prometheus text: ticks, fallbacks, decision latency, frames per link
+    GET  /health            links (receive buffers, per-peer counters), telemetry age, fallbacks, guard
+                            drops/repairs and signing drops by reason, bundle id and metrics
+    GET  /metrics           Prometheus text: ticks, fallbacks, guard, signing drops, decision latency, frames per
+                            link, per-peer traffic
     WS   /stream            /skills at 20 Hz
     GET  /trainees          trainees with stored sessions (``--progress-db``)
     GET  /trainees/{id}/progress   a trainee's sessions: per-sub-skill score, time, assistance, tracking error
-    GET  /progress          the progress page (copilot/dashboard/static/progress.html)
+    GET  /progress          the trainees' progress page (``copilot.dashboard``)
     GET  /docs              OpenAPI
+    GET  /                  the instructor dashboard (``copilot.dashboard``)
 
 A listener on a non-loopback address needs a Bearer token (``--api-token``, at least 16
 characters); with one, every route asks for it, ``/health``, ``/docs`` and ``/stream`` included
-(``copilot.api_security``).
+(``copilot.api_security``), but the dashboard's pages, which carry no data (``copilot.dashboard.is_public``).
 """
 
 from __future__ import annotations
@@ -35,23 +38,23 @@ import json
 import math
 import time
 from bisect import bisect_left
-from pathlib import Path
 
 from fastapi import FastAPI, WebSocket, WebSocketDisconnect
-from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
-from fastapi.staticfiles import StaticFiles
+from fastapi.responses import JSONResponse, PlainTextResponse
 
 from copilot.api_models import (MAX_BODY, MAX_MESSAGE, NO_TRAINEE, REFUSALS, ModeReply, ModeRequest, ProgressReply,
                                 SessionReply, SessionRequest, SkillsReply, TraineesReply)
 from copilot.api_security import BearerAuth, BodyLimit, check_api_token, cut_stalled_writers, document_bearer
 from copilot.conventions import SUBSKILLS
+from copilot.dashboard import add_pages, is_public
+from copilot.mavlink.guard import REPAIRS
+from copilot.peers import peer_stats
 from copilot.skills.decision import ALL_MODES, DecisionCore
 
 __all__ = ["ApiError", "ApiServer", "CopilotState", "LatencyHistogram", "make_app", "parse_api_address"]
 
 STREAM_HZ = 20.0
 MAX_ID = 2**31 - 1  # the store's ids are SQL INTEGERs: a larger one names nobody
-STATIC = Path(__file__).parent / "dashboard" / "static"
 
 
 class ApiError(Exception):
@@ -144,20 +147,30 @@ class CopilotState:
 
     def health(self) -> dict:
         now = self.clock()
-        links, fallbacks, age = {}, {}, None
+        links, fallbacks, guard, age, signing = {}, {}, {}, None, None
         if self.proxy is not None:
             core = self.proxy.core
+            links_by_name = getattr(self.proxy, "links", {})  # UDP links keep per-peer counters
+            peers = peer_stats(links_by_name, now)
             for name, c in core.counters.items():
                 links[name] = {"url": self.proxy.urls.get(name), "frames_in": c.frames_in, "frames_out": c.frames_out,
-                               "parse_errors": c.parse_errors, "drops": c.drops}
+                               "parse_errors": c.parse_errors, "drops": c.drops,
+                               "receive_buffer": getattr(links_by_name.get(name), "receive_buffer", None),
+                               "peers": peers.get(name, {})}
             fallbacks = dict(core.fallback_counts)
+            guard = {source: dict(counts) for source, counts in core.guard_counts.items()}
             age = core.state.age(now)
+            check = core.signature_check
+            signing = {"pilot_key": check is not None, "required": check is not None and check.require,
+                       "drops": dict(core.signing_drops)}
         stale = age is None or age > self.core.config.stale_after_s
         return {
             "status": "no_telemetry" if stale else "ok",
             "links": links,
             "telemetry_age_s": None if age is None or math.isinf(age) else age,
             "fallbacks": fallbacks,
+            "guard": guard,
+            "signing": signing,
             "decision_counts": dict(self.core.counts),
             "bundle": self.bundle,
             "mode": self.core.mode,
@@ -178,15 +191,39 @@ class CopilotState:
             lines += [f'copilot_ticks_total{{trigger="{k}"}} {v}' for k, v in sorted(core.ticks.items())]
             lines.append("# TYPE copilot_fallbacks_total counter")
             lines += [f'copilot_fallbacks_total{{reason="{k}"}} {v}' for k, v in sorted(core.fallback_counts.items())]
+            lines.append("# TYPE copilot_guard_total counter")  # commands the guard dropped or repaired
+            lines += [f'copilot_guard_total{{source="{source}",action="{"repaired" if k in REPAIRS else "dropped"}",reason="{k}"}} {v}'
+                      for source, counts in core.guard_counts.items() for k, v in sorted(counts.items())]
+            lines.append("# TYPE copilot_signing_drops_total counter")
+            lines += [f'copilot_signing_drops_total{{reason="{k}"}} {v}' for k, v in sorted(core.signing_drops.items())]
             lines.append("# TYPE copilot_frames_total counter")
             for name, c in core.counters.items():
                 lines.append(f'copilot_frames_total{{link="{name}",direction="in"}} {c.frames_in}')
                 lines.append(f'copilot_frames_total{{link="{name}",direction="out"}} {c.frames_out}')
+            lines += self._peer_metrics()
         if self.progress is not None:
             lines.append("# TYPE copilot_progress_writes_total counter")
             lines += [f'copilot_progress_writes_total{{result="{k}"}} {self.progress.counts[k]}'
                       for k in ("stored", "failed")]
         return "\n".join(lines) + "\n"
+
+    def _peer_metrics(self) -> list[str]:
+        """Receive buffers per UDP link; datagrams, bytes, drops and rate per peer."""
+        links = getattr(self.proxy, "links", {})
+        lines = ["# TYPE copilot_receive_buffer_bytes gauge"]
+        lines += [f'copilot_receive_buffer_bytes{{link="{name}"}} {link.receive_buffer}'
+                  for name, link in links.items() if hasattr(link, "receive_buffer")]
+        series = {"datagrams": ("copilot_peer_datagrams_total", "counter"),
+                  "bytes": ("copilot_peer_bytes_total", "counter"),
+                  "dropped": ("copilot_peer_dropped_datagrams_total", "counter"),  # over the flood budget
+                  "empty": ("copilot_peer_empty_datagrams_total", "counter"),
+                  "rate": ("copilot_peer_datagrams_per_second", "gauge")}
+        peers = peer_stats(links, self.clock())
+        for key, (name, kind) in series.items():
+            lines.append(f"# TYPE {name} {kind}")
+            lines += [f'{name}{{link="{link}",peer="{peer}"}} {stats[key]}'
+                      for link, by_peer in peers.items() for peer, stats in by_peer.items()]
+        return lines
 
     async def trainees(self) -> dict:
         """Trainees with stored sessions; none where this co-pilot stores no sessions."""
@@ -243,7 +280,7 @@ def make_app(state: CopilotState, token: str | None = None):
                   responses=responses)
     app.add_middleware(BodyLimit, limit=MAX_BODY)
     if token is not None:  # outermost: no body is read before the token is checked
-        app.add_middleware(BearerAuth, token=token)
+        app.add_middleware(BearerAuth, token=token, public=is_public)
         document_bearer(app)
 
     @app.exception_handler(ApiError)
@@ -291,12 +328,6 @@ def make_app(state: CopilotState, token: str | None = None):
     async def trainee_progress(trainee_id: str) -> dict:
         return await state.trainee_progress(trainee_id)
 
-    @app.get("/progress", include_in_schema=False)
-    async def progress_page() -> FileResponse:
-        return FileResponse(STATIC / "progress.html")
-
-    app.mount("/static", StaticFiles(directory=STATIC), name="static")
-
     @app.websocket("/stream")
     async def stream(websocket: WebSocket) -> None:
         """/skills at ``STREAM_HZ``; the stream takes no messages: one from the client closes it (1003).
@@ -313,6 +344,7 @@ def make_app(state: CopilotState, token: str | None = None):
         finally:
             heard.cancel()
 
+    add_pages(app)
     return app
 
 

@@ -15,6 +15,12 @@ may answer with a bare command or with an ``Answer`` that says why not: its ``fa
 reason (a failed MPC solve, say) is recorded like the runner's own. This module ships
 ``PassThroughAssist``; the co-pilot (``copilot.skills.assist``, composed with the API in
 ``copilot.service``) plugs into the same seam.
+
+Floods: each link reads its socket in batches, and the loop serves the links' batches and the
+tick in turn, so a busy link cannot starve another. Each pilot-side UDP peer has a budget
+(``peer_rate``, ``peer_burst``; ``copilot.peers``): over it, its datagrams are dropped before
+parsing and counted, and a datagram that held no valid frame spends the budget faster. The
+vehicle's link has none: its telemetry is trusted and may be fast.
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ from typing import Protocol
 import numpy as np
 
 from copilot.links import PX4_SITL_PEERS, Link, open_link
+from copilot.peers import Budget, peer_stats
 from copilot.mavlink.core import ProxyCore, Tick, Transmit
 from copilot.mavlink.tlog import TlogWriter
 
@@ -154,8 +161,19 @@ class ProxyConfig:
     """A pilot command older than this is not held by the fixed tick (the vehicle's failsafe sees the silence)."""
     stats_every_s: float = 10.0
     """Log the per-endpoint counters this often (0: never)."""
-    signing_key: bytes | None = None
-    """MAVLink 2 signing secret (32 bytes): lets the proxy re-sign the signed frames it changes."""
+    pilot_key: bytes | None = None
+    """MAVLink 2 signing secret (32 bytes) of the pilot links: badly signed or replayed pilot frames are dropped."""
+    vehicle_key: bytes | None = None
+    """Secret the proxy signs with towards the vehicle (None: the pilot key): what it changes or adds."""
+    require_signing: bool = False
+    """Drop unsigned pilot frames too (needs ``pilot_key``)."""
+    receive_buffer: int = 1 << 22
+    """Bytes of receive buffer each UDP socket asks the kernel for (net.core.rmem_max caps it)."""
+    peer_rate: float = 1_000_000.0
+    """Bytes/s each pilot-side UDP peer may sustain (a datagram costs its length + 64); over it,
+    its datagrams are dropped unread and counted (0: no limit). ~100x a busy ground station."""
+    peer_burst: float = 2_000_000.0
+    """Bytes such a peer may send at once above ``peer_rate``: a burst of ~15,000 small frames."""
 
 
 class Proxy:
@@ -173,7 +191,10 @@ class Proxy:
             max_thrust=config.max_thrust,
             vehicle_sysid=config.vehicle_sysid,
             stale_after=config.stale_after_s,
-            signing_key=config.signing_key,
+            pilot_key=config.pilot_key,
+            vehicle_key=config.vehicle_key,
+            require_signing=config.require_signing,
+            unix_offset=time.time() - time.monotonic(),
             record=self._record if self.tlog else None,
         )
         self.urls = dict(zip(pilot_names, config.pilots)) | {"vehicle": config.vehicle}
@@ -182,14 +203,21 @@ class Proxy:
         self.tlog.write(raw, time.time())
 
     async def start(self) -> None:
-        for name, url in self.urls.items():
-            link = await open_link(url, self._on_receive, name)
+        config = self.config
+        budget = Budget(config.peer_rate, config.peer_burst) if config.peer_rate else None
+        for name, url in self.urls.items():  # the vehicle is trusted: it has no budget
+            link = await open_link(url, self._on_receive, name, receive_buffer=config.receive_buffer,
+                                   peer_budget=None if name == "vehicle" else budget)
             link.on_peer_gone = self._on_peer_gone
             self.links[name] = link
             log.info("%s: %s", name, url)
 
     def _on_receive(self, link: Link, data: bytes, peer) -> None:
+        counters = self.core.counters[link.name]
+        frames = counters.frames_in
         self._dispatch(self.core.receive(link.name, data, time.monotonic(), peer, link.stream))
+        if counters.frames_in == frames and link.peer_table is not None:  # junk: it spends the budget faster
+            link.peer_table.penalise(peer, len(data))
 
     def _on_peer_gone(self, link: Link, peer) -> None:
         self.core.forget(link.name, peer)
@@ -245,8 +273,15 @@ class Proxy:
                 "%-7s in %d frames/%d B, out %d frames/%d B, parse errors %d, garbage %d B, drops %d",
                 name, c.frames_in, c.bytes_in, c.frames_out, c.bytes_out, c.parse_errors, c.garbage_bytes, c.drops,
             )
+        for name, peers in peer_stats(self.links, time.monotonic()).items():
+            for peer, stats in peers.items():
+                if stats["dropped"] or stats["empty"]:
+                    log.info("%-7s peer %s: %d datagrams over budget dropped, %d empty, %.0f datagrams/s",
+                             name, peer, stats["dropped"], stats["empty"], stats["rate"])
         if self.core.fallback_counts:
             log.info("assist fallbacks: %s", dict(self.core.fallback_counts))
+        if self.core.signing_drops:
+            log.info("pilot frames refused by the signature check: %s", dict(self.core.signing_drops))
 
     def close(self) -> None:
         for link in self.links.values():

@@ -369,7 +369,7 @@ CHROMIUM = shutil.which("chromium")
 
 @pytest.mark.skipif(CHROMIUM is None, reason="no chromium on PATH: install Debian's (`apt-get install chromium`)")
 def test_the_progress_page_lists_the_trainees_and_draws_their_curves_in_a_real_browser(tmp_path):
-    from playwright.sync_api import sync_playwright
+    from playwright.sync_api import expect, sync_playwright
 
     store = ProgressStore(str(tmp_path / "p.db"))
     for i in range(3):
@@ -384,16 +384,16 @@ def test_the_progress_page_lists_the_trainees_and_draws_their_curves_in_a_real_b
             page = browser.new_page(viewport={"width": 1200, "height": 900})
             page.on("pageerror", lambda error: errors.append(str(error)))
             page.goto(f"{client.base_url}/progress")
-            page.wait_for_function("document.querySelectorAll('#sessions tbody tr').length === 3")
+            expect(page.locator("#sessions tbody tr")).to_have_count(3)  # the page's CSP allows no eval: locators
             assert page.locator("#trainees button").all_inner_texts() == ["ann", "bo"]
             assert page.locator("#scores canvas").count() == 1 and page.locator("#assist canvas").count() == 1
             assert "hover 0.70 (12 s)" in page.locator("#sessions tbody tr").nth(2).inner_text()
             page.locator("#trainees button", has_text="bo").click()
-            page.wait_for_function("document.querySelectorAll('#sessions tbody tr').length === 1")
+            expect(page.locator("#sessions tbody tr")).to_have_count(1)
             assert "trainee=2" in page.url
             page.screenshot(path=str(tmp_path / "progress-page.png"), full_page=True)
             page.goto(f"{client.base_url}/progress?trainee=99")
-            page.wait_for_function("document.getElementById('status').textContent.includes('no trainee with id 99')")
+            expect(page.locator("#status")).to_contain_text("no trainee with id 99")
         finally:
             browser.close()
     recorder.close()
