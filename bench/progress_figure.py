@@ -69,7 +69,8 @@ def main() -> None:
     parser.add_argument("--out", default="docs/progress.png", help="PNG to write (default: docs/progress.png)")
     parser.add_argument("--task", default="C", choices=("A", "B", "C"), help="the task flown (default: C)")
     parser.add_argument("--speed", type=float, default=1.0,
-                        help="simulated seconds per wall second (default: 1; faster trips the failsafe on a busy machine)")
+                        help="simulated seconds per wall second (default: 1; faster trips the failsafe "
+                        "on a busy machine)")
     parser.add_argument("--db", default=None, help="progress store URL or path (default: a fresh temporary file)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:

@@ -286,7 +286,8 @@ def test_copilot_progress_prints_the_table_and_plots_the_curves(tmp_path, capsys
     header = next(line for line in lines if line.startswith("#"))
     assert all(name in header for name in SUBSKILLS)
     rows = [line for line in lines if line[:1].isdigit()]
-    assert len(rows) == 3 and "99%" in rows[0] and "0.30   12s" in rows[0] and "0.70   12s" in rows[2] and "2026-12-01 09:02" in rows[2]
+    assert len(rows) == 3 and "99%" in rows[0] and "0.30   12s" in rows[0]
+    assert "0.70   12s" in rows[2] and "2026-12-01 09:02" in rows[2]
     assert (tmp_path / "ann.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     missing = cli("zed", "--db", db)
     assert missing.returncode == 2 and "no trainee 'zed'" in missing.stderr and "'ann'" in missing.stderr

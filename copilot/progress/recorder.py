@@ -42,8 +42,8 @@ class ProgressRecorder:
         try:
             return await asyncio.get_running_loop().run_in_executor(self._worker, method, *args)
         except SQLAlchemyError as error:
-            raise ProgressStoreError(f"progress store {self.store.shown} failed: {getattr(error, 'orig', None) or error}"
-                                     ) from None
+            reason = getattr(error, "orig", None) or error
+            raise ProgressStoreError(f"progress store {self.store.shown} failed: {reason}") from None
 
     def health(self) -> dict:
         return {"store": self.store.shown, "revision": self.store.revision, "stored": self.counts["stored"],

@@ -135,7 +135,8 @@ class ProgressStore:
             trainee_id = self._trainee_id(c, summary.trainee)
             session_id = c.execute(sessions.insert().values(
                 trainee_id=trainee_id, task=summary.task, started_at=summary.started, duration_s=summary.duration_s,
-                ticks=summary.ticks, task_fraction=summary.task_fraction, mean_assistance=summary.mean_assistance, tracking_rmse_m=summary.tracking_rmse_m,
+                ticks=summary.ticks, task_fraction=summary.task_fraction, mean_assistance=summary.mean_assistance,
+                tracking_rmse_m=summary.tracking_rmse_m,
                 modes=",".join(summary.modes), bundle=summary.bundle, end_reason=summary.end_reason,
             )).inserted_primary_key[0]
             if summary.subskills:
@@ -194,7 +195,8 @@ class ProgressStore:
                 "tracking_rmse_m": p["tracking_rmse_m"]}
         return {"trainee": trainee, "sessions": [
             {"id": r["id"], "task": r["task"], "started": _utc(r["started_at"]), "duration_s": r["duration_s"],
-             "ticks": r["ticks"], "task_fraction": r["task_fraction"], "mean_assistance": r["mean_assistance"], "tracking_rmse_m": r["tracking_rmse_m"],
+             "ticks": r["ticks"], "task_fraction": r["task_fraction"], "mean_assistance": r["mean_assistance"],
+             "tracking_rmse_m": r["tracking_rmse_m"],
              "modes": r["modes"].split(","), "bundle": r["bundle"], "end_reason": r["end_reason"],
              "subskills": by_session[r["id"]]}
             for r in rows]}
