@@ -8,9 +8,11 @@ the MPC assists), for ``--minutes``. Once a second this process reads the servic
 
 * Memory growth: RSS at the end minus RSS after ``--warm-up`` seconds (the bundle, torch and
   the first flight's allocations settled), and its peak above that.
-* Missed ticks: a 50 Hz tick the co-pilot did not answer in time: decisions short of 50 per
-  second of the measured window, plus the ticks the assist answered "late" or "busy" (the
-  pilot's command went out unchanged).
+* Missed ticks: a 50 Hz tick the co-pilot did not answer in time, out of the ticks it owed: 50
+  per second of the measured window less the periods with no fresh pilot command to hold (the
+  proxy's ``copilot_ticks_total{trigger="stale"}``: between flights, while one pilot lands and
+  the next starts, nobody streams). Missed are the owed ticks with no decision, plus those the
+  assist answered "late" or "busy" (the pilot's command went out unchanged).
 
 Targets (issue 12): growth < 10 MB, missed < 0.1% over 10 minutes. Not part of the tests.
 
@@ -42,11 +44,12 @@ def metric(text: str, name: str, labels: str = "") -> float:
     return float(found.group(1)) if found else 0.0
 
 
-def sample(api: httpx.Client, service: psutil.Process) -> tuple[float, float, float, float]:
-    """(time s, RSS bytes, decisions, late-or-busy ticks) now."""
+def sample(api: httpx.Client, service: psutil.Process) -> tuple[float, float, float, float, float]:
+    """(time s, RSS bytes, decisions, late-or-busy ticks, periods with no fresh pilot command) now."""
     text = api.get("/metrics").text
     missed = sum(metric(text, "copilot_fallbacks_total", f'{{reason="{r}"}}') for r in MISSED_FALLBACKS)
-    return time.monotonic(), service.memory_info().rss, metric(text, "copilot_decisions_total"), missed
+    idle = metric(text, "copilot_ticks_total", '{trigger="stale"}')
+    return time.monotonic(), service.memory_info().rss, metric(text, "copilot_decisions_total"), missed, idle
 
 
 def main() -> None:
@@ -97,7 +100,8 @@ def main() -> None:
                 process.terminate()
                 process.wait(10)
     seconds = last[0] - first[0]
-    expected = TICK_HZ * seconds
+    idle = last[4] - first[4]
+    expected = TICK_HZ * seconds - idle
     short = max(0.0, expected - (last[2] - first[2]))
     late = last[3] - first[3]
     missed = 100 * (short + late) / expected
@@ -107,7 +111,8 @@ def main() -> None:
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     print(f"memory: RSS {first[1] / 1e6:.1f} MB after warm-up, {last[1] / 1e6:.1f} MB at the end: "
           f"growth {growth:+.1f} MB (peak {peak:+.1f} MB)  {'ok' if growth < 10 else 'MISSED'} (target < 10 MB)")
-    print(f"ticks: {last[2] - first[2]:,.0f} decisions of {expected:,.0f} expected at 50 Hz ({short:,.0f} short), "
+    print(f"ticks: {last[2] - first[2]:,.0f} decisions of {expected:,.0f} owed at 50 Hz ({idle:,.0f} periods without "
+          f"a fresh pilot command, between flights, not owed; {short:,.0f} short), "
           f"{late:,.0f} answered late or busy: missed {missed:.3f}%  {'ok' if missed < 0.1 else 'MISSED'} "
           f"(target < 0.1%)")
     print(f"fallbacks by reason: {health['fallbacks']}")
