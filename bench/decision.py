@@ -173,7 +173,8 @@ def trainees(counts: list[int], fly: float, bundle_path) -> None:
     for n in counts:
         ports = [free_port() for _ in range(n)]
         demos = [subprocess.Popen([sys.executable, "-m", "copilot.cli", "demo", "--pilot", f"udpin:127.0.0.1:{port}",
-                                   "--api", "127.0.0.1:0", "--stats-every", "0", *bundle_args(bundle_path)],
+                                   "--api", "127.0.0.1:0", "--stats-every", "0", "--progress-db", "off",
+                                   *bundle_args(bundle_path)],
                                   stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True) for port in ports]
         urls = []
         for demo in demos:  # the banner says where each API listens

@@ -61,7 +61,7 @@ def main() -> None:
     pilot_port, api_port = free_port(), free_port()
     api_url = f"http://127.0.0.1:{api_port}"
     demo = subprocess.Popen([sys.executable, "-m", "copilot.cli", "demo", "--pilot", f"udpin:127.0.0.1:{pilot_port}",
-                             "--api", f"127.0.0.1:{api_port}", "--stats-every", "0"],
+                             "--api", f"127.0.0.1:{api_port}", "--stats-every", "0", "--progress-db", "off"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     pilot, flights = None, 0
     try:
