@@ -37,11 +37,13 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import all as mavlink2
 
+from copilot.links import UDP_RECEIVE_BUFFER
+
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from proxy import connect, free_port, socket_drops  # noqa: E402  (bench/proxy.py: the same rig)
 
 DEFAULT_CAP = 212_992  # bytes: Linux's default net.core.rmem_max
-ASKED = 1 << 22  # bytes: what the proxy asks for (ProxyConfig.receive_buffer)
+ASKED = UDP_RECEIVE_BUFFER  # bytes: what the proxy asks for (ProxyConfig.receive_buffer)
 BURST = 10_000
 JUNK_KINDS = tuple(os.environ.get("JUNK", "random bytes,empty datagrams,malformed frames").split(","))
 

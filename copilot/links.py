@@ -31,7 +31,8 @@ from dataclasses import dataclass
 from copilot.mavlink.errors import ConnectionStringError
 from copilot.peers import Budget, PeerTable
 
-__all__ = ["PX4_SITL_PEERS", "Endpoint", "parse_connection_string", "open_link", "Link", "until_signalled"]
+__all__ = ["PX4_SITL_PEERS", "UDP_RECEIVE_BUFFER", "Endpoint", "parse_connection_string", "open_link", "Link",
+           "until_signalled"]
 
 log = logging.getLogger(__name__)
 
@@ -48,7 +49,7 @@ _READ_BATCH = 64
 # datagram (its bookkeeping, not the 50 payload bytes) against twice the size asked, so 4 MiB
 # holds ~10,000 datagrams: a burst of that many is read, not dropped, however slowly the loop
 # gets to it. net.core.rmem_max caps it (208 KiB by default: ~500 datagrams).
-_UDP_RECEIVE_BUFFER = 1 << 22
+UDP_RECEIVE_BUFFER = 1 << 22
 
 
 @dataclass(frozen=True)
@@ -123,7 +124,7 @@ class _UdpLink(Link):
     receive_buffer = 0  # bytes of receive buffer the kernel granted
 
     def __init__(self, endpoint: Endpoint, on_receive: OnReceive, name: str | None = None, *,
-                 receive_buffer: int = _UDP_RECEIVE_BUFFER, peer_budget: Budget | None = None):
+                 receive_buffer: int = UDP_RECEIVE_BUFFER, peer_budget: Budget | None = None):
         super().__init__(endpoint, on_receive, name)
         self.receive_buffer_asked = receive_buffer
         self.peer_table = PeerTable(peer_budget)
@@ -327,7 +328,7 @@ _LINKS = {"udpin": UdpInLink, "udpout": UdpOutLink, "tcpin": TcpInLink, "tcp": T
 
 
 async def open_link(url: str, on_receive: OnReceive, name: str | None = None, *,
-                    receive_buffer: int = _UDP_RECEIVE_BUFFER, peer_budget: Budget | None = None) -> Link:
+                    receive_buffer: int = UDP_RECEIVE_BUFFER, peer_budget: Budget | None = None) -> Link:
     """Parse ``url`` and open its transport (binding, listening or connecting).
 
     ``receive_buffer`` (bytes asked of the kernel) and ``peer_budget`` apply to UDP links.

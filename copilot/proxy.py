@@ -36,7 +36,7 @@ from typing import Protocol
 
 import numpy as np
 
-from copilot.links import PX4_SITL_PEERS, Link, open_link
+from copilot.links import PX4_SITL_PEERS, UDP_RECEIVE_BUFFER, Link, open_link
 from copilot.peers import Budget, peer_stats
 from copilot.mavlink.core import ProxyCore, Tick, Transmit
 from copilot.mavlink.tlog import TlogWriter
@@ -167,7 +167,7 @@ class ProxyConfig:
     """Secret the proxy signs with towards the vehicle (None: the pilot key): what it changes or adds."""
     require_signing: bool = False
     """Drop unsigned pilot frames too (needs ``pilot_key``)."""
-    receive_buffer: int = 1 << 22
+    receive_buffer: int = UDP_RECEIVE_BUFFER
     """Bytes of receive buffer each UDP socket asks the kernel for (net.core.rmem_max caps it)."""
     peer_rate: float = 1_000_000.0
     """Bytes/s each pilot-side UDP peer may sustain (a datagram costs its length + 64); over it,
