@@ -26,7 +26,15 @@ It speaks enough PX4 that QGroundControl, MAVProxy and MAVSDK treat it as one:
 * The QGroundControl connect sequence, answered as PX4 answers it: AUTOPILOT_VERSION,
   PROTOCOL_VERSION (also MAV_CMD_REQUEST_PROTOCOL_VERSION), the parameters, and the mission,
   fence and rally lists, which are empty (``sim.missions``).
-* Modes: OFFBOARD, HOLD (AUTO.LOITER), TAKEOFF, LAND. Every COMMAND_LONG/COMMAND_INT
+* Modes: OFFBOARD, HOLD (AUTO.LOITER), TAKEOFF, LAND, RETURN (AUTO.RTL: home at the altitude
+  it flies, then LAND), and PX4's manual modes MANUAL, STABILIZED, ALTCTL and POSCTL, flown from
+  MANUAL_CONTROL with PX4's stick semantics (``copilot.mavlink.sticks``, control laws in
+  ``sim.control``). A manual mode can be entered only while a MANUAL_CONTROL stream is live;
+  arming in one needs it too, and the throttle low (MANUAL/STABILIZED, PX4's "high throttle"
+  check) or not above centre (ALTCTL/POSCTL), unless forced. When the sticks stop for
+  ``COM_RC_LOSS_T`` while armed in a manual mode, ``NAV_RCL_ACT`` is flown (1 HOLD, 2 RETURN,
+  3 LAND; on the ground it disarms) with a STATUSTEXT. HEARTBEAT base_mode carries PX4's flags
+  per mode (MANUAL_INPUT_ENABLED in the manual modes). Every COMMAND_LONG/COMMAND_INT
   addressed to it gets a COMMAND_ACK (unknown ones MAV_RESULT_UNSUPPORTED).
 * SET_ATTITUDE_TARGET, per its type_mask, becomes ``u = [roll, pitch, yaw_rate, T]``:
   the quaternion gives roll and pitch; ``body_yaw_rate`` gives the yaw rate, and the
@@ -57,10 +65,12 @@ from typing import Hashable
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from copilot.assist.thrust_map import attitude_from_accel  # shared math (design.md allows it)
 from copilot.mavlink.attitude import YAW_P_GAIN  # the heading loop the proxy's decoding models
 from copilot.mavlink.extra_messages import MAVLINK_MSG_ID_PROTOCOL_VERSION, MAVLink_protocol_version_message
+from copilot.mavlink.sticks import PARAM_NAMES as STICK_PARAMS
+from copilot.mavlink.sticks import StickParams, Sticks, axes_in_range, sticks_from_axes
 from copilot.rotations import euler_from_quaternion, quaternion_from_euler, wrap_angle
+from sim.control import ManualController, PositionLimits, hold_velocity, track_velocity
 from sim.dynamics import DT, MultirotorParams, hover_state, is_landed, step
 from sim.missions import MISSION_MESSAGES, EmptyMissionStore
 
@@ -79,10 +89,8 @@ EARTH_RADIUS = 6378137.0  # m, WGS-84 equatorial radius for the flat-earth conve
 PX4_VERSION = (1, 15, 0)  # reported in AUTOPILOT_VERSION, the PX4 release the behaviour follows
 FORCE_MAGIC = 21196  # COMPONENT_ARM_DISARM param2 that forces (dis)arming, as in PX4
 
-# Gains of the built-in position controller used in HOLD, TAKEOFF and LAND.
-POS_GAIN = 1.0  # 1/s, position error -> velocity setpoint
-VEL_GAIN = 2.5  # 1/s, velocity error -> acceleration
-MAX_SPEED_XY = 3.0  # m/s
+RETURN_RADIUS = 0.5  # m from home where RETURN starts to land
+THROTTLE_LOW, THROTTLE_ABOVE_CENTRE = -0.8, 0.2  # PX4's arming limits on the throttle stick (-1..1)
 
 _MOVING = [2, 3, 4, 5, 6, 7, 9, 10, 11]  # state entries that are all 0 when resting on the ground, level
 
@@ -109,15 +117,46 @@ SENSORS = (  # what SYS_STATUS reports present, enabled and healthy
 class FlightMode(enum.Enum):
     """The PX4 modes the vehicle flies, valued (main mode, sub mode)."""
 
+    MANUAL = (1, 0)
+    ALTCTL = (2, 0)
+    POSCTL = (3, 0)
     TAKEOFF = (4, 2)  # AUTO.TAKEOFF
     HOLD = (4, 3)  # AUTO.LOITER
+    RETURN = (4, 5)  # AUTO.RTL
     LAND = (4, 6)  # AUTO.LAND
     OFFBOARD = (6, 0)
+    STABILIZED = (7, 0)
 
     @property
     def custom_mode(self) -> int:
         main, sub = self.value
         return main << 16 | sub << 24
+
+    @property
+    def is_manual(self) -> bool:
+        """Flown from MANUAL_CONTROL (PX4: needs manual control to enter, arm and stay in)."""
+        return bool(_BASE_MODE[self] & mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED)
+
+
+# HEARTBEAT base_mode flags per mode beside CUSTOM_MODE_ENABLED and SAFETY_ARMED, as PX4's
+# get_mavlink_navigation_mode sets them for a multicopter (OFFBOARD as this simulator always sent it).
+_MANUAL_FLAGS = mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+_AUTO_FLAGS = (
+    mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+)
+_BASE_MODE = {
+    FlightMode.MANUAL: _MANUAL_FLAGS,
+    FlightMode.STABILIZED: _MANUAL_FLAGS,
+    FlightMode.ALTCTL: _MANUAL_FLAGS,
+    FlightMode.POSCTL: _MANUAL_FLAGS | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED,
+    FlightMode.TAKEOFF: _AUTO_FLAGS,
+    FlightMode.HOLD: _AUTO_FLAGS,
+    FlightMode.RETURN: _AUTO_FLAGS,
+    FlightMode.LAND: _AUTO_FLAGS,
+    FlightMode.OFFBOARD: mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED,
+}
+
+RC_LOSS_ACTIONS = {1: FlightMode.HOLD, 2: FlightMode.RETURN, 3: FlightMode.LAND}  # NAV_RCL_ACT values flown
 
 
 @dataclass(frozen=True)
@@ -236,11 +275,15 @@ class Vehicle:
         self._events: list = []
         self._setpoint = _Setpoint()
         self._setpoint_time = -math.inf
+        self.sticks = Sticks()  # the latest MANUAL_CONTROL, invalid axes filled from the one before
+        self._sticks_time = -math.inf
+        self._manual = ManualController()
         self._target = self.x[:3].copy()  # position the autopilot holds or flies to
         self._target_yaw = 0.0
         self._airborne = False  # left the ground since arming
         self._landed_since: float | None = 0.0
         self.params_table = self._make_params()
+        self._stick_params, self._position_limits = self._manual_params()
         self._builders = {
             mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
             mavlink.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,
@@ -326,6 +369,7 @@ class Vehicle:
 
     def _tick(self) -> None:
         self._check_offboard_stream()
+        self._check_manual_control()
         self.u = self._control()
         if self.armed or self.x[_MOVING].any():  # at rest with motors off nothing can change
             self.x = step(self.x[None], self.u[None], DT, self.params)[0]
@@ -347,6 +391,19 @@ class Vehicle:
             fallback = FlightMode.LAND if self._param("COM_OBL_RC_ACT") == 4 else FlightMode.HOLD
             self._set_mode(fallback, f"failsafe: no offboard setpoint for {self._param('COM_OF_LOSS_T'):g} s")
 
+    def _manual_control_live(self) -> bool:
+        return self.time - self._sticks_time <= self._param("COM_RC_LOSS_T")
+
+    def _check_manual_control(self) -> None:
+        """Manual-control loss in a manual mode: PX4's NAV_RCL_ACT (on the ground: disarm)."""
+        if not (self.armed and self.mode.is_manual) or self._manual_control_live():
+            return
+        reason = f"failsafe: no manual control for {self._param('COM_RC_LOSS_T'):g} s"
+        if self.landed and not self._airborne:
+            self._set_armed(False, reason)
+        else:
+            self._set_mode(RC_LOSS_ACTIONS[int(self._param("NAV_RCL_ACT"))], reason)
+
     def _control(self) -> np.ndarray:
         if not self.armed:
             return np.zeros(4)
@@ -355,16 +412,24 @@ class Vehicle:
             sp = self._setpoint
             yaw_rate = sp.yaw_rate if sp.yaw is None else YAW_P_GAIN * wrap_angle(sp.yaw - yaw)
             return np.array([sp.roll, sp.pitch, yaw_rate, sp.thrust])
+        if self.mode in (FlightMode.MANUAL, FlightMode.STABILIZED):
+            return self._manual.stabilized(self.sticks, self._stick_params, self.landed, self.params)
+        if self.mode is FlightMode.ALTCTL:
+            return self._manual.altitude(
+                self.sticks, self._stick_params, self._position_limits, self.x, self.landed, self.params)
+        if self.mode is FlightMode.POSCTL:
+            return self._manual.position(
+                self.sticks, self._stick_params, self._position_limits, self.x, self.landed, self.params)
         if self.mode is FlightMode.HOLD and self.landed and not self._airborne:
             return np.zeros(4)  # armed on the ground in HOLD: motors idle
-        v_ref = np.clip(POS_GAIN * (self._target - self.x[:3]), -MAX_SPEED_XY, MAX_SPEED_XY)
+        v_ref = hold_velocity(self._target, self.x[:3])
         if self.mode is FlightMode.LAND:
             v_ref[2] = self._param("MPC_LAND_SPEED")
         else:
             climb = self._param("MPC_TKO_SPEED")
             v_ref[2] = np.clip(v_ref[2], -climb, climb)
-        roll, pitch, thrust = attitude_from_accel(VEL_GAIN * (v_ref - self.x[3:6]), yaw, self.params)
-        return np.array([roll[0], pitch[0], YAW_P_GAIN * wrap_angle(self._target_yaw - yaw), thrust[0]])
+        roll, pitch, thrust = track_velocity(v_ref, self.x, self.params)
+        return np.array([roll, pitch, YAW_P_GAIN * wrap_angle(self._target_yaw - yaw), thrust])
 
     def _update_landing(self) -> None:
         if not self.landed:
@@ -374,6 +439,8 @@ class Vehicle:
             self._landed_since = self.time
         if self.mode is FlightMode.TAKEOFF and self.x[2] <= self._target[2] + 0.1:
             self._set_mode(FlightMode.HOLD, "takeoff altitude reached")
+        if self.mode is FlightMode.RETURN and math.hypot(*self.x[:2]) <= RETURN_RADIUS:
+            self._set_mode(FlightMode.LAND, "home reached")
         landed_for = self.time - self._landed_since if self._landed_since is not None else 0.0
         if self.armed and self._airborne and landed_for >= self._param("COM_DISARM_LAND"):
             self._set_armed(False, "landed")
@@ -383,8 +450,11 @@ class Vehicle:
     def _set_mode(self, mode: FlightMode, reason: str) -> None:
         if mode is not FlightMode.OFFBOARD:
             self._target, self._target_yaw = self.x[:3].copy(), float(self.x[8])
+        if mode is FlightMode.RETURN:  # home at the altitude it flies at
+            self._target[:2] = 0.0
         if mode is self.mode:
             return
+        self._manual.reset()
         self.mode = mode
         self._send(self._heartbeat())  # tell GCSs now rather than at the next 1 Hz beat
         self._announce(ModeChanged(mode, reason), f"{mode.name}: {reason}", failsafe=reason.startswith("failsafe"))
@@ -393,7 +463,7 @@ class Vehicle:
         if armed == self.armed:
             return
         self.armed, self._airborne = armed, False
-        if not armed and self.mode is not FlightMode.OFFBOARD:
+        if not armed and self.mode is not FlightMode.OFFBOARD and not self.mode.is_manual:
             self._set_mode(FlightMode.HOLD, "disarmed")
         self._send(self._heartbeat())
         self._announce(ArmingChanged(armed, reason), f"{'Armed' if armed else 'Disarmed'}: {reason}")
@@ -515,10 +585,30 @@ class Vehicle:
         if not math.isfinite(value):
             self._drop("non_finite_param")
         elif param.writable:
-            param.value = float(value)
+            self._set_param(msg.param_id, param, float(value))
         else:
             self.counters["read_only_param"] += 1
         self._send_param(msg.param_id)  # the value it now has says whether the set took
+
+    def _set_param(self, name: str, param: _Param, value: float) -> None:
+        """Take a new value unless it leaves the manual modes unflyable (then it stays, and says why)."""
+        old, param.value = param.value, value
+        try:
+            self._stick_params, self._position_limits = self._manual_params()
+        except ValueError as error:
+            param.value = old
+            self._drop("bad_param_value")
+            self._send(self._mav.statustext_encode(mavlink.MAV_SEVERITY_WARNING, f"{name}: {error}"[:50].encode()))
+
+    def _on_manual_control(self, msg, now, link) -> None:
+        """MANUAL_CONTROL for us (target 0 or our system, as PX4 checks): the sticks the manual modes fly."""
+        if msg.target not in (0, self.system_id):
+            self.counters["not_for_us"] += 1
+            return
+        if not axes_in_range(msg.x, msg.y, msg.z, msg.r):
+            return self._drop("stick_out_of_range")
+        self.sticks = sticks_from_axes(msg.x, msg.y, msg.z, msg.r).filled(self.sticks)
+        self._sticks_time = now
 
     def _on_mission(self, msg, now, link) -> None:
         """The mission protocol, addressed as PX4 requires: our system, and us, the mission planner or all."""
@@ -541,6 +631,7 @@ class Vehicle:
     _handlers = {
         "HEARTBEAT": _on_heartbeat,
         "SET_ATTITUDE_TARGET": _on_set_attitude_target,
+        "MANUAL_CONTROL": _on_manual_control,
         "SET_MODE": _on_set_mode,
         "COMMAND_LONG": _on_command,
         "COMMAND_INT": _on_command,
@@ -567,8 +658,20 @@ class Vehicle:
         force = params[1] == FORCE_MAGIC
         if not arm and not self.landed and not force:
             raise _Rejected(mavlink.MAV_RESULT_DENIED, "disarm refused: not landed")
+        if arm and not self.armed and not force and self.mode.is_manual:
+            self._check_manual_arming()
         self._set_armed(bool(arm), "external command")
         return mavlink.MAV_RESULT_ACCEPTED
+
+    def _check_manual_arming(self) -> None:
+        """PX4's pre-arm checks of a manual mode: manual control present, throttle where it must be."""
+        if not self._manual_control_live():
+            raise _Rejected(mavlink.MAV_RESULT_DENIED, "Arming denied: no manual control")
+        climb_rate_mode = self.mode in (FlightMode.ALTCTL, FlightMode.POSCTL)
+        if climb_rate_mode and self.sticks.throttle > THROTTLE_ABOVE_CENTRE:
+            raise _Rejected(mavlink.MAV_RESULT_DENIED, "Arming denied: throttle above center")
+        if not climb_rate_mode and self.sticks.throttle >= THROTTLE_LOW:
+            raise _Rejected(mavlink.MAV_RESULT_DENIED, "Arming denied: high throttle")
 
     def _cmd_set_mode(self, params) -> int:
         base, main = self._finite(params, 1, 2)
@@ -583,6 +686,8 @@ class Vehicle:
             self._cmd_takeoff([math.nan] * 7)
         elif mode is FlightMode.OFFBOARD and self.time - self._setpoint_time > self._param("COM_OF_LOSS_T"):
             raise _Rejected(mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "offboard refused: no setpoint stream")
+        elif mode.is_manual and not self._manual_control_live():
+            raise _Rejected(mavlink.MAV_RESULT_TEMPORARILY_REJECTED, f"{mode.name} refused: no manual control")
         else:
             self._set_mode(mode, "external command")
         return mavlink.MAV_RESULT_ACCEPTED
@@ -653,7 +758,16 @@ class Vehicle:
             "SIM_MASS": (p.mass, False),
             "SIM_MAX_THRUST": (p.max_thrust, False),
         }
+        sticks = StickParams(tilt_max=p.max_tilt).to_params()
+        del sticks["MPC_THR_HOVER"]  # the physics' own, above
+        limits = PositionLimits()
         writable = {
+            **{name: (value, name == "MPC_THR_CURVE") for name, value in sticks.items()},
+            "MPC_THR_MIN": (limits.thr_min, False),
+            "MPC_VEL_MANUAL": (limits.vel_manual, False),
+            "MPC_XY_MAN_EXPO": (limits.xy_expo, False),
+            "COM_RC_LOSS_T": (0.5, False),  # s without MANUAL_CONTROL in a manual mode before the failsafe
+            "NAV_RCL_ACT": (2, True),  # its action: 1 hold, 2 return, 3 land
             "COM_OF_LOSS_T": (0.5, False),  # s without setpoints before the offboard failsafe
             "COM_OBL_RC_ACT": (5, True),  # offboard-loss action: 4 land, 5 hold
             "COM_DISARM_LAND": (2.0, False),  # s landed before auto-disarm
@@ -664,6 +778,19 @@ class Vehicle:
         table = {name: _Param(float(v), is_int, False) for name, (v, is_int) in read_only.items()}
         table.update({name: _Param(float(v), is_int, True) for name, (v, is_int) in writable.items()})
         return table
+
+    def _manual_params(self) -> tuple[StickParams, PositionLimits]:
+        """The manual modes' parameters from the table; ValueError when they cannot be flown."""
+        sticks = StickParams.from_params({name: self._param(name) for name in STICK_PARAMS})
+        limits = PositionLimits(self._param("MPC_THR_MIN"), sticks.thr_max, self._param("MPC_VEL_MANUAL"),
+                                self._param("MPC_XY_MAN_EXPO"))
+        if not 0.0 <= limits.thr_min < limits.thr_max:
+            raise ValueError("need 0 <= MPC_THR_MIN < MPC_THR_MAX")
+        if limits.vel_manual <= 0.0 or not 0.0 <= limits.xy_expo <= 1.0:
+            raise ValueError("need MPC_VEL_MANUAL > 0 and MPC_XY_MAN_EXPO in [0, 1]")
+        if int(self._param("NAV_RCL_ACT")) not in RC_LOSS_ACTIONS or self._param("COM_RC_LOSS_T") <= 0.0:
+            raise ValueError(f"need NAV_RCL_ACT in {sorted(RC_LOSS_ACTIONS)} and COM_RC_LOSS_T > 0")
+        return sticks, limits
 
     def _send_param(self, name: str, index: int | None = None) -> None:
         param = self.params_table[name]
@@ -687,10 +814,7 @@ class Vehicle:
         return round(lat * 1e7), round(lon * 1e7), alt
 
     def _heartbeat(self):
-        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
-        base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-        if self.mode is not FlightMode.OFFBOARD:
-            base |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | _BASE_MODE[self.mode]
         if self.armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         state = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY

@@ -266,7 +266,8 @@ def test_every_command_is_acked():
     pilot = Pilot()
     assert pilot.command(mavlink.MAV_CMD_DO_REPOSITION).result == mavlink.MAV_RESULT_UNSUPPORTED
     assert pilot.command(mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1).result == mavlink.MAV_RESULT_UNSUPPORTED
-    assert pilot.set_mode(1).result == mavlink.MAV_RESULT_DENIED  # MANUAL: nothing to fly it with
+    assert pilot.set_mode(5).result == mavlink.MAV_RESULT_DENIED  # ACRO: not flown here
+    assert pilot.set_mode(1).result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED  # MANUAL: no sticks yet
     assert pilot.command(mavlink.MAV_CMD_DO_SET_MODE, 0, 6).result == mavlink.MAV_RESULT_DENIED  # no custom bit
     # COMMAND_INT too.
     pilot.send(pilot.mav.command_int_encode(1, 1, 0, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 1, 0, 0, 0, 0, 0, 0))

@@ -77,6 +77,7 @@ __all__ = [
     "decode_stabilized",
     "encode_altitude",
     "encode_stabilized",
+    "expo_deadzone",
     "sticks_from_axes",
     "throttle_from_climb_rate",
 ]
@@ -314,9 +315,14 @@ def _deadzone_inverse(value: float, dz: float) -> float:
     return 0.0 if y == 0.0 else math.copysign(abs(y) * (1.0 - dz) + dz, y)
 
 
+def expo_deadzone(value: float, expo: float, deadzone: float) -> float:
+    """PX4's ``math::expo_deadzone``: a stick (-1..1) through the deadzone, then the expo."""
+    return _expo(_deadzone(value, deadzone), expo)
+
+
 def climb_rate_from_throttle(throttle: float, params: StickParams) -> float:
     """ALTCTL's throttle stick (-1..1) -> climb-rate demand, m/s up positive (0: hold altitude)."""
-    down = _expo(_deadzone(-throttle, params.deadzone), params.z_expo)  # PX4's stick z, down positive
+    down = expo_deadzone(-throttle, params.z_expo, params.deadzone)  # PX4's stick z, down positive
     return -down * (params.descent_max if down > 0.0 else params.climb_max)
 
 
