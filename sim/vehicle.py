@@ -25,7 +25,8 @@ It speaks enough PX4 that QGroundControl, MAVProxy and MAVSDK treat it as one:
   PX4 does, so a ground station moves on instead of waiting.
 * The QGroundControl connect sequence, answered as PX4 answers it: AUTOPILOT_VERSION,
   PROTOCOL_VERSION (also MAV_CMD_REQUEST_PROTOCOL_VERSION), the parameters, and the mission,
-  fence and rally lists, which are empty (``sim.missions``).
+  fence and rally lists, which it keeps: any component can upload and download them with the
+  MAVLink mission protocol (``sim.missions``); it flies no AUTO.MISSION.
 * Modes: OFFBOARD, HOLD (AUTO.LOITER), TAKEOFF, LAND, RETURN (AUTO.RTL: home at the altitude
   it flies, then LAND), and PX4's manual modes MANUAL, STABILIZED, ALTCTL and POSCTL, flown from
   MANUAL_CONTROL with PX4's stick semantics (``copilot.mavlink.sticks``, control laws in
@@ -72,7 +73,7 @@ from copilot.mavlink.sticks import StickParams, Sticks, axes_in_range, sticks_fr
 from copilot.rotations import euler_from_quaternion, quaternion_from_euler, wrap_angle
 from sim.control import ManualController, PositionLimits, hold_velocity, track_velocity
 from sim.dynamics import DT, MultirotorParams, hover_state, is_landed, step
-from sim.missions import MISSION_MESSAGES, EmptyMissionStore
+from sim.missions import MISSION_MESSAGES, MissionStore
 
 __all__ = [
     "ArmingChanged",
@@ -327,7 +328,7 @@ class Vehicle:
             mavlink.MAV_CMD_GET_HOME_POSITION: self._cmd_get_home_position,
         }
         self._after_ack: list[int] = []  # messages a command asked for, sent after its ACK
-        self.missions = EmptyMissionStore(self._mav, self.counters)
+        self.missions = MissionStore(self._mav, self.counters)
 
     # ------------------------------------------------------------------ public API
 
@@ -376,6 +377,8 @@ class Vehicle:
             self.landed = bool(is_landed(self.x[None])[0])
         self.time = round(self.time + DT, 9)
         self._update_landing()
+        for msg in self.missions.handle_timer(self.time):
+            self._send(msg)
         for msg_id, interval in self.intervals.items():
             if interval > 0 and self._next_due[msg_id] <= self.time + 1e-9:
                 self._send(self._builders[msg_id]())
@@ -615,7 +618,7 @@ class Vehicle:
         if msg.target_system == self.system_id and msg.target_component in (
             0, self.component_id, mavlink.MAV_COMP_ID_MISSIONPLANNER
         ):
-            for answer in self.missions.answer(msg):
+            for answer in self.missions.answer(msg, now):
                 self._send(answer)
         else:
             self.counters["not_for_us"] += 1

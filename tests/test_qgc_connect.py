@@ -69,13 +69,19 @@ class Qgc:
         return ack, answer
 
     def download(self, mission_type: int):
-        """PlanManager's download: MISSION_REQUEST_LIST, the MISSION_COUNT (0 here), then MISSION_ACK."""
+        """PlanManager's download: MISSION_REQUEST_LIST, the MISSION_COUNT, each MISSION_REQUEST_INT, then
+        MISSION_ACK; returns the count and the items' (lat, lon, alt)."""
         self.conn.mav.mission_request_list_send(*AUTOPILOT, mission_type)
         count = self.wait("MISSION_COUNT", lambda m: m.mission_type == mission_type)
         assert count is not None, f"MISSION_REQUEST_LIST of type {mission_type} got no MISSION_COUNT"
-        if count.count == 0:
-            self.conn.mav.mission_ack_send(*AUTOPILOT, mavlink.MAV_MISSION_ACCEPTED, mission_type)
-        return count
+        items = []
+        for seq in range(count.count):
+            self.conn.mav.mission_request_int_send(*AUTOPILOT, seq, mission_type)
+            item = self.wait("MISSION_ITEM_INT", lambda m: m.seq == seq)
+            assert item is not None, f"MISSION_REQUEST_INT {seq} got no MISSION_ITEM_INT"
+            items.append((item.x, item.y, item.z))
+        self.conn.mav.mission_ack_send(*AUTOPILOT, mavlink.MAV_MISSION_ACCEPTED, mission_type)
+        return count, items
 
 
 @pytest.fixture
@@ -134,16 +140,24 @@ def test_qgroundcontrols_connect_sequence_is_answered_as_px4_answers_it(demo):
 
     for mission_type in (mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE,
                          mavlink.MAV_MISSION_TYPE_RALLY):
-        count = qgc.download(mission_type)
+        count, _ = qgc.download(mission_type)
         assert count.count == 0 and (count.target_system, count.target_component) == QGC
 
     assert not qgc.warnings, qgc.warnings  # initial connect complete, and clean
 
-    # What QGC's plan view does next: clearing is accepted; an upload is refused, and the pilot told why.
+    # What QGC's plan view does next: clear, upload a plan (each item as the vehicle asks), download it again.
     qgc.conn.mav.mission_clear_all_send(*AUTOPILOT, mavlink.MAV_MISSION_TYPE_ALL)
     ack = qgc.wait("MISSION_ACK")
     assert ack is not None and ack.type == mavlink.MAV_MISSION_ACCEPTED
-    qgc.conn.mav.mission_count_send(*AUTOPILOT, 2, mavlink.MAV_MISSION_TYPE_MISSION)
+    plan = [(473977420 + 90 * i, 85455940, 3.0 + i) for i in range(3)]  # 1 m apart northwards
+    qgc.conn.mav.mission_count_send(*AUTOPILOT, len(plan), mavlink.MAV_MISSION_TYPE_MISSION)
+    for seq, (lat, lon, alt) in enumerate(plan):
+        request = qgc.wait("MISSION_REQUEST_INT", lambda m: m.seq == seq)
+        assert request is not None and (request.target_system, request.target_component) == QGC
+        qgc.conn.mav.mission_item_int_send(*AUTOPILOT, seq, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                           mavlink.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, lat, lon, alt)
     ack = qgc.wait("MISSION_ACK")
-    assert ack is not None and ack.type == mavlink.MAV_MISSION_NO_SPACE
-    assert qgc.wait("STATUSTEXT", lambda m: "Plan refused" in m.text) is not None
+    assert ack is not None and ack.type == mavlink.MAV_MISSION_ACCEPTED
+    count, items = qgc.download(mavlink.MAV_MISSION_TYPE_MISSION)
+    assert count.count == len(plan) and items == plan
+    assert not qgc.warnings, qgc.warnings

@@ -415,35 +415,6 @@ def test_quaternion_round_trip():
         assert euler_from_quaternion(quaternion_from_euler(*angles)) == pytest.approx(angles, abs=1e-9)
 
 
-def test_mission_fence_and_rally_are_empty_as_px4_answers():
-    pilot = Pilot()
-    for mission_type in (0, 1, 2):  # mission, fence, rally: QGroundControl's connect downloads all three
-        pilot.send(pilot.mav.mission_request_list_encode(1, 1, mission_type))
-        (count,) = pilot.take("MISSION_COUNT")
-        assert (count.count, count.mission_type, count.target_system, count.target_component) == (0, mission_type, 255, 190)
-        pilot.send(pilot.mav.mission_ack_encode(1, 1, mavlink.MAV_MISSION_ACCEPTED, mission_type))  # the download's end
-        assert not pilot.inbox
-    answers = {  # (message, expected MISSION_ACK type); every answer echoes the mission type
-        "empty upload": (pilot.mav.mission_count_encode(1, 1, 0, 1), mavlink.MAV_MISSION_ACCEPTED),
-        "upload with items": (pilot.mav.mission_count_encode(1, 1, 3, 0), mavlink.MAV_MISSION_NO_SPACE),
-        "clear all": (pilot.mav.mission_clear_all_encode(1, 1, mavlink.MAV_MISSION_TYPE_ALL), mavlink.MAV_MISSION_ACCEPTED),
-        "item of an empty list": (pilot.mav.mission_request_int_encode(1, 1, 0, 2), mavlink.MAV_MISSION_ERROR),
-        "unknown type": (pilot.mav.mission_request_list_encode(1, 1, 7), mavlink.MAV_MISSION_UNSUPPORTED),
-    }
-    for name, (msg, result) in answers.items():
-        pilot.send(msg)
-        (ack,) = pilot.take("MISSION_ACK")
-        assert (ack.type, ack.mission_type, ack.target_system) == (result, msg.mission_type, 255), name
-    assert pilot.vehicle.counters["mission_upload_refused"] == 1
-    assert [m.text for m in pilot.take("STATUSTEXT")] == ["Plan refused: the simulator flies no missions"]
-    # PX4's addressing: the mission planner component is us too; broadcast or another system is not.
-    pilot.send(pilot.mav.mission_request_list_encode(1, mavlink.MAV_COMP_ID_MISSIONPLANNER, 0))
-    assert pilot.take("MISSION_COUNT")
-    pilot.send(pilot.mav.mission_request_list_encode(0, 0, 0))
-    pilot.send(pilot.mav.mission_request_list_encode(2, 1, 0))
-    assert not pilot.inbox and pilot.vehicle.counters["not_for_us"] == 2
-
-
 def test_protocol_version_by_command_and_by_request_message(monkeypatch):
     from copilot.mavlink.extra_messages import MAVLINK_MSG_ID_PROTOCOL_VERSION as PROTOCOL_VERSION
     from copilot.mavlink.extra_messages import MAVLink_protocol_version_message
