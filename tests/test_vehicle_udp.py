@@ -291,3 +291,83 @@ def test_mavproxy_sees_the_vehicle_and_its_modes(sim_process):
             pilot.close()
     finally:
         mavproxy.stop()
+
+
+class Gamepad:
+    """QGroundControl with a joystick: MANUAL_CONTROL at 25 Hz from a thread, commands from the test."""
+
+    def __init__(self, port: int):
+        self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190)
+        self.axes = (0, 0, 0, 0)  # x, y, z (throttle 0..1000), r
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        while not self._stop.wait(0.04):
+            with self._lock:
+                self.conn.mav.manual_control_send(1, *self.axes, 0)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def release(self) -> None:
+        """The gamepad unplugged: no more MANUAL_CONTROL."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join()
+
+    def set_mode(self, custom_mode: int) -> None:
+        with self._lock:
+            self.conn.mav.set_mode_send(1, mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode)
+
+    def command(self, command: int, *params: float) -> int:
+        params = (list(params) + [0.0] * 7)[:7]
+        with self._lock:
+            self.conn.mav.command_long_send(1, 1, command, 0, *params)
+        ack = self.conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
+        assert ack is not None and ack.command == command
+        return ack.result
+
+    def wait(self, kind: str, condition, timeout: float = 5.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            msg = self.conn.recv_match(type=kind, blocking=True, timeout=0.2)
+            if msg is not None and condition(msg):
+                return msg
+        return None
+
+
+def test_gamepad_flies_stabilized_and_altitude_and_stick_loss_returns_home(sim_process):
+    """Modes as QGroundControl sets them (SET_MODE, DO_SET_MODE), seen as PX4's by pymavlink; loss -> RETURN."""
+    process, port = sim_process()
+    pad = Gamepad(port)
+    mav = mavutil.mavlink
+    try:
+        pad.conn.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        assert pad.conn.wait_heartbeat(timeout=10) is not None
+        pad.start()
+        time.sleep(0.3)
+        pad.set_mode(7 << 16)  # QGroundControl's mode menu on PX4: SET_MODE with the custom mode
+        hb = pad.wait("HEARTBEAT", lambda m: m.custom_mode == 7 << 16)
+        assert hb is not None and hb.base_mode & mav.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        assert pad.conn.flightmode == "STABILIZED"
+        assert pad.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED  # throttle low
+        pad.axes = (0, 0, 800, 0)
+        assert pad.wait("LOCAL_POSITION_NED", lambda m: m.z < -1.5) is not None
+        pad.axes = (0, 0, 500, 0)
+        assert pad.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 2) == mav.MAV_RESULT_ACCEPTED
+        assert pad.wait("HEARTBEAT", lambda m: m.custom_mode == 2 << 16) is not None and pad.conn.flightmode == "ALTCTL"
+        assert pad.wait("LOCAL_POSITION_NED", lambda m: abs(m.vz) < 0.1) is not None  # mid stick: holds
+        pad.axes = (0, 400, 500, 0)  # roll right: away from home
+        assert pad.wait("LOCAL_POSITION_NED", lambda m: m.y > 3.0) is not None
+        pad.release()
+        text = pad.wait("STATUSTEXT", lambda m: "failsafe" in m.text, timeout=3.0)
+        assert text is not None and "no manual control" in text.text
+        assert pad.conn.messages["HEARTBEAT"].custom_mode == 4 << 16 | 5 << 24  # sent on the change
+        assert pad.conn.flightmode == "RTL"
+        assert pad.wait("LOCAL_POSITION_NED", lambda m: m.vy < -1.0) is not None  # flying home
+    finally:
+        pad.release()
+        pad.conn.close()
+    assert process.stop(signal.SIGTERM) == 0
