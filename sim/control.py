@@ -79,21 +79,19 @@ class ManualController:
 
     def altitude(self, sticks: Sticks, stick_params: StickParams, limits: PositionLimits, x: np.ndarray,
                  landed: bool, params: MultirotorParams) -> np.ndarray:
-        climb = climb_rate_from_throttle(sticks.throttle, stick_params)
-        if landed and climb <= 0.0:
-            self.reset()
+        climb = self._climb_or_idle(sticks, stick_params, landed)
+        if climb is None:
             return np.zeros(4)
         roll, pitch, yaw_rate, _ = decode_stabilized(sticks, stick_params)
-        accel_up = VEL_GAIN * (self._vertical_velocity(climb, x) - x[5])  # of v_d, so +down
-        thrust = params.mass * (params.gravity - accel_up) / (math.cos(roll) * math.cos(pitch))
+        accel_down = VEL_GAIN * (self._vertical_velocity(climb, x) - x[5])
+        thrust = params.mass * (params.gravity - accel_down) / (math.cos(roll) * math.cos(pitch))
         low, high = limits.thr_min * params.max_thrust, limits.thr_max * params.max_thrust
         return np.array([roll, pitch, yaw_rate, min(max(thrust, low), high)])
 
     def position(self, sticks: Sticks, stick_params: StickParams, limits: PositionLimits, x: np.ndarray,
                  landed: bool, params: MultirotorParams) -> np.ndarray:
-        climb = climb_rate_from_throttle(sticks.throttle, stick_params)
-        if landed and climb <= 0.0:
-            self.reset()
+        climb = self._climb_or_idle(sticks, stick_params, landed)
+        if climb is None:
             return np.zeros(4)
         forward = expo_deadzone(sticks.pitch, limits.xy_expo, stick_params.deadzone)
         right = expo_deadzone(sticks.roll, limits.xy_expo, stick_params.deadzone)
@@ -113,6 +111,14 @@ class ManualController:
         roll, pitch, thrust = track_velocity(v_ref, x, params)
         yaw_rate = sticks.yaw * stick_params.yaw_rate_max
         return np.array([roll, pitch, yaw_rate, min(thrust, limits.thr_max * params.max_thrust)])
+
+    def _climb_or_idle(self, sticks: Sticks, stick_params: StickParams, landed: bool) -> float | None:
+        """The climb-rate demand, or None on the ground while no climb is asked (motors idle, holds dropped)."""
+        climb = climb_rate_from_throttle(sticks.throttle, stick_params)
+        if landed and climb <= 0.0:
+            self.reset()
+            return None
+        return climb
 
     def _vertical_velocity(self, climb: float, x: np.ndarray) -> float:
         """v_d setpoint: the demand; at zero demand brake, then hold the altitude where it stopped."""
