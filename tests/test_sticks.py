@@ -41,7 +41,7 @@ def stick_params(draw):
         thr_hover=hover,
         thr_min=lo,
         thr_max=draw(st.floats(hover + 0.05, 1.0)),
-        thr_curve=draw(st.sampled_from([0, 1])),
+        thr_curve=draw(st.sampled_from([0, 1, 2])),
         climb_max=draw(st.floats(0.5, 8.0)),
         descent_max=draw(st.floats(0.5, 4.0)),
         deadzone=draw(st.floats(0.0, 0.5)),

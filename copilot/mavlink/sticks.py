@@ -28,8 +28,10 @@ and ``throttle_curve``)::
   pitch (rad). The tilt of the thrust axis is exactly that angle.
 * yaw: ``yaw * MPC_MAN_Y_MAX`` is the heading rate (rad/s), linear, no expo.
 * thrust (normalised 0..1, times the vehicle's maximum thrust for newtons): MPC_THR_CURVE 0
-  maps throttle -1, 0, 1 piecewise linearly to MPC_MANTHR_MIN, MPC_THR_HOVER, MPC_THR_MAX
-  (hover at mid stick); MPC_THR_CURVE 1 maps -1..1 linearly to MPC_MANTHR_MIN..MPC_THR_MAX.
+  (PX4: rescale to the hover estimate) and 2 (to MPC_THR_HOVER) map throttle -1, 0, 1 piecewise
+  linearly to MPC_MANTHR_MIN, MPC_THR_HOVER, MPC_THR_MAX (hover at mid stick; the simulator's
+  hover estimate is its MPC_THR_HOVER, so both are the same here); MPC_THR_CURVE 1 maps -1..1
+  linearly to MPC_MANTHR_MIN..MPC_THR_MAX.
   While landed the minimum is 0 instead of MPC_MANTHR_MIN, as in PX4.
 
 ``encode_stabilized`` clamps what cannot be flown: a tilt beyond MPC_MAN_TILT_MAX is scaled
@@ -95,7 +97,7 @@ class StickParams:
     thr_hover: float = 0.5  # MPC_THR_HOVER, normalised thrust at mid stick (curve 0)
     thr_min: float = 0.08  # MPC_MANTHR_MIN, normalised thrust at low stick, airborne
     thr_max: float = 1.0  # MPC_THR_MAX, normalised thrust at full stick
-    thr_curve: int = 0  # MPC_THR_CURVE: 0 hover-centred, 1 linear
+    thr_curve: int = 0  # MPC_THR_CURVE: 0 and 2 hover-centred, 1 linear
     climb_max: float = 3.0  # m/s; MPC_Z_VEL_MAX_UP, full stick up in ALTCTL
     descent_max: float = 1.5  # m/s; MPC_Z_VEL_MAX_DN, full stick down in ALTCTL
     deadzone: float = 0.1  # MPC_HOLD_DZ, throttle deadzone around mid stick in ALTCTL
@@ -115,8 +117,8 @@ class StickParams:
                 "need 0 <= MPC_MANTHR_MIN < MPC_THR_HOVER < MPC_THR_MAX <= 1, got "
                 f"{self.thr_min:g}, {self.thr_hover:g}, {self.thr_max:g}"
             )
-        if self.thr_curve not in (0, 1):
-            raise ValueError(f"MPC_THR_CURVE must be 0 or 1, got {self.thr_curve}")
+        if self.thr_curve not in (0, 1, 2):
+            raise ValueError(f"MPC_THR_CURVE must be 0, 1 or 2, got {self.thr_curve}")
         if self.climb_max <= 0.0 or self.descent_max <= 0.0:
             raise ValueError("MPC_Z_VEL_MAX_UP and MPC_Z_VEL_MAX_DN must be > 0")
         if not 0.0 <= self.deadzone < 1.0:
