@@ -9,12 +9,13 @@ memory is the hold points of ALTCTL and POSCTL, kept in a ``ManualController`` t
 * Stabilized (MANUAL, STABILIZED): ``copilot.mavlink.sticks.decode_stabilized``, thrust in newtons.
 * Altitude (ALTCTL): tilt and yaw rate as in Stabilized; the throttle stick is a climb-rate
   demand (``climb_rate_from_throttle``). A zero demand brakes to a stop and holds the altitude
-  where it stopped. The thrust is what that vertical acceleration needs at the commanded tilt, within
-  MPC_THR_MIN..MPC_THR_MAX.
-* Position (POSCTL), PX4's "direct velocity" variant (MPC_POS_MODE 0): the roll/pitch sticks, through MPC_HOLD_DZ and MPC_XY_MAN_EXPO, demand a
-  horizontal velocity up to MPC_VEL_MANUAL in the vehicle's heading frame (the stick vector
-  limited to unit length, as PX4's ``Sticks::limitStickUnitLengthXY``); centred sticks brake
-  and hold the position where the vehicle stopped. Vertical and yaw as in ALTCTL.
+  where it stopped. The thrust is what that vertical acceleration needs at the commanded tilt,
+  within MPC_THR_MIN..MPC_THR_MAX.
+* Position (POSCTL), PX4's "direct velocity" variant (MPC_POS_MODE 0): the roll/pitch sticks,
+  through MPC_HOLD_DZ and MPC_XY_MAN_EXPO, demand a horizontal velocity up to MPC_VEL_MANUAL in
+  the vehicle's heading frame (the stick vector limited to unit length, as PX4's
+  ``Sticks::limitStickUnitLengthXY``); centred sticks brake and hold the position where the
+  vehicle stopped. Vertical and yaw as in ALTCTL.
 
 On the ground in ALTCTL and POSCTL the motors idle until the throttle demands a climb (PX4's
 land detector keeps the vehicle landed until then).
