@@ -20,7 +20,12 @@ from pathlib import Path
 from pymavlink.dialects.v20 import common as mavlink
 
 from copilot.mavlink.sticks import (
-    StickParams, Sticks, decode_altitude, decode_stabilized, encode_altitude, encode_stabilized,
+    StickParams,
+    Sticks,
+    decode_altitude,
+    decode_stabilized,
+    encode_altitude,
+    encode_stabilized,
 )
 from copilot.rotations import quaternion_from_euler
 from sim.dynamics import DT
@@ -79,7 +84,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=1.0, help="CPU seconds per figure")
     args = parser.parse_args()
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True).stdout
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True,
+                            check=False).stdout
     print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}  commit {commit.strip()}  "
           f"{platform.processor() or platform.machine()}  python {platform.python_version()}")
 

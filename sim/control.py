@@ -29,10 +29,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from copilot.assist.thrust_map import attitude_from_accel
-from copilot.mavlink.sticks import StickParams, Sticks, climb_rate_from_throttle, decode_stabilized, expo_deadzone
+from copilot.mavlink.sticks import (
+    StickParams,
+    Sticks,
+    climb_rate_from_throttle,
+    decode_stabilized,
+    expo_deadzone,
+)
 from sim.dynamics import MultirotorParams
 
-__all__ = ["MAX_SPEED_XY", "POS_GAIN", "VEL_GAIN", "ManualController", "PositionLimits", "track_velocity"]
+__all__ = [
+    "MAX_SPEED_XY", "POS_GAIN", "VEL_GAIN", "ManualController", "PositionLimits", "hold_velocity", "track_velocity",
+]
 
 POS_GAIN = 1.0  # 1/s, position error -> velocity setpoint
 VEL_GAIN = 2.5  # 1/s, velocity error -> acceleration

@@ -47,7 +47,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-__all__ = ["MISSION_MESSAGES", "MissionItem", "MissionStore", "RETRY_S", "TIMEOUT_S"]
+__all__ = ["MISSION_MESSAGES", "RETRY_S", "TIMEOUT_S", "MissionItem", "MissionStore"]
 
 RETRY_S = 0.25  # s between repeats of an unanswered item request (PX4: MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT)
 TIMEOUT_S = 5.0  # s without progress before an upload is abandoned (PX4: MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT)

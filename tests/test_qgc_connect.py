@@ -20,7 +20,10 @@ from pymavlink import mavutil
 from pymavlink.dialects.v10 import common as common_v1
 from pymavlink.dialects.v20 import common as common_v2
 
-from copilot.mavlink.extra_messages import MAVLINK_MSG_ID_PROTOCOL_VERSION, MAVLink_protocol_version_message
+from copilot.mavlink.extra_messages import (
+    MAVLINK_MSG_ID_PROTOCOL_VERSION,
+    MAVLink_protocol_version_message,
+)
 
 mavlink = mavutil.mavlink
 QGC = (255, 190)  # QGroundControl's system and component ids
@@ -77,7 +80,7 @@ class Qgc:
         items = []
         for seq in range(count.count):
             self.conn.mav.mission_request_int_send(*AUTOPILOT, seq, mission_type)
-            item = self.wait("MISSION_ITEM_INT", lambda m: m.seq == seq)
+            item = self.wait("MISSION_ITEM_INT", lambda m, seq=seq: m.seq == seq)
             assert item is not None, f"MISSION_REQUEST_INT {seq} got no MISSION_ITEM_INT"
             items.append((item.x, item.y, item.z))
         self.conn.mav.mission_ack_send(*AUTOPILOT, mavlink.MAV_MISSION_ACCEPTED, mission_type)
@@ -152,7 +155,7 @@ def test_qgroundcontrols_connect_sequence_is_answered_as_px4_answers_it(demo):
     plan = [(473977420 + 90 * i, 85455940, 3.0 + i) for i in range(3)]  # 1 m apart northwards
     qgc.conn.mav.mission_count_send(*AUTOPILOT, len(plan), mavlink.MAV_MISSION_TYPE_MISSION)
     for seq, (lat, lon, alt) in enumerate(plan):
-        request = qgc.wait("MISSION_REQUEST_INT", lambda m: m.seq == seq)
+        request = qgc.wait("MISSION_REQUEST_INT", lambda m, seq=seq: m.seq == seq)
         assert request is not None and (request.target_system, request.target_component) == QGC
         qgc.conn.mav.mission_item_int_send(*AUTOPILOT, seq, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                                            mavlink.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, lat, lon, alt)

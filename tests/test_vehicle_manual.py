@@ -7,7 +7,13 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 from test_vehicle import Pilot
 
-from copilot.mavlink.sticks import AXIS_INVALID, PARAM_NAMES, StickParams, Sticks, decode_stabilized
+from copilot.mavlink.sticks import (
+    AXIS_INVALID,
+    PARAM_NAMES,
+    StickParams,
+    Sticks,
+    decode_stabilized,
+)
 from sim.dynamics import DT
 from sim.vehicle import FlightMode, Vehicle
 

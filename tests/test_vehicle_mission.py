@@ -55,7 +55,7 @@ def download(pilot: Pilot, mission_type=MISSION, use_int=True):
 def test_lists_start_empty_as_px4_answers_them():
     pilot = Pilot()
     for mission_type in (MISSION, FENCE, RALLY):  # QGroundControl's connect downloads all three
-        count, items = download(pilot, mission_type)
+        count, _ = download(pilot, mission_type)
         assert (count.count, count.mission_type, count.target_system, count.target_component) == (0, mission_type, 255, 190)
     answers = {  # (message, expected MISSION_ACK type); every answer echoes the mission type
         "empty upload": (pilot.mav.mission_count_encode(1, 1, 0, FENCE), mavlink.MAV_MISSION_ACCEPTED),
@@ -131,11 +131,11 @@ def test_a_lost_item_is_asked_for_again_and_a_stalled_upload_times_out_keeping_t
 
 def test_bad_items_end_the_upload_with_the_spec_error():
     cases = {
-        "local frame": (dict(frame=mavlink.MAV_FRAME_LOCAL_NED), mavlink.MAV_MISSION_UNSUPPORTED_FRAME),
-        "NaN altitude": (dict(alt=math.nan), mavlink.MAV_MISSION_INVALID_PARAM7),
-        "latitude": (dict(lat=910_000_000), mavlink.MAV_MISSION_INVALID_PARAM5_X),
-        "longitude": (dict(lon=-1_810_000_000), mavlink.MAV_MISSION_INVALID_PARAM6_Y),
-        "type": (dict(mission_type=RALLY), mavlink.MAV_MISSION_INVALID),
+        "local frame": ({"frame": mavlink.MAV_FRAME_LOCAL_NED}, mavlink.MAV_MISSION_UNSUPPORTED_FRAME),
+        "NaN altitude": ({"alt": math.nan}, mavlink.MAV_MISSION_INVALID_PARAM7),
+        "latitude": ({"lat": 910_000_000}, mavlink.MAV_MISSION_INVALID_PARAM5_X),
+        "longitude": ({"lon": -1_810_000_000}, mavlink.MAV_MISSION_INVALID_PARAM6_Y),
+        "type": ({"mission_type": RALLY}, mavlink.MAV_MISSION_INVALID),
     }
     for name, (change, result) in cases.items():
         pilot = Pilot()

@@ -62,8 +62,9 @@ PX4's defaults; ``to_params()`` gives the PX4 values back.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
-from typing import Mapping, NamedTuple
+from typing import NamedTuple
 
 __all__ = [
     "AXIS_INVALID",
