@@ -33,7 +33,7 @@ def test_altitude_brakes_before_it_locks_and_clamps_the_thrust():
     u = control.altitude(Sticks(throttle=0.0), STICKS, LIMITS, airborne(vd=-4.0), False, PARAMS)
     assert control.altitude_lock is None  # still climbing at 4 m/s: brake first
     assert u[3] == pytest.approx(LIMITS.thr_min * PARAMS.max_thrust)  # braking hard, floored at MPC_THR_MIN
-    full = control.altitude(Sticks(throttle=1.0), STICKS, LIMITS, airborne(), False, PARAMS)
+    full = control.altitude(Sticks(throttle=1.0), STICKS, LIMITS, airborne(vd=2.0), False, PARAMS)  # falling
     assert full[3] == pytest.approx(LIMITS.thr_max * PARAMS.max_thrust)
 
 
