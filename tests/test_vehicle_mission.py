@@ -2,6 +2,8 @@
 
 import math
 
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 from test_vehicle import Pilot
 
@@ -91,7 +93,7 @@ def test_upload_then_download_round_trips_every_field():
     assert floats[2].frame == mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT and abs(floats[2].y - points[2][1] * 1e-7) < 1e-6
     # Another component (the co-pilot's, QGroundControl's) downloads the same list.
     other = Pilot(pilot.vehicle)
-    other.mav = mavlink.MAVLink(None, 1, 191)
+    other.mav = mavlink.MAVLink(None, 255, 191)
     assert download(other)[0].count == 5
     # A new upload replaces it; clearing empties it.
     assert upload(pilot, path(2)).type == mavlink.MAV_MISSION_ACCEPTED
@@ -154,7 +156,7 @@ def test_bad_items_end_the_upload_with_the_spec_error():
 def test_one_upload_at_a_time():
     vehicle = Vehicle()
     first, second = Pilot(vehicle), Pilot(vehicle)
-    second.mav = mavlink.MAVLink(None, 1, 191)
+    second.mav = mavlink.MAVLink(None, 255, 191)
     first.send(first.mav.mission_count_encode(1, 1, 2, MISSION))
     first.take("MISSION_REQUEST_INT")
     second.send(second.mav.mission_count_encode(1, 1, 1, MISSION))
@@ -164,3 +166,49 @@ def test_one_upload_at_a_time():
     first.send(item(first, 0, *path(2)[0]))
     first.send(item(first, 1, *path(2)[1]))
     assert first.take("MISSION_ACK")[-1].type == mavlink.MAV_MISSION_ACCEPTED
+
+
+ops = st.lists(st.tuples(
+    st.sampled_from(["count", "item", "request", "list", "clear", "wait"]),
+    st.integers(0, 1),  # which of two components
+    st.integers(-1, 4),  # count or seq
+    st.sampled_from([3.0, math.nan, math.inf]),  # an item's altitude
+    st.sampled_from([MISSION, FENCE, 7]),  # mission type
+), max_size=60)
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(ops)
+def test_any_sequence_of_mission_messages_keeps_a_whole_list_and_answers_the_sender(plan):
+    vehicle = Vehicle()
+    pads = [Pilot(vehicle), Pilot(vehicle)]
+    pads[1].mav = mavlink.MAVLink(None, 255, 191)
+    complete = {MISSION: {0}, FENCE: {0}}  # lengths a list may have: those of finished uploads
+    for op, who, n, alt, kind in plan:
+        pad, pending = pads[who], len(pads[who].inbox)
+        mav = pad.mav
+        if op == "count":
+            pad.send(mav.mission_count_encode(1, 1, max(n, 0), kind))
+        elif op == "item":
+            pad.send(item(pad, max(n, 0), HOME[0], HOME[1], alt, mission_type=kind))
+        elif op == "request":
+            pad.send(mav.mission_request_int_encode(1, 1, max(n, 0), kind))
+        elif op == "list":
+            pad.send(mav.mission_request_list_encode(1, 1, kind))
+        elif op == "clear":
+            pad.send(mav.mission_clear_all_encode(1, 1, kind))
+            if kind in complete:
+                complete[kind].add(0)
+        else:
+            pad.fly(RETRY_S * max(n, 1))
+        for answer in pad.inbox[pending:]:
+            if answer.get_type() == "MISSION_ACK" and answer.type == mavlink.MAV_MISSION_ACCEPTED:
+                upload = [m for m in plan if m[0] == "count" and m[1] == who]
+                complete.setdefault(answer.mission_type, set()).update(max(m[2], 0) for m in upload)
+            if op != "wait" and answer.get_type().startswith("MISSION"):  # a wait may time out either's upload
+                assert (answer.target_system, answer.target_component) == (255, 190 + who)
+        for other in pads:
+            other.inbox.clear()
+        for kind_, lengths in complete.items():
+            if kind_ in vehicle.missions.lists:
+                assert len(vehicle.missions.lists[kind_]) in lengths
