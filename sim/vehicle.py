@@ -268,7 +268,9 @@ class Vehicle:
         self.armed = False
         self.mode = FlightMode.HOLD
         self.counters: Counter[str] = Counter()  # refused input, by reason
-        self.setpoints_accepted = 0  # SET_ATTITUDE_TARGETs taken (a lockstep clock ticks once per setpoint)
+        # Pilot commands taken: SET_ATTITUDE_TARGETs, and MANUAL_CONTROLs while a manual mode flies them
+        # (a lockstep clock ticks once per command).
+        self.setpoints_accepted = 0
         self._mav = mavlink.MAVLink(None, system_id, component_id)
         self._parsers: dict[Hashable, mavlink.MAVLink] = {}
         self._peers: set[tuple[int, int]] = set()
@@ -612,6 +614,8 @@ class Vehicle:
             return self._drop("stick_out_of_range")
         self.sticks = sticks_from_axes(msg.x, msg.y, msg.z, msg.r).filled(self.sticks)
         self._sticks_time = now
+        if self.mode.is_manual:
+            self.setpoints_accepted += 1
 
     def _on_mission(self, msg, now, link) -> None:
         """The mission protocol, addressed as PX4 requires: our system, and us, the mission planner or all."""

@@ -216,3 +216,12 @@ def test_disarming_keeps_the_manual_mode():
 def _int_bits(value: int) -> float:
     """An INT32 parameter as PX4 carries it: its bytes in the float field."""
     return struct.unpack("<f", struct.pack("<i", value))[0]
+
+
+def test_sticks_are_pilot_commands_for_a_lockstep_clock_only_in_a_manual_mode():
+    pad = Gamepad()
+    pad.sticks(0.2)
+    assert pad.vehicle.setpoints_accepted == 0  # HOLD: sticks steer nothing
+    pad.set_mode(STABILIZED)
+    pad.sticks(0.4)
+    assert pad.vehicle.setpoints_accepted == 10  # 25 Hz for 0.4 s

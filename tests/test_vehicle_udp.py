@@ -371,3 +371,37 @@ def test_gamepad_flies_stabilized_and_altitude_and_stick_loss_returns_home(sim_p
         pad.release()
         pad.conn.close()
     assert process.stop(signal.SIGTERM) == 0
+
+
+def drain(conn, kind: str, quiet: float = 0.05) -> list:
+    """Every ``kind`` message that arrives until ``quiet`` seconds pass without one."""
+    got = []
+    while (msg := conn.recv_match(type=kind, blocking=True, timeout=quiet)) is not None:
+        got.append(msg)
+    return got
+
+
+def test_lockstep_ticks_once_per_stick_frame_in_a_manual_mode(sim_process):
+    process, port = sim_process("--lockstep")
+    pad = Gamepad(port)  # driven frame by frame here, its thread not started
+    mav = mavutil.mavlink
+    try:
+        pad.conn.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        assert pad.conn.wait_heartbeat(timeout=10) is not None
+        for _ in range(5):  # a live stream, on the free-running clock
+            pad.conn.mav.manual_control_send(1, 0, 0, 0, 0, 0)
+            time.sleep(0.04)
+        assert pad.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 7) == mav.MAV_RESULT_ACCEPTED
+        pad.conn.mav.manual_control_send(1, 0, 0, 0, 0, 0)  # from here the sticks drive the clock
+        time.sleep(0.1)
+        start = drain(pad.conn, "LOCAL_POSITION_NED")[-1].time_boot_ms  # the free-running ticks before it
+        assert not drain(pad.conn, "LOCAL_POSITION_NED", 0.15)  # stopped: no frame, no tick
+        for _ in range(50):
+            pad.conn.mav.manual_control_send(1, 0, 0, 0, 0, 0)
+            last = pad.wait("LOCAL_POSITION_NED", lambda m: True)
+        assert last.time_boot_ms - start == 50 * 20  # one tick per frame
+        assert not drain(pad.conn, "LOCAL_POSITION_NED", 0.15)
+    finally:
+        pad.release()
+        pad.conn.close()
+    assert process.stop(signal.SIGTERM) == 0
