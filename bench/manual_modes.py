@@ -12,8 +12,10 @@ Figures, measured in the same run (thread CPU time, so other load on the machine
 """
 
 import argparse
+import os
 import platform
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -31,16 +33,10 @@ from copilot.rotations import quaternion_from_euler
 from sim.dynamics import DT
 from sim.vehicle import FlightMode, Vehicle
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from vehicle_cpu import per_call_seconds  # noqa: E402  (one CPU-per-call measure for the benches)
+
 REPO = Path(__file__).resolve().parents[1]
-
-
-def per_call_seconds(call, seconds: float) -> float:
-    count, start = 0, time.thread_time()
-    while (elapsed := time.thread_time() - start) < seconds:
-        for _ in range(50):
-            call()
-        count += 50
-    return elapsed / count
 
 
 def flying_vehicle(mode: FlightMode):
