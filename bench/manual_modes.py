@@ -34,7 +34,7 @@ from sim.dynamics import DT
 from sim.vehicle import FlightMode, Vehicle
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from vehicle_cpu import per_call_seconds  # noqa: E402  (one CPU-per-call measure for the benches)
+from vehicle_cpu import per_call_seconds  # bench/vehicle_cpu.py
 
 REPO = Path(__file__).resolve().parents[1]
 
