@@ -14,7 +14,10 @@ unchanged within the budget and the fallback is recorded in ``core.fallbacks``. 
 may answer with a bare command or with an ``Answer`` that says why not: its ``fallback``
 reason (a failed MPC solve, say) is recorded like the runner's own. This module ships
 ``PassThroughAssist``; the co-pilot (``copilot.skills.assist``, composed with the API in
-``copilot.service``) plugs into the same seam.
+``copilot.service``) plugs into the same seam. What the proxy adds (commands from the timer,
+announcements) comes from the co-pilot's own component (``copilot.mavlink.component``), which,
+when an assist is plugged in, heartbeats to the pilot links once a second; a bare proxy adds
+nothing at all.
 
 Floods: each link reads its socket in batches, and the loop serves the links' batches and the
 tick in turn, so a busy link cannot starve another. Each pilot-side UDP peer has a budget
@@ -195,6 +198,7 @@ class Proxy:
             vehicle_key=config.vehicle_key,
             require_signing=config.require_signing,
             unix_offset=time.time() - time.monotonic(),
+            heartbeat=assist is not None,
             record=self._record if self.tlog else None,
         )
         self.urls = dict(zip(pilot_names, config.pilots)) | {"vehicle": config.vehicle}
@@ -232,7 +236,7 @@ class Proxy:
 
     def announce(self, text: str) -> None:
         """Tell every pilot link ``text`` (a STATUSTEXT, see ``ProxyCore.announce``)."""
-        self._dispatch(self.core.announce(text))
+        self._dispatch(self.core.announce(text, time.monotonic()))
 
     def _answered(self, tick: Tick, u, fallback: str | None) -> None:
         if fallback is not None:

@@ -230,6 +230,9 @@ def test_copilot_pilot_flies_a_novice_and_an_expert_through_md_sc(tmp_path):
 
 
 def test_mavproxy_shows_the_co_pilots_announcement(tmp_path):
+    """The co-pilot speaks as component 191 of the vehicle's system; MAVProxy prints the text of
+    its target component only (set to the autopilot's at its first heartbeat), so a MAVProxy
+    user widens it to the whole system with `set target_component 0`."""
     from pymavlink import mavutil
     from test_proxy_e2e import Console
 
@@ -242,7 +245,9 @@ def test_mavproxy_shows_the_co_pilots_announcement(tmp_path):
         conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{service.port('pilot0')}", source_system=255,
                                           dialect="common")
         try:
-            console.expect(r"Detected vehicle 1:1", timeout=20)
+            console.expect(r"Detected vehicle 1:1 on", timeout=20)
+            console.expect(r"Detected vehicle 1:191 on", timeout=5)  # the co-pilot's heartbeat
+            console.send("set target_component 0")
             for _ in range(150):  # 3 s of level hover commands: the window fills, a sub-skill is named
                 conn.mav.set_attitude_target_send(0, 1, 1, 0, [1, 0, 0, 0], 0, 0, 0, 0.5)
                 time.sleep(0.02)

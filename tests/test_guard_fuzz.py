@@ -5,8 +5,8 @@ commands with bad semantics (non-finite, non-unit quaternion, thrust out of rang
 vehicle cannot fly, bad targets), bit-flipped and cut-short frames, random bytes and empty
 datagrams. Whatever arrives, no unsafe SET_ATTITUDE_TARGET reaches the vehicle (judged by
 ``guard_helpers.unsafe``, which reads the payload itself), every valid frame is forwarded
-byte for byte and in order (or, in a stream, lost to a corrupt neighbour and counted), and
-the proxy keeps running.
+byte for byte and in order (or, in a stream, lost to a corrupt neighbour and counted), also
+while an assist inserts commands of its own, and the proxy keeps running.
 """
 
 import random
@@ -122,9 +122,15 @@ def _answer(tick: Tick, rng: random.Random):
 @settings(max_examples=100, **FUZZ)
 @given(plans, st.integers(0, 2**32 - 1))
 def test_the_co_pilots_answers_pass_the_same_guard(plan, seed):
-    """An assist answering rubbish (thrust out of range, NaN, inf, wild angles) on pilot and timer ticks."""
-    core, out = run_core(make_items(plan), False, random.Random(seed), _answer)
+    """An assist answering rubbish (thrust out of range, NaN, inf, wild angles) on pilot and timer ticks.
+
+    What it sends on timer ticks is its own frames: every frame it does not change goes out as sent.
+    """
+    items = make_items(plan)
+    core, out = run_core(items, False, random.Random(seed), _answer)
     assert_safe(out)
+    canaries = [raw for (raw, _), (kind, _) in zip(items, plan) if kind == "valid_other"]
+    assert [raw for raw in out if raw in set(canaries)] == canaries  # all of them, byte for byte, in order
 
 
 @pytest.fixture(scope="module")

@@ -87,7 +87,7 @@ def test_assist_command_is_patched_in_and_fallbacks_are_recorded():
     assert core.fallback_counts == {"late": 1, "bad_command": 2, "raised": 1}
 
 
-def test_timer_holds_the_pilot_command_and_renumbers_after_an_insert():
+def test_timer_holds_the_pilot_command_as_the_co_pilots_own_frames_and_alters_no_pilot_frame():
     core, pilot = make_core(stale_after=0.5), sender()
     assert core.timer(0.0) == []  # no pilot command yet
     (tick,) = ticks(core.receive("pilot", sat(pilot, seq=10), 0.0))
@@ -95,16 +95,36 @@ def test_timer_holds_the_pilot_command_and_renumbers_after_an_insert():
     (timer_tick,) = core.timer(0.02)
     assert timer_tick.trigger == "timer" and timer_tick.pilot_age == pytest.approx(0.02)
     assert core.finish(timer_tick, None, 0.021) == []  # pass-through sends nothing of its own
-    (timer_tick,) = core.timer(0.04)
-    (inserted,) = sent(core.finish(timer_tick, timer_tick.u_h * [1, 1, 1, 1.1], 0.041))
-    inserted = parse_frame(inserted)
-    assert inserted.seq == 11 and (inserted.sysid, inserted.compid) == (255, 190)
-    assert decode_attitude_target(inserted, MAX_THRUST)[3] == pytest.approx(0.55 * MAX_THRUST, rel=1e-5)
-    pilot.seq = 11  # the pilot's next frame, which the vehicle must see as 12
+    inserted = []
+    for k in range(3):
+        (timer_tick,) = core.timer(0.04 + 0.02 * k)
+        (raw,) = sent(core.finish(timer_tick, timer_tick.u_h * [1, 1, 1, 1.1], 0.041 + 0.02 * k))
+        inserted.append(parse_frame(raw))
+    # the vehicle's system, the onboard computer's component, a sequence of its own from 0
+    assert [(f.sysid, f.compid, f.seq) for f in inserted] == [(1, 191, 0), (1, 191, 1), (1, 191, 2)]
+    assert decode_attitude_target(inserted[0], MAX_THRUST)[3] == pytest.approx(0.55 * MAX_THRUST, rel=1e-5)
+    assert inserted[0].payload[-3:-1] == bytes([1, 1])  # still for the vehicle's autopilot, as the pilot said
+    pilot.seq = 11  # the pilot's next frame goes out as it came
     hb = pilot.heartbeat_encode(6, 8, 0, 0, 0).pack(pilot)
-    (renumbered,) = sent(core.receive("pilot", hb, 0.05))
-    assert parse_frame(renumbered).seq == 12 and renumbered[5:-2] == hb[5:-2]
-    assert core.timer(0.6) == [] and core.ticks["stale"] == 1
+    assert sent(core.receive("pilot", hb, 0.1)) == [hb]
+    assert core.timer(0.7) == [] and core.ticks["stale"] == 1
+
+
+def test_a_signed_pilot_gets_inserted_commands_signed_as_the_co_pilots_own_stream():
+    from pymavlink.dialects.v20 import common
+
+    core, pilot = make_core(vehicle_key=KEY, unix_offset=1.7e9), sender(signed=True)
+    (tick,) = ticks(core.receive("pilot", sat(pilot), 0.0))
+    core.finish(tick, None, 0.001)
+    raws = []
+    for k in range(2):
+        (timer_tick,) = core.timer(0.02 * (k + 1))
+        raws += sent(core.finish(timer_tick, timer_tick.u_h * [1, 1, 1, 0.9], 0.02 * (k + 1)))
+    receiver = common.MAVLink(None)
+    receiver.signing.secret_key, receiver.signing.allow_unsigned_callback = KEY, lambda *_: False
+    messages = [receiver.parse_char(raw) for raw in raws]  # pymavlink's own signature and timestamp checks
+    assert [m.get_type() for m in messages] == ["SET_ATTITUDE_TARGET"] * 2
+    assert {raw[-13] for raw in raws} == {255}  # link id: the co-pilot's stream, not the pilot's link
 
 
 def test_signed_commands_without_the_key_go_out_unchanged_and_with_it_re_signed():
@@ -138,18 +158,30 @@ def test_malformed_input_is_counted_never_raised():
     assert counters.parse_errors >= 1 and counters.garbage_bytes >= len(bad) and counters.frames_in == 1
 
 
-def test_announce_speaks_in_the_autopilots_name_and_renumbers_its_stream_after():
+def test_announce_speaks_as_the_co_pilots_component_and_the_vehicle_stream_passes_untouched():
     from pymavlink.dialects.v20 import common
 
     core, vehicle = ProxyCore(["gcs", "app"], "vehicle", max_thrust=MAX_THRUST), sender(2, 1, 1)
     vehicle.seq = 41
-    core.receive("vehicle", vehicle.heartbeat_encode(2, 12, 0, 0, 0).pack(vehicle), 0.0)
-    out = core.announce("co-pilot: turn, assistance 50%")
+    hb = vehicle.heartbeat_encode(2, 12, 0, 0, 0).pack(vehicle)
+    core.receive("vehicle", hb, 0.0)
+    out = core.announce("co-pilot: turn, assistance 50%", 0.05)
     assert sorted(item.endpoint for item in out) == ["app", "gcs"] and out[0].data == out[1].data
     msg = common.MAVLink(None).parse_char(out[0].data)
     assert msg.get_type() == "STATUSTEXT" and msg.text == "co-pilot: turn, assistance 50%"
-    assert (msg.get_srcSystem(), msg.get_srcComponent(), msg.get_seq(), msg.severity) == (1, 1, 42, 6)
-    vehicle.seq = 42
-    after = core.receive("vehicle", vehicle.attitude_encode(0, 0, 0, 0, 0, 0, 0).pack(vehicle), 0.1)
-    assert {parse_frame(item.data).seq for item in after} == {43}  # the GCS sees 41, 42, 43: nothing lost
-    assert len(core.announce("x" * 80)[0].data) == 10 + 51 + 2
+    assert (msg.get_srcSystem(), msg.get_srcComponent(), msg.get_seq(), msg.severity) == (1, 191, 0, 6)
+    attitude = vehicle.attitude_encode(0, 0, 0, 0, 0, 0, 0).pack(vehicle)
+    assert {item.data for item in core.receive("vehicle", attitude, 0.1)} == {attitude}  # the vehicle's seq 42, as sent
+    assert len(core.announce("x" * 80, 0.2)[0].data) == 10 + 51 + 2
+
+
+def test_the_co_pilot_heartbeats_once_a_second_to_the_pilot_links_only():
+    from pymavlink.dialects.v20 import common
+
+    core = ProxyCore(["gcs"], "vehicle", max_thrust=MAX_THRUST, heartbeat=True)
+    out = [item for k in range(101) for item in core.timer(0.02 * k)]  # two seconds of ticks
+    assert [item.endpoint for item in out] == ["gcs"] * 3  # at 0, 1 and 2 s
+    msg = common.MAVLink(None).parse_char(out[0].data)
+    assert msg.get_type() == "HEARTBEAT" and (msg.get_srcSystem(), msg.get_srcComponent()) == (1, 191)
+    assert (msg.type, msg.autopilot) == (common.MAV_TYPE_ONBOARD_CONTROLLER, common.MAV_AUTOPILOT_INVALID)
+    assert make_core().timer(0.0) == []  # a bare proxy adds nothing

@@ -144,13 +144,14 @@ class FillIn:
         return tick.u_h * [1, 1, 1, 0.9] if tick.trigger == "timer" and tick.pilot_age > 0.015 else None
 
 
-def test_timer_fills_a_20_hz_pilot_up_to_50_hz_with_a_clean_sequence(udp_socket):
+def test_timer_fills_a_20_hz_pilot_up_to_50_hz_as_its_own_stream(udp_socket):
     vehicle, pilot = udp_socket(0.5), udp_socket()
     with ProxyThread(udp_proxy(vehicle), FillIn()) as proxy:
-        mav = sender()
+        mav, commands = sender(), []
         start = time.monotonic()
         while time.monotonic() - start < 1.0:  # MAVSDK's rate
-            pilot.sendto(attitude_command(mav, 0.6), ("127.0.0.1", proxy.port("pilot0")))
+            commands.append(attitude_command(mav, 0.6))
+            pilot.sendto(commands[-1], ("127.0.0.1", proxy.port("pilot0")))
             mav.seq = (mav.seq + 1) % 256
             time.sleep(0.05)
         frames = [parse_frame(raw) for raw in recv_frames(vehicle, 20)]
@@ -159,11 +160,13 @@ def test_timer_fills_a_20_hz_pilot_up_to_50_hz_with_a_clean_sequence(udp_socket)
                 frames += [parse_frame(raw) for raw in recv_frames(vehicle, 1)]
         except TimeoutError:
             pass
-    pilot_frames = [f for f in frames if decode_attitude_target(f, MAX_THRUST)[3] > 0.59 * MAX_THRUST]
-    filled = [f for f in frames if decode_attitude_target(f, MAX_THRUST)[3] < 0.55 * MAX_THRUST]
-    assert len(pilot_frames) == 20 and 35 <= len(filled) <= 75  # ~50 Hz together, then stale: none
-    seqs = [f.seq for f in frames]
-    assert all((b - a) % 256 == 1 for a, b in zip(seqs, seqs[1:]))  # the vehicle sees no gap, no repeat
+    pilot_frames = [f for f in frames if (f.sysid, f.compid) == (255, 190)]
+    filled = [f for f in frames if (f.sysid, f.compid) == (1, 191)]  # the co-pilot's component
+    assert [f.raw for f in pilot_frames] == commands  # the pilot's frames as it sent them
+    assert len(filled) + len(pilot_frames) == len(frames) and 35 <= len(filled) <= 75  # ~50 Hz, then stale: none
+    assert all(decode_attitude_target(f, MAX_THRUST)[3] < 0.55 * MAX_THRUST for f in filled)
+    seqs = [f.seq for f in filled]
+    assert all((b - a) % 256 == 1 for a, b in zip(seqs, seqs[1:]))  # its own stream: no gap, no repeat
 
 
 def test_tcp_links_both_ways():

@@ -384,6 +384,17 @@ def test_malformed_and_split_frames():
     assert pilot.vehicle.armed
 
 
+def test_setpoints_from_the_co_pilots_component_steer_as_px4_takes_them():
+    """PX4 takes offboard setpoints from any component that targets it: (1, 191) alone keeps OFFBOARD."""
+    pilot = Pilot()
+    pilot.take_off_in_offboard(altitude=2.0)
+    accepted = pilot.vehicle.setpoints_accepted
+    pilot.mav = mavlink.MAVLink(None, 1, 191)  # the vehicle's system, MAV_COMP_ID_ONBOARD_COMPUTER
+    pilot.fly(1.0, lambda: pilot.attitude(roll=10.0))  # twice the offboard-loss time
+    assert pilot.vehicle.mode is FlightMode.OFFBOARD and pilot.vehicle.setpoints_accepted - accepted == 50
+    assert pilot.vehicle.x[6] > math.radians(5.0)
+
+
 def test_wrong_target_setpoints_do_not_steer():
     pilot = Pilot()
     pilot.take_off_in_offboard(altitude=2.0)

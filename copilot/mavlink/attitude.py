@@ -32,6 +32,7 @@ from .signing import resign
 __all__ = [
     "SET_ATTITUDE_TARGET",
     "YAW_P_GAIN",
+    "attitude_payload",
     "decode_attitude_target",
     "encode_attitude_target",
     "with_payload",
@@ -82,6 +83,11 @@ def encode_attitude_target(frame: Frame, u, max_thrust: float, yaw: float | None
 
     A signed frame needs ``key``; the CRC is recomputed and the signature redone.
     """
+    return with_payload(frame, attitude_payload(frame, u, max_thrust, yaw), key)
+
+
+def attitude_payload(frame: Frame, u, max_thrust: float, yaw: float | None = None) -> bytes:
+    """The payload of ``frame`` with its command replaced by ``u``: every other field kept."""
     if frame.msgid != SET_ATTITUDE_TARGET:
         raise WrongMessageError(f"message id {frame.msgid} is not SET_ATTITUDE_TARGET ({SET_ATTITUDE_TARGET})")
     roll, pitch, yaw_rate, thrust_n = (float(v) for v in u)
@@ -99,7 +105,7 @@ def encode_attitude_target(frame: Frame, u, max_thrust: float, yaw: float | None
         struct.pack_into("<f", p, _THRUST_BODY_Z, -thrust)
     else:
         struct.pack_into("<f", p, _THRUST, thrust)
-    return with_payload(frame, bytes(p), key)
+    return bytes(p)
 
 
 def with_payload(frame: Frame, payload: bytes, key: bytes | None = None) -> bytes:

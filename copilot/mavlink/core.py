@@ -5,15 +5,17 @@ every frame, and returns what to do, in order: ``Transmit(endpoint, data)`` item
 when a pilot's SET_ATTITUDE_TARGET heads for the vehicle, a ``Tick`` the assist must answer.
 That is the one interception point; every other frame leaves as its original bytes.
 ``timer(now)`` is the fixed-rate (50 Hz) tick: it asks the assist whether to send a command
-from the latest pilot command (zero-order hold) and state, while that command is fresh.
+from the latest pilot command (zero-order hold) and state, while that command is fresh, and
+(with ``heartbeat``) sends the co-pilot's HEARTBEAT to the pilot links once a second.
 ``finish(tick, u, now, fallback=None)`` takes the assist's answer (``None``: no change) or the
 reason it has none, and returns the transmissions. The caller owns clocks, sockets and the
 assist's time budget; nothing here blocks or raises on input.
 
 While a pilot tick is out, later frames to the vehicle wait behind it, so the vehicle sees
-every pilot stream in order. Commands the timer inserts take the next sequence number of the
-pilot they speak for, and that pilot's later frames to the vehicle are renumbered after them
-(CRC recomputed, signatures redone with the key; without it they go out unchanged).
+every pilot stream in order. What the core adds (the commands the timer inserts, the
+announcements, the heartbeat) is the co-pilot's own (``copilot.mavlink.component``): its own
+source ids and sequence, so no frame it does not change is altered, and a frame it changes
+(a blended or repaired pilot command) keeps the pilot's header.
 
 Signing (``copilot.mavlink.signing``). With ``pilot_key``, every frame from a pilot link is
 checked before anything else sees it: a badly signed or replayed one, or with
@@ -29,9 +31,7 @@ place, and the timer stops holding it), a repairable one re-encoded, each counte
 ``guard_counts``. A command must also target the vehicle (system and autopilot component, or
 broadcast) or a system the router has seen behind the vehicle link; others are ``bad_target``.
 
-``announce(text)`` makes a STATUSTEXT for every pilot link in the autopilot's name (its system
-and component id: MAVProxy shows only its target component's text), numbered into the
-autopilot's stream the same way, so a ground station counts no lost frames.
+``announce(text, now)`` makes a STATUSTEXT from the co-pilot's component for every pilot link.
 """
 
 from __future__ import annotations
@@ -43,18 +43,18 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .attitude import SET_ATTITUDE_TARGET, decode_attitude_target, encode_attitude_target, with_payload
-from .dialect import CRC_EXTRA, msgid_of, spec
-from .framing import Frame, FrameDropped, FrameParser, parse_frame, with_crc
+from .attitude import SET_ATTITUDE_TARGET, attitude_payload, decode_attitude_target, with_payload
+from .component import Component
+from .framing import Frame, FrameDropped, FrameParser, parse_frame
 from .guard import check_attitude_target, check_command
 from .routing import Router, frame_target
-from .signing import SignatureCheck, Signer, check_key, resign
+from .signing import SignatureCheck, check_key, resign
 from .state import STATE_MSGIDS, StateEstimate
 
 __all__ = ["ProxyCore", "Transmit", "Tick", "Fallback", "EndpointCounters"]
 
-_STATUSTEXT = spec(msgid_of("STATUSTEXT"))
 MAV_SEVERITY_INFO = 6
+HEARTBEAT_PERIOD = 1.0  # s, the co-pilot's HEARTBEAT to the pilot links
 
 
 class Transmit(NamedTuple):  # a tuple: made for every frame forwarded, so it must be cheap
@@ -115,11 +115,13 @@ class ProxyCore:
         vehicle_key: bytes | None = None,
         require_signing: bool = False,
         unix_offset: float = 0.0,
+        heartbeat: bool = False,
         record=None,
     ):
         """``record(raw)`` is called once per frame received and per frame the core makes.
 
         ``unix_offset``: Unix time minus ``now`` (s), the signing timestamps' wall clock.
+        ``heartbeat``: the co-pilot heartbeats (a proxy with a co-pilot; a bare one adds nothing).
         """
         self.vehicle = vehicle
         self.pilots = frozenset(pilots)
@@ -130,7 +132,10 @@ class ProxyCore:
         vehicle_key = pilot_key if vehicle_key is None else vehicle_key
         self.key = None if vehicle_key is None else check_key(vehicle_key)  # signs what the core changes
         self.signature_check = None if pilot_key is None else SignatureCheck(pilot_key, require_signing)
-        self._signer = None if self.key is None else Signer(self.key)
+        # the co-pilot's own component, one sequence (and signing stream) per side
+        self._own = {"pilot": Component(vehicle_sysid, key=pilot_key), "vehicle": Component(vehicle_sysid, key=self.key)}
+        self.heartbeat = heartbeat
+        self._heartbeat_due = -math.inf
         self._resign_all = pilot_key is not None and check_key(pilot_key) != self.key
         self.unix_offset = unix_offset
         self.signing_drops: Counter[str] = Counter()  # pilot frames refused, by reason
@@ -150,8 +155,6 @@ class ProxyCore:
         self._pilot_frame: Frame | None = None  # latest intercepted frame: the timer's template
         self._pilot_u: np.ndarray | None = None
         self._pilot_at = -math.inf
-        self._seq_offset: dict[tuple[int, int], int] = {}
-        self._last_seq: dict[tuple[int, int], int] = {}
 
     # -- input ---------------------------------------------------------------------------
     def receive(self, endpoint: str, data: bytes, now: float, peer=None, stream: bool = False) -> list:
@@ -189,7 +192,7 @@ class ProxyCore:
                     frame = self._vehicle_signed(item) if self._resign_all and item.signed else item
                     self._to_vehicle(frame, item.msgid == SET_ATTITUDE_TARGET and self._for_our_vehicle(item, endpoint), now, out)
                 else:
-                    self._send(dest, self._renumbered(item, item.raw) if from_vehicle else item.raw, out)
+                    self._send(dest, item.raw, out)
         return out
 
     def _vehicle_signed(self, frame: Frame) -> Frame:
@@ -209,30 +212,26 @@ class ProxyCore:
     def send_failed(self, endpoint: str) -> None:
         self.counters[endpoint].drops += 1
 
-    def announce(self, text: str, severity: int = MAV_SEVERITY_INFO) -> list:
-        """A MAVLink 2 STATUSTEXT (text cut to 50 bytes) to every pilot link."""
-        payload = bytes([severity]) + text.encode("ascii", "replace")[:50].ljust(50, b"\0")
-        source = (self.state.sysid, self.state.compid)
-        header = bytes([0xFD, len(payload), 0, 0, self._next_seq(source, 255), *source, _STATUSTEXT.msgid, 0, 0])
-        raw = bytes(with_crc(bytearray(header + payload + bytes(2)), len(header), len(payload), _STATUSTEXT.crc_extra))
-        if self._record is not None:
-            self._record(raw)
-        out: list = []
-        for pilot in sorted(self.pilots):
-            self._send(pilot, raw, out)
-        return out
+    def announce(self, text: str, now: float, severity: int = MAV_SEVERITY_INFO) -> list:
+        """A MAVLink 2 STATUSTEXT (text cut to 50 bytes) from the co-pilot to every pilot link."""
+        return self._to_pilots(self._own["pilot"].statustext(text, severity, now + self.unix_offset))
 
     def timer(self, now: float) -> list:
-        """The fixed-rate tick: a ``Tick`` for the assist, or nothing."""
+        """The fixed-rate tick: a ``Tick`` for the assist (or nothing), after a heartbeat when one is due."""
+        out: list = []
+        if self.heartbeat and now >= self._heartbeat_due:
+            self._heartbeat_due = now + HEARTBEAT_PERIOD
+            out = self._to_pilots(self._own["pilot"].heartbeat(now + self.unix_offset))
         if self._pilot_u is None or self._pending is not None:
-            return []
+            return out
         age = now - self._pilot_at
         if age > self.stale_after:
             self.ticks["stale"] += 1
-            return []
+            return out
         self._pending = self._tick(now, self._pilot_u, self.state.x, age, "timer")
         self._pending_frame = self._pilot_frame
-        return [self._pending]
+        out.append(self._pending)
+        return out
 
     def finish(self, tick: Tick, u, now: float, fallback: str | None = None) -> list:
         """The assist's answer to ``tick``: a command ``u`` (4,), ``None`` for none, or why not."""
@@ -251,11 +250,11 @@ class ProxyCore:
             self._fall_back(now, tick.trigger, fallback)
         out: list = []
         changed = fallback is None and u is not None and not np.array_equal(u, tick.u_h)
-        raw = self._encode(frame, u, tick, now) if changed else None
+        payload = self._encode(frame, u, tick, now) if changed else None
         if tick.trigger == "pilot":
-            self._emit_to_vehicle(frame, out, raw)
-        elif raw is not None:
-            self._insert(frame, raw, now, out)
+            self._emit_to_vehicle(frame, out, None if payload is None else with_payload(frame, payload, self.key))
+        elif payload is not None:
+            self._insert(payload, now, out)
         while self._held and not self._blocks(self._held[0][1]):
             self._forward(*self._held.popleft(), now, out)
         return out
@@ -317,9 +316,7 @@ class ProxyCore:
             counts["cannot_resign"] += 1
             return None, False
         counts.update(verdict.repairs)
-        raw = with_payload(frame, verdict.payload, self.key)
-        if self._record is not None:
-            self._record(raw)
+        raw = self._recorded(with_payload(frame, verdict.payload, self.key))
         return parse_frame(raw), verdict.attitude
 
     def _target_ok(self, frame: Frame) -> bool:
@@ -338,12 +335,12 @@ class ProxyCore:
         return Tick(now, u_h, x, age, trigger, state.age(now), state.armed, state.custom_mode)
 
     def _encode(self, frame: Frame, u: np.ndarray, tick: Tick, now: float) -> bytes | None:
-        """``u`` encoded into ``frame``; ``None`` (a recorded fallback) if the guard would not send that as it is."""
+        """``frame``'s payload with ``u`` encoded in; ``None`` (a recorded fallback) if the guard would not send that as it is."""
         yaw = None if tick.x is None else tick.x[8]
-        raw = encode_attitude_target(frame, u, self.max_thrust, yaw, self.key)
-        verdict = check_attitude_target(raw[frame.header_len : frame.header_len + raw[1]])
+        payload = attitude_payload(frame, u, self.max_thrust, yaw)
+        verdict = check_attitude_target(payload)
         if verdict.drop is None and not verdict.repairs:
-            return raw
+            return payload
         reason = verdict.drop or verdict.repairs[0]
         self.guard_counts["assist"][reason] += 1
         self._fall_back(now, tick.trigger, f"guard: {reason}")
@@ -355,51 +352,24 @@ class ProxyCore:
         counters.bytes_out += len(raw)
         out.append(Transmit(endpoint, raw))
 
-    def _renumbered(self, frame: Frame, data: bytes) -> bytes:
-        """``data`` (``frame``'s bytes or its re-encoding) numbered after what the core inserted in its source's name."""
-        source = (frame.sysid, frame.compid)
-        offset = self._seq_offset.get(source, 0)
-        seq = (frame.seq + offset) & 0xFF
-        self._last_seq[source] = seq
-        return self._with_seq(data, frame, seq) if offset else data
-
-    def _next_seq(self, source: tuple[int, int], last: int) -> int:
-        """The sequence number of a frame the core inserts in ``source``'s name; later ones shift by one."""
-        seq = (self._last_seq.get(source, last) + 1) & 0xFF
-        self._seq_offset[source] = self._seq_offset.get(source, 0) + 1
-        self._last_seq[source] = seq
-        return seq
-
     def _emit_to_vehicle(self, frame: Frame, out: list, raw: bytes | None = None) -> None:
-        """Send a pilot-side frame (or its re-encoding ``raw``) on, renumbered if needed."""
-        self._send_new(self._renumbered(frame, frame.raw if raw is None else raw), frame, out)
+        """Send a pilot-side frame on as it came, or its re-encoding ``raw`` (recorded: the tlog)."""
+        self._send(self.vehicle, frame.raw if raw is None else self._recorded(raw), out)
 
-    def _insert(self, template: Frame, raw: bytes, now: float, out: list) -> None:
-        """A new command from the timer, in the name of the pilot whose frame it is based on.
+    def _insert(self, payload: bytes, now: float, out: list) -> None:
+        """A command from the timer, as the co-pilot's own frame (its ids, sequence and signing stream)."""
+        raw = self._own["vehicle"].frame(SET_ATTITUDE_TARGET, payload, now + self.unix_offset)
+        self._send(self.vehicle, self._recorded(raw), out)
 
-        Signed, it cannot reuse the template's timestamp (the vehicle would take it for a
-        replay): it goes out as the core's own signing stream.
-        """
-        seq = self._next_seq((template.sysid, template.compid), template.seq)
-        data = self._with_seq(raw, template, seq)
-        if template.signed:
-            data = self._signer.sign(data, now + self.unix_offset)
-        self._send_new(data, template, out)
+    def _to_pilots(self, raw: bytes) -> list:
+        """One of the co-pilot's own frames to every pilot link."""
+        out: list = []
+        for pilot in sorted(self.pilots):
+            self._send(pilot, raw, out)
+        self._recorded(raw)
+        return out
 
-    def _send_new(self, data: bytes, original: Frame, out: list) -> None:
-        """To the vehicle; bytes that differ from what the pilot sent are recorded (the tlog)."""
-        if data is not original.raw and self._record is not None:
-            self._record(data)
-        self._send(self.vehicle, data, out)
-
-    def _with_seq(self, data: bytes, frame: Frame, seq: int) -> bytes:
-        """``data`` with sequence number ``seq`` and a valid CRC/signature; else ``data`` itself."""
-        extra = CRC_EXTRA.get(frame.msgid)
-        if extra is None or (frame.signed and self.key is None):
-            return data  # cannot be re-checksummed or re-signed: keep the pilot's numbering
-        raw = bytearray(data)
-        raw[4 if frame.version == 2 else 2] = seq
-        with_crc(raw, frame.header_len, raw[1], extra)
-        if frame.signed:
-            resign(raw, self.key)
-        return bytes(raw)
+    def _recorded(self, raw: bytes) -> bytes:
+        if self._record is not None:
+            self._record(raw)
+        return raw
