@@ -12,8 +12,8 @@ still refuses is a 400.
     GET  /skills            sub-skill, confidence, scores, alpha, assistance, session, t
     GET  /session           the session (or null); POST|PUT {"task", "trainee", "start"} arms one; DELETE ends it
     GET  /mode              the mode; PUT {"mode": "sd-sc"} changes it
-    GET  /health            links (receive buffers, per-peer counters), telemetry age, fallbacks, guard
-                            drops/repairs and signing drops by reason, bundle id and metrics
+    GET  /health            links (receive buffers, per-peer counters), telemetry age and refused (non-finite)
+                            telemetry, fallbacks, guard drops/repairs and signing drops by reason, bundle id
     GET  /metrics           Prometheus text: ticks, fallbacks, guard, signing drops, decision latency, frames per
                             link, per-peer traffic
     WS   /stream            /skills at 20 Hz
@@ -147,7 +147,7 @@ class CopilotState:
 
     def health(self) -> dict:
         now = self.clock()
-        links, fallbacks, guard, age, signing = {}, {}, {}, None, None
+        links, fallbacks, guard, age, signing, telemetry = {}, {}, {}, None, None, None
         if self.proxy is not None:
             core = self.proxy.core
             links_by_name = getattr(self.proxy, "links", {})  # UDP links keep per-peer counters
@@ -160,14 +160,16 @@ class CopilotState:
             fallbacks = dict(core.fallback_counts)
             guard = {source: dict(counts) for source, counts in core.guard_counts.items()}
             age = core.state.age(now)
+            telemetry = {"refused": dict(core.state.refused), "refusing": core.state.refusing}
             check = core.signature_check
             signing = {"pilot_key": check is not None, "required": check is not None and check.require,
                        "drops": dict(core.signing_drops)}
         stale = age is None or age > self.core.config.stale_after_s
         return {
-            "status": "no_telemetry" if stale else "ok",
+            "status": "non_finite_telemetry" if telemetry and telemetry["refusing"] else "no_telemetry" if stale else "ok",
             "links": links,
             "telemetry_age_s": None if age is None or math.isinf(age) else age,
+            "telemetry": telemetry,
             "fallbacks": fallbacks,
             "guard": guard,
             "signing": signing,

@@ -57,6 +57,20 @@ def test_state_reads_and_refuses_bad_changes_with_a_reason(bundle):
     assert state.health()["bundle"]["id"]
 
 
+def test_health_says_why_the_co_pilot_passes_through_non_finite_telemetry(bundle):
+    from pymavlink.dialects.v20 import common
+
+    from copilot.proxy import Proxy, ProxyConfig
+
+    proxy = Proxy(ProxyConfig(stats_every_s=0))  # not started: its core is fed by hand
+    vehicle = common.MAVLink(None, 1, 1)
+    proxy.core.receive("vehicle", vehicle.attitude_encode(0, 0, 0, float("nan"), 0, 0, 0).pack(vehicle), 0.0)
+    health = CopilotState(stepped(bundle), proxy, clock=lambda: 0.1).health()
+    proxy.close()
+    assert health["status"] == "non_finite_telemetry"
+    assert health["telemetry"] == {"refused": {"ATTITUDE": 1}, "refusing": ["ATTITUDE"]}
+
+
 TOKEN = "kV3q-9xZ_t2LmW7pRb4N"
 
 

@@ -185,3 +185,19 @@ def test_the_co_pilot_heartbeats_once_a_second_to_the_pilot_links_only():
     assert msg.get_type() == "HEARTBEAT" and (msg.get_srcSystem(), msg.get_srcComponent()) == (1, 191)
     assert (msg.type, msg.autopilot) == (common.MAV_TYPE_ONBOARD_CONTROLLER, common.MAV_AUTOPILOT_INVALID)
     assert make_core().timer(0.0) == []  # a bare proxy adds nothing
+
+
+def test_non_finite_telemetry_is_refused_counted_and_the_assist_gets_no_state_until_it_is_good():
+    core, pilot, vehicle = make_core(), sender(), sender(2, 1, 1)
+    good_position = vehicle.local_position_ned_encode(0, 1, 2, -3, 0, 0, 0).pack(vehicle)
+    nan_heading = vehicle.attitude_encode(0, 0.0, 0.0, float("nan"), 0, 0, 0).pack(vehicle)
+    core.receive("vehicle", good_position, 0.0)
+    core.receive("vehicle", vehicle.attitude_encode(0, 0.0, 0.0, 1.2, 0, 0, 0).pack(vehicle), 0.0)
+    assert sent(core.receive("vehicle", nan_heading, 0.01), "pilot") == [nan_heading]  # still forwarded as it came
+    assert core.state.refused == {"ATTITUDE": 1} and core.state.refusing == ["ATTITUDE"]
+    (tick,) = ticks(core.receive("pilot", sat(pilot), 0.02))
+    assert tick.x is None and tick.x_age == float("inf")  # the co-pilot passes through: no state, no guess
+    core.finish(tick, None, 0.021)
+    core.receive("vehicle", vehicle.attitude_encode(0, 0.0, 0.0, 1.3, 0, 0, 0).pack(vehicle), 0.03)
+    (tick,) = ticks(core.receive("pilot", sat(pilot), 0.04))
+    assert tick.x[8] == pytest.approx(1.3) and core.state.refusing == []

@@ -6,9 +6,18 @@
 rates, the autopilot's ``HEARTBEAT`` whether it is armed and its mode (a co-pilot session
 needs OFFBOARD). Only these frames are decoded (a handful of fields each); everything else
 the vehicle sends passes by untouched. ``x`` is ``None`` until both parts have been seen once.
+
+A position or attitude frame with NaN or inf in a field x takes is refused and counted in
+``refused`` (by message name), and its part of x is forgotten: ``x`` is ``None`` until that
+part arrives finite again, so the co-pilot passes the pilot's commands through ("no_telemetry")
+instead of steering on a guess, and ``refusing`` names the parts it waits for. The frame itself
+still goes to the pilots as the vehicle sent it.
 """
 
 from __future__ import annotations
+
+import math
+from collections import Counter
 
 import numpy as np
 
@@ -26,6 +35,7 @@ _HEARTBEAT = field_reader(HEARTBEAT, ("custom_mode", "autopilot", "base_mode"))
 MAV_AUTOPILOT_INVALID = 8  # a heartbeat from a component that is not an autopilot (camera, GCS)
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 
+_NAMES = {LOCAL_POSITION_NED: "LOCAL_POSITION_NED", ATTITUDE: "ATTITUDE"}
 _READERS = {  # msgid -> (where in x, reader of those fields)
     LOCAL_POSITION_NED: (slice(0, 6), field_reader(LOCAL_POSITION_NED, ("x", "y", "z", "vx", "vy", "vz"))),
     ATTITUDE: (slice(6, 12), field_reader(ATTITUDE, ("roll", "pitch", "yaw", "rollspeed", "pitchspeed", "yawspeed"))),
@@ -39,6 +49,8 @@ class StateEstimate:
         self.sysid = sysid
         self._x = [0.0] * 12  # a list: slice assignment from a tuple is cheaper than numpy's
         self._seen: dict[int, float] = {}
+        self.refused: Counter[str] = Counter()  # non-finite telemetry frames, by message name
+        self._bad: set[int] = set()  # parts whose last frame was refused
         self.armed = False
         self.custom_mode: int | None = None  # PX4: main mode in bits 16-23, sub mode in 24-31
         self.compid = 1  # the autopilot's component id, from its heartbeat
@@ -55,9 +67,21 @@ class StateEstimate:
             self.compid = frame.compid
             return True
         where, read = _READERS[frame.msgid]
-        self._x[where] = read(frame.payload)
+        values = read(frame.payload)
+        if not all(map(math.isfinite, values)):
+            self.refused[_NAMES[frame.msgid]] += 1
+            self._seen.pop(frame.msgid, None)
+            self._bad.add(frame.msgid)
+            return True
+        self._x[where] = values
         self._seen[frame.msgid] = now
+        self._bad.discard(frame.msgid)
         return True
+
+    @property
+    def refusing(self) -> list[str]:
+        """The messages whose last frame was refused as non-finite: x waits for them to be good again."""
+        return sorted(_NAMES[msgid] for msgid in self._bad)
 
     @property
     def x(self) -> np.ndarray | None:
