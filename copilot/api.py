@@ -48,7 +48,7 @@ from copilot.api_security import BearerAuth, BodyLimit, check_api_token, cut_sta
 from copilot.conventions import SUBSKILLS
 from copilot.dashboard import add_pages, is_public
 from copilot.mavlink.guard import REPAIRS
-from copilot.peers import peer_stats
+from copilot.peers import link_limits, peer_stats
 from copilot.skills.decision import ALL_MODES, DecisionCore
 
 __all__ = ["ApiError", "ApiServer", "CopilotState", "LatencyHistogram", "make_app", "parse_api_address"]
@@ -156,7 +156,7 @@ class CopilotState:
                 links[name] = {"url": self.proxy.urls.get(name), "frames_in": c.frames_in, "frames_out": c.frames_out,
                                "parse_errors": c.parse_errors, "drops": c.drops,
                                "receive_buffer": getattr(links_by_name.get(name), "receive_buffer", None),
-                               "peers": peers.get(name, {})}
+                               "peers": peers.get(name, {}), **link_limits(links_by_name.get(name))}
             fallbacks = dict(core.fallback_counts)
             guard = {source: dict(counts) for source, counts in core.guard_counts.items()}
             age = core.state.age(now)
@@ -210,7 +210,7 @@ class CopilotState:
         return "\n".join(lines) + "\n"
 
     def _peer_metrics(self) -> list[str]:
-        """Receive buffers per UDP link; datagrams, bytes, drops and rate per peer."""
+        """Receive buffers per UDP link, evictions and refused connections per link; traffic, drops and rate per peer."""
         links = getattr(self.proxy, "links", {})
         lines = ["# TYPE copilot_receive_buffer_bytes gauge"]
         lines += [f'copilot_receive_buffer_bytes{{link="{name}"}} {link.receive_buffer}'
@@ -218,8 +218,14 @@ class CopilotState:
         series = {"datagrams": ("copilot_peer_datagrams_total", "counter"),
                   "bytes": ("copilot_peer_bytes_total", "counter"),
                   "dropped": ("copilot_peer_dropped_datagrams_total", "counter"),  # over the flood budget
+                  "throttled": ("copilot_peer_throttled_reads_total", "counter"),  # a TCP peer over it
                   "empty": ("copilot_peer_empty_datagrams_total", "counter"),
                   "rate": ("copilot_peer_datagrams_per_second", "gauge")}
+        limits = {name: link_limits(link) for name, link in links.items()}
+        for key, name in (("peers_evicted", "copilot_peer_evictions_total"),
+                          ("refused_connections", "copilot_refused_connections_total")):
+            lines.append(f"# TYPE {name} counter")
+            lines += [f'{name}{{link="{link}"}} {counts[key]}' for link, counts in limits.items()]
         peers = peer_stats(links, self.clock())
         for key, (name, kind) in series.items():
             lines.append(f"# TYPE {name} {kind}")

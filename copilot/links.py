@@ -9,9 +9,16 @@
 accepted too.) A link only moves bytes: whatever arrives goes to ``on_receive(link, data,
 peer)``, and ``send(data)`` is the one place bytes leave. The MAVLink logic lives in
 ``copilot.mavlink``; a send that fails is reported as 0 peers reached, never raised.
-A UDP link counts what each peer sends and, given a ``Budget``, drops a flooding peer's
-datagrams before they are parsed (``copilot.peers``); its socket asks the kernel for a receive
+A link counts what each peer sends and, given a ``Budget``, holds a flooding peer back
+(``copilot.peers``): a UDP link drops its datagrams before they are parsed, a TCP link reads
+its connection no further until the budget refills. A UDP socket asks the kernel for a receive
 buffer that holds a burst, and warns, naming the sysctl, when the kernel grants less.
+
+A ``udpin`` link answers a sender only once it has sent something usable: ``on_receive`` may
+return ``False`` (the datagram held no valid frame), and a stranger whose datagram was refused
+so is not made a peer, nor is a peer's silence timer reset by it. It answers at most
+``MAX_PEERS`` peers, evicting the one heard from longest ago (counted). A ``tcpin`` link
+serves at most ``max_connections`` clients at once and refuses (closes, counts) the rest.
 ``until_signalled`` runs a service (sim, proxy, demo) until SIGINT/SIGTERM, so links close.
 """
 
@@ -19,20 +26,20 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import itertools
 import logging
 import signal
 import socket
 import sys
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 
 from copilot.mavlink.errors import ConnectionStringError
-from copilot.peers import Budget, PeerTable
+from copilot.peers import MAX_PEERS, Budget, PeerTable
 
-__all__ = ["PX4_SITL_PEERS", "UDP_RECEIVE_BUFFER", "Endpoint", "parse_connection_string", "open_link", "Link",
-           "until_signalled"]
+__all__ = ["PX4_SITL_PEERS", "UDP_RECEIVE_BUFFER", "MAX_TCP_CONNECTIONS", "Endpoint", "parse_connection_string",
+           "open_link", "Link", "until_signalled"]
 
 log = logging.getLogger(__name__)
 
@@ -50,6 +57,7 @@ _READ_BATCH = 64
 # holds ~10,000 datagrams: a burst of that many is read, not dropped, however slowly the loop
 # gets to it. net.core.rmem_max caps it (208 KiB by default: ~500 datagrams).
 UDP_RECEIVE_BUFFER = 1 << 22
+MAX_TCP_CONNECTIONS = 16  # clients a tcpin link serves at once: ground stations and apps, with room to spare
 
 
 @dataclass(frozen=True)
@@ -77,14 +85,14 @@ def parse_connection_string(url: str) -> Endpoint:
     return Endpoint(kind, host, int(port))
 
 
-OnReceive = Callable[["Link", bytes, object], None]
+OnReceive = Callable[["Link", bytes, object], "bool | None"]  # False: nothing usable in it
 
 
 class Link:
     """One endpoint's transport. ``stream`` says whether ``peer`` chunks form a byte stream."""
 
     stream = False
-    peer_table: PeerTable | None = None  # per-peer counters (UDP links)
+    peer_table: PeerTable | None = None  # per-peer counters and budgets
 
     def __init__(self, endpoint: Endpoint, on_receive: OnReceive, name: str | None = None):
         self.endpoint = endpoint
@@ -180,7 +188,8 @@ class UdpInLink(_UdpLink):
                  **options):
         super().__init__(endpoint, on_receive, name, **options)
         self.peer_timeout = peer_timeout
-        self.peers: dict[tuple, float] = {}  # address -> time.monotonic() of its last datagram
+        self.peers: OrderedDict[tuple, float] = OrderedDict()  # address -> its last usable datagram, oldest first
+        self.evicted = 0  # peers pushed out by newer ones (MAX_PEERS)
 
     async def open(self) -> None:
         sock = self._open_socket()
@@ -188,10 +197,20 @@ class UdpInLink(_UdpLink):
         self._start_reading(sock)
 
     def _received(self, data: bytes, addr, now: float) -> None:
-        if addr not in self.peers:
+        peers, seen = self.peers, self.peers.get(addr)
+        peers[addr] = now  # a peer while its datagram is handled, so replies to it reach it
+        peers.move_to_end(addr)
+        if self._on_receive(self, data, addr) is False:  # nothing usable: no reason to answer it
+            if seen is None:
+                del peers[addr]
+            else:
+                peers[addr] = seen
+            return
+        if seen is None:
             log.info("%s: new peer %s:%s", self.name, *addr[:2])
-        self.peers[addr] = now
-        self._on_receive(self, data, addr)
+            if len(peers) > MAX_PEERS:
+                peers.popitem(last=False)
+                self.evicted += 1
 
     def send(self, data: bytes) -> int:
         reached = 0
@@ -205,7 +224,7 @@ class UdpInLink(_UdpLink):
 
     def expire(self, now: float) -> list:
         gone = [addr for addr, seen in self.peers.items() if now - seen > self.peer_timeout]
-        for addr in gone:
+        for addr in gone:  # not popped oldest-first: a refused datagram leaves a peer's order, not its time
             del self.peers[addr]
             log.info("%s: peer %s:%s silent for %.0f s, forgotten", self.name, *addr[:2], self.peer_timeout)
         self.peer_table.expire(now, self.peer_timeout)  # dropped datagrams keep a flooder's bucket empty
@@ -233,25 +252,31 @@ class UdpOutLink(_UdpLink):
 
 
 class _TcpLink(Link):
+    """Each connection is a peer, named by its remote (host, port), with its own budget."""
+
     stream = True
 
-    def __init__(self, endpoint: Endpoint, on_receive: OnReceive, name: str | None = None):
+    def __init__(self, endpoint: Endpoint, on_receive: OnReceive, name: str | None = None, *,
+                 peer_budget: Budget | None = None):
         super().__init__(endpoint, on_receive, name)
-        self._writers: dict[int, asyncio.StreamWriter] = {}
-        self._ids = itertools.count()
+        self._writers: dict[tuple, asyncio.StreamWriter] = {}
         self._tasks: set[asyncio.Task] = set()
+        self.peer_table = PeerTable(peer_budget)
 
     async def _pump(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        peer = next(self._ids)
+        peer = tuple(writer.get_extra_info("peername")[:2])
         self._writers[peer] = writer
-        log.info("%s: connected %s", self.name, writer.get_extra_info("peername"))
+        log.info("%s: connected %s:%s", self.name, *peer)
         try:
             while data := await reader.read(65536):
+                if (wait := self.peer_table.throttle(peer, len(data), time.monotonic())) > 0:
+                    await asyncio.sleep(wait)  # over budget: the kernel holds the sender back meanwhile
                 self._on_receive(self, data, peer)
         except ConnectionError:
             pass
         finally:
             del self._writers[peer]
+            self.peer_table.forget(peer)
             writer.close()
             if self.on_peer_gone is not None:
                 self.on_peer_gone(self, peer)
@@ -273,14 +298,26 @@ class _TcpLink(Link):
 
 
 class TcpInLink(_TcpLink):
-    """A TCP server; every connected client is a peer."""
+    """A TCP server; every connected client is a peer, up to ``max_connections`` at once."""
 
     _server: asyncio.Server | None = None
+
+    def __init__(self, endpoint: Endpoint, on_receive: OnReceive, name: str | None = None, *,
+                 max_connections: int = MAX_TCP_CONNECTIONS, **options):
+        super().__init__(endpoint, on_receive, name, **options)
+        self.max_connections = max_connections
+        self.refused_connections = 0
 
     async def open(self) -> None:
         self._server = await asyncio.start_server(self._serve, self.endpoint.host, self.endpoint.port)
 
     async def _serve(self, reader, writer) -> None:
+        if len(self._writers) >= self.max_connections:
+            self.refused_connections += 1
+            log.warning("%s: refused %s:%s, already serving %d clients", self.name,
+                        *writer.get_extra_info("peername")[:2], self.max_connections)
+            writer.close()
+            return
         task = asyncio.current_task()
         self._tasks.add(task)
         try:
@@ -301,8 +338,9 @@ class TcpInLink(_TcpLink):
 class TcpLink(_TcpLink):
     """A TCP client that keeps reconnecting (every ``retry_s``) while the server is away."""
 
-    def __init__(self, endpoint: Endpoint, on_receive: OnReceive, name: str | None = None, retry_s: float = 1.0):
-        super().__init__(endpoint, on_receive, name)
+    def __init__(self, endpoint: Endpoint, on_receive: OnReceive, name: str | None = None, retry_s: float = 1.0,
+                 **options):
+        super().__init__(endpoint, on_receive, name, **options)
         self.retry_s = retry_s
 
     async def open(self) -> None:
@@ -328,13 +366,19 @@ _LINKS = {"udpin": UdpInLink, "udpout": UdpOutLink, "tcpin": TcpInLink, "tcp": T
 
 
 async def open_link(url: str, on_receive: OnReceive, name: str | None = None, *,
-                    receive_buffer: int = UDP_RECEIVE_BUFFER, peer_budget: Budget | None = None) -> Link:
+                    receive_buffer: int = UDP_RECEIVE_BUFFER, peer_budget: Budget | None = None,
+                    max_connections: int = MAX_TCP_CONNECTIONS) -> Link:
     """Parse ``url`` and open its transport (binding, listening or connecting).
 
-    ``receive_buffer`` (bytes asked of the kernel) and ``peer_budget`` apply to UDP links.
+    ``peer_budget`` applies to every link; ``receive_buffer`` (bytes asked of the kernel) to UDP
+    links, ``max_connections`` to a TCP server.
     """
     endpoint = parse_connection_string(url)
-    options = {"receive_buffer": receive_buffer, "peer_budget": peer_budget} if endpoint.kind.startswith("udp") else {}
+    options: dict = {"peer_budget": peer_budget}
+    if endpoint.kind.startswith("udp"):
+        options["receive_buffer"] = receive_buffer
+    elif endpoint.kind == "tcpin":
+        options["max_connections"] = max_connections
     link = _LINKS[endpoint.kind](endpoint, on_receive, name, **options)
     await link.open()
     return link

@@ -12,16 +12,26 @@ The budget is a token bucket in bytes: a datagram costs its length plus ``DATAGR
 nothing MAVLink can use: it is dropped and counted whatever the budget says. A datagram that
 held no valid frame costs ``JUNK_FACTOR`` times more (``penalise``, told after parsing): junk
 spends a peer's burst in a few thousand datagrams, frames only in tens of thousands.
+
+A TCP connection is one peer with the same budget (``throttle``): the stream cannot drop bytes
+without cutting frames, so a connection over its budget is read no further until the bucket
+has refilled, and the kernel's flow control holds the sender back at no cost to the proxy.
+
+The table holds at most ``max_peers`` peers (``MAX_PEERS``): a new peer beyond that evicts
+the one heard from longest ago, counted in ``evicted``, so spoofed source addresses cost
+bounded memory however many there are.
 """
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
-__all__ = ["DATAGRAM_COST", "JUNK_FACTOR", "Budget", "PeerStats", "PeerTable", "peer_stats"]
+__all__ = ["DATAGRAM_COST", "JUNK_FACTOR", "MAX_PEERS", "Budget", "PeerStats", "PeerTable", "link_limits", "peer_stats"]
 
 DATAGRAM_COST = 64  # bytes charged per datagram on top of its length: the per-datagram work
 JUNK_FACTOR = 8  # a datagram without a valid frame costs this many times more
+MAX_PEERS = 1024  # per link: ~100x the ground stations and apps one vehicle has
 
 
 @dataclass(frozen=True)
@@ -36,7 +46,8 @@ class PeerStats:
 
     datagrams: int = 0  # received, dropped ones included
     bytes: int = 0
-    dropped: int = 0  # over the budget
+    dropped: int = 0  # over the budget (UDP)
+    throttled: int = 0  # reads held back until the budget refilled (TCP)
     empty: int = 0  # empty datagrams (dropped too)
     rate: float = 0.0  # datagrams/s over the last full second
     seen: float = 0.0  # s, its last datagram (dropped ones too: a flood over budget is not "silent")
@@ -47,23 +58,30 @@ class PeerStats:
 
     def as_dict(self, now: float) -> dict:
         rate = self.rate if now - self.window_start < 2.0 else 0.0  # silent for a second: 0
-        return {"datagrams": self.datagrams, "bytes": self.bytes, "dropped": self.dropped, "empty": self.empty,
-                "rate": round(rate, 1)}
+        return {"datagrams": self.datagrams, "bytes": self.bytes, "dropped": self.dropped,
+                "throttled": self.throttled, "empty": self.empty, "rate": round(rate, 1)}
 
 
 class PeerTable:
-    """Counters (and, with a ``budget``, a token bucket) per peer of one link."""
+    """Counters (and, with a ``budget``, a token bucket) per peer of one link, at most ``max_peers``."""
 
-    def __init__(self, budget: Budget | None = None):
+    def __init__(self, budget: Budget | None = None, max_peers: int = MAX_PEERS):
         self.budget = budget
-        self.peers: dict[object, PeerStats] = {}
+        self.max_peers = max_peers
+        self.peers: OrderedDict[object, PeerStats] = OrderedDict()  # least recently heard first
+        self.evicted = 0  # peers pushed out by newer ones
 
-    def admit(self, peer, nbytes: int, now: float) -> bool:
-        """Count a datagram of ``nbytes`` from ``peer``; False: drop it unread (empty, or over budget)."""
+    def _stats(self, peer, nbytes: int, now: float) -> PeerStats:
+        """``peer``'s counters with one more datagram (or chunk) of ``nbytes`` counted."""
         stats = self.peers.get(peer)
         if stats is None:
+            if len(self.peers) >= self.max_peers:
+                self.peers.popitem(last=False)
+                self.evicted += 1
             burst = 0.0 if self.budget is None else self.budget.burst
             stats = self.peers[peer] = PeerStats(tokens=burst, refilled_at=now, window_start=now)
+        else:
+            self.peers.move_to_end(peer)
         stats.datagrams += 1
         stats.bytes += nbytes
         stats.seen = now
@@ -71,6 +89,11 @@ class PeerTable:
             stats.rate = stats.window_count / (now - stats.window_start)
             stats.window_start, stats.window_count = now, 0
         stats.window_count += 1
+        return stats
+
+    def admit(self, peer, nbytes: int, now: float) -> bool:
+        """Count a datagram of ``nbytes`` from ``peer``; False: drop it unread (empty, or over budget)."""
+        stats = self._stats(peer, nbytes, now)
         if not nbytes:
             stats.empty += 1
             return False
@@ -87,6 +110,21 @@ class PeerTable:
         stats.tokens = tokens - cost
         return True
 
+    def throttle(self, peer, nbytes: int, now: float) -> float:
+        """Count a chunk of ``peer``'s stream; the seconds to wait before reading on (0: within budget)."""
+        stats, budget = self._stats(peer, nbytes, now), self.budget
+        if budget is None:
+            return 0.0
+        stats.tokens = min(budget.burst, stats.tokens + (now - stats.refilled_at) * budget.rate) - nbytes
+        stats.refilled_at = now
+        if stats.tokens >= 0:
+            return 0.0
+        stats.throttled += 1
+        return -stats.tokens / budget.rate
+
+    def forget(self, peer) -> None:
+        self.peers.pop(peer, None)
+
     def penalise(self, peer, nbytes: int) -> None:
         """``peer``'s datagram of ``nbytes`` held no valid frame: charge it ``JUNK_FACTOR`` times (debt allowed)."""
         stats = self.peers.get(peer)
@@ -95,11 +133,18 @@ class PeerTable:
 
     def expire(self, now: float, timeout: float) -> None:
         """Forget peers silent for more than ``timeout`` s (their counters and buckets)."""
-        for peer in [peer for peer, stats in self.peers.items() if now - stats.seen > timeout]:
-            del self.peers[peer]
+        while self.peers and now - next(iter(self.peers.values())).seen > timeout:
+            self.peers.popitem(last=False)
 
 
 def peer_stats(links: dict, now: float) -> dict[str, dict[str, dict]]:
     """Per link name, per peer ("host:port"), its counters, for the links that keep a ``peer_table``."""
     return {name: {":".join(map(str, peer[:2])): stats.as_dict(now) for peer, stats in table.peers.items()}
             for name, link in links.items() if (table := getattr(link, "peer_table", None)) is not None}
+
+
+def link_limits(link) -> dict:
+    """What a link's limits refused: peers evicted from its tables, TCP clients turned away."""
+    table = getattr(link, "peer_table", None)
+    return {"peers_evicted": (0 if table is None else table.evicted) + getattr(link, "evicted", 0),
+            "refused_connections": getattr(link, "refused_connections", 0)}

@@ -20,10 +20,12 @@ when an assist is plugged in, heartbeats to the pilot links once a second; a bar
 nothing at all.
 
 Floods: each link reads its socket in batches, and the loop serves the links' batches and the
-tick in turn, so a busy link cannot starve another. Each pilot-side UDP peer has a budget
-(``peer_rate``, ``peer_burst``; ``copilot.peers``): over it, its datagrams are dropped before
-parsing and counted, and a datagram that held no valid frame spends the budget faster. The
-vehicle's link has none: its telemetry is trusted and may be fast.
+tick in turn, so a busy link cannot starve another. Each pilot-side peer (a UDP address, a TCP
+connection) has a budget (``peer_rate``, ``peer_burst``; ``copilot.peers``): over it, its
+datagrams are dropped before parsing and counted (a connection is read no further until the
+budget refills), and what held no valid frame spends the budget faster; a ``udpin`` sender is
+answered only once it has sent a valid frame. The vehicle's link has none: its telemetry is
+trusted and may be fast.
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ from typing import Protocol
 
 import numpy as np
 
-from copilot.links import PX4_SITL_PEERS, UDP_RECEIVE_BUFFER, Link, open_link
+from copilot.links import MAX_TCP_CONNECTIONS, PX4_SITL_PEERS, UDP_RECEIVE_BUFFER, Link, open_link
 from copilot.peers import Budget, peer_stats
 from copilot.mavlink.core import ProxyCore, Tick, Transmit
 from copilot.mavlink.tlog import TlogWriter
@@ -177,6 +179,8 @@ class ProxyConfig:
     its datagrams are dropped unread and counted (0: no limit). ~100x a busy ground station."""
     peer_burst: float = 2_000_000.0
     """Bytes such a peer may send at once above ``peer_rate``: a burst of ~15,000 small frames."""
+    max_tcp_connections: int = MAX_TCP_CONNECTIONS
+    """Clients each pilot-side ``tcpin`` link serves at once; more are refused (closed, counted)."""
 
 
 class Proxy:
@@ -211,17 +215,22 @@ class Proxy:
         budget = Budget(config.peer_rate, config.peer_burst) if config.peer_rate else None
         for name, url in self.urls.items():  # the vehicle is trusted: it has no budget
             link = await open_link(url, self._on_receive, name, receive_buffer=config.receive_buffer,
-                                   peer_budget=None if name == "vehicle" else budget)
+                                   peer_budget=None if name == "vehicle" else budget,
+                                   max_connections=config.max_tcp_connections)
             link.on_peer_gone = self._on_peer_gone
             self.links[name] = link
             log.info("%s: %s", name, url)
 
-    def _on_receive(self, link: Link, data: bytes, peer) -> None:
+    def _on_receive(self, link: Link, data: bytes, peer) -> bool:
+        """Whether ``data`` held a valid frame (a sender of nothing else is not answered)."""
         counters = self.core.counters[link.name]
         frames = counters.frames_in
         self._dispatch(self.core.receive(link.name, data, time.monotonic(), peer, link.stream))
-        if counters.frames_in == frames and link.peer_table is not None:  # junk: it spends the budget faster
+        if counters.frames_in != frames:
+            return True
+        if not link.stream:  # a datagram of junk spends the budget faster (a stream's chunk may end mid-frame)
             link.peer_table.penalise(peer, len(data))
+        return False
 
     def _on_peer_gone(self, link: Link, peer) -> None:
         self.core.forget(link.name, peer)
