@@ -372,11 +372,13 @@ def _cmd_pilots(sub) -> None:
 def _pilots_list(args) -> int:
     from sim.profile_files import profile_sets
 
-    for group, profiles in profile_sets(args.profiles or ()).items():
+    sets = profile_sets(args.profiles or ())
+    width = max([16] + [len(p.name) + 2 for profiles in sets.values() for p in profiles])  # one column for all
+    for group, profiles in sets.items():
         print(f"{group}:")
         for p in profiles:
             level = f"level {p.level:2d}  " if p.level else ""
-            print(f"  {p.name:<16}{level}weak: {', '.join(p.weak_subskills) or '-'}")
+            print(f"  {p.name:<{width}}{level}weak: {', '.join(p.weak_subskills) or '-'}")
     return 0
 
 

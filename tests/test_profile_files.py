@@ -105,3 +105,14 @@ def test_cli_lists_shows_and_refuses_bad_files_without_a_traceback(tmp_path):
         assert f"{bad}: profile 'x': turn.noise: unknown channel 'yaw'" in result.stderr
     unknown = copilot("pilot", "--profile", "nobody")
     assert unknown.returncode == 2 and "unknown pilot profile 'nobody'" in unknown.stderr
+
+
+def test_pilots_list_keeps_long_names_out_of_the_next_column(tmp_path):
+    mine = tmp_path / "mine.toml"
+    mine.write_text(GOOD.replace('name = "ana"', 'name = "a-rather-long-trainee-name"\nlevel = 3'))
+    result = subprocess.run([sys.executable, "-m", "copilot.cli", "pilots", "list", "--profiles", str(mine)],
+                            capture_output=True, text=True, timeout=60)
+    lines = [line for line in result.stdout.splitlines() if line.startswith("  ")]
+    assert "  a-rather-long-trainee-name  level  3  weak: " in result.stdout
+    columns = {line.index("weak:") - (len("level  3  ") if "level" in line else 0) for line in lines}
+    assert len(columns) == 1  # every name padded to one width: the columns line up
