@@ -320,6 +320,9 @@ def _cmd_pilot(sub) -> None:
     parser.add_argument("--trainee", default=None, metavar="NAME",
                         help="the trainee's name for that session, as `copilot progress` lists it "
                         "(default: the profile's name)")
+    parser.add_argument("--key", metavar="FILE", default=None,
+                        help="sign every frame with this MAVLink 2 signing key file (64 hex digits or 32 raw bytes, "
+                        "owner-only), for a co-pilot started with --pilot-key (and --require-signing)")
     parser.set_defaults(func=_pilot)
 
 
@@ -340,6 +343,7 @@ def _profiles_file(text: str):
 def _pilot(args) -> int:
     import asyncio
 
+    from copilot.mavlink.signing import load_key
     from sim.pilot_endpoint import fly_session
     from sim.pilot_session import PilotSession
     from sim.profile_files import get_profile
@@ -347,11 +351,12 @@ def _pilot(args) -> int:
 
     try:
         profile = get_profile(args.profile, args.profiles or ())
-    except ValueError as error:
+        key = load_key(args.key) if args.key else None
+    except ValueError as error:  # an unknown profile, a key file not to use
         return _fail("copilot pilot", error)
     session = PilotSession(profile, get_task(args.task), seed=args.seed, target_system=args.target_system)
     report = asyncio.run(fly_session(session, args.connect, system_id=args.system_id, timeout=args.timeout,
-                                     copilot_api=args.copilot_api, trainee=args.trainee))
+                                     copilot_api=args.copilot_api, trainee=args.trainee, key=key))
     print(report.summary())
     return 1 if report.error else 0
 
@@ -571,6 +576,9 @@ def _proxy_options(parser, default_task: str | None = None) -> None:
                          help="sign what the co-pilot changes or adds for the vehicle with this key (default: "
                          "--pilot-key; with neither, signed frames it would change go out unchanged); a key "
                          "other than --pilot-key re-signs every signed pilot frame for the vehicle")
+    signing.add_argument("--signing-state", metavar="FILE", default=None,
+                         help="keep the pilot streams' last signing timestamps in this file, so a restart does not "
+                         "accept a replayed frame (default: beside --pilot-key, as KEY.streams)")
     copilot = parser.add_argument_group("co-pilot")
     copilot.add_argument("--mode", type=_mode, default="md-sc",
                          help="nsc (no shared control), sd-sc, md-sc, md-sc-ref (reference-aware D) or "
@@ -607,15 +615,21 @@ def _mode(text: str) -> str:
 
 
 def _proxy_config(args):
+    from pathlib import Path
+
     from copilot.mavlink.signing import load_key
     from copilot.proxy import DEFAULT_PILOTS, ProxyConfig
+    from copilot.signing_state import default_path
 
     if args.require_signing and not args.pilot_key:
         raise ValueError("--require-signing needs --pilot-key FILE")
+    if args.signing_state and not args.pilot_key:
+        raise ValueError("--signing-state keeps what --pilot-key checks: it needs --pilot-key FILE")
     config = ProxyConfig(pilots=args.pilot or list(DEFAULT_PILOTS), tlog=args.tlog,
                          stats_every_s=args.stats_every, require_signing=args.require_signing,
                          pilot_key=load_key(args.pilot_key) if args.pilot_key else None,
-                         vehicle_key=load_key(args.vehicle_key) if args.vehicle_key else None)
+                         vehicle_key=load_key(args.vehicle_key) if args.vehicle_key else None,
+                         signing_state=Path(args.signing_state or default_path(args.pilot_key)) if args.pilot_key else None)
     if getattr(args, "vehicle", None):
         config.vehicle = args.vehicle
     if args.max_thrust:

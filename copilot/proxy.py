@@ -45,6 +45,7 @@ from copilot.links import MAX_TCP_CONNECTIONS, PX4_SITL_PEERS, UDP_RECEIVE_BUFFE
 from copilot.peers import Budget, peer_stats
 from copilot.mavlink.core import ProxyCore, Tick, Transmit
 from copilot.mavlink.tlog import TlogWriter
+from copilot.signing_state import StreamFile
 
 __all__ = ["Assist", "PassThroughAssist", "AssistRunner", "ProxyConfig", "Proxy", "Tick", "DEFAULT_PILOTS", "DEFAULT_VEHICLE"]
 
@@ -172,6 +173,9 @@ class ProxyConfig:
     """Secret the proxy signs with towards the vehicle (None: the pilot key): what it changes or adds."""
     require_signing: bool = False
     """Drop unsigned pilot frames too (needs ``pilot_key``)."""
+    signing_state: Path | None = None
+    """Keep the pilot key's stream table (each stream's last timestamp) in this file across restarts
+    (``copilot.signing_state``; the CLI's default: beside the key); None: in memory only."""
     receive_buffer: int = UDP_RECEIVE_BUFFER
     """Bytes of receive buffer each UDP socket asks the kernel for (net.core.rmem_max caps it)."""
     peer_rate: float = 1_000_000.0
@@ -206,12 +210,17 @@ class Proxy:
             record=self._record if self.tlog else None,
         )
         self.urls = dict(zip(pilot_names, config.pilots)) | {"vehicle": config.vehicle}
+        check = self.core.signature_check
+        self.streams = None if check is None or config.signing_state is None else StreamFile(config.signing_state, check)
 
     def _record(self, raw: bytes) -> None:
         self.tlog.write(raw, time.time())
 
     async def start(self) -> None:
+        """Read the saved signing streams, then open the links."""
         config = self.config
+        if self.streams is not None:
+            self.streams.load()
         budget = Budget(config.peer_rate, config.peer_burst) if config.peer_rate else None
         for name, url in self.urls.items():  # the vehicle is trusted: it has no budget
             link = await open_link(url, self._on_receive, name, receive_buffer=config.receive_buffer,
@@ -265,6 +274,8 @@ class Proxy:
                 await asyncio.sleep(max(0.0, next_tick - loop.time()))
                 now = time.monotonic()
                 self._dispatch(self.core.timer(now))
+                if self.streams is not None:
+                    self.streams.save(now)
                 if loop.time() >= next_stats:
                     next_stats = loop.time() + (self.config.stats_every_s or 1.0)
                     self._housekeeping(now)
@@ -299,6 +310,8 @@ class Proxy:
     def close(self) -> None:
         for link in self.links.values():
             link.close()
+        if self.streams is not None:
+            self.streams.save(time.monotonic(), force=True)
         self.runner.close()
         if self.tlog:
             self.tlog.close()

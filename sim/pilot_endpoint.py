@@ -18,6 +18,10 @@ so the co-pilot's tick k is the pilot's; ``trainee`` names the session (default:
 name), so one trainee's sessions flown as several profiles are one progress record. A pilot holding still at the start would start it
 anyway; a novice drifting there would not. An API that does not answer is a warning: the
 flight goes on.
+
+``key`` (``--key FILE``): every frame the pilot sends is MAVLink 2 signed with it (link id 0,
+timestamps from the wall clock on), as MAVProxy and pymavlink sign, so it can fly through a
+proxy that requires signing.
 """
 
 from __future__ import annotations
@@ -32,9 +36,10 @@ import urllib.request
 from pymavlink.dialects.v20 import common as mavlink
 
 from copilot.links import Link, open_link  # the one transport layer
+from copilot.mavlink.signing import mavlink_timestamp
 from sim.pilot_session import FlightReport, Phase, PilotSession
 
-__all__ = ["GCS_SYSTEM_ID", "fly_session"]
+__all__ = ["GCS_SYSTEM_ID", "fly_session", "pilot_mav"]
 
 log = logging.getLogger(__name__)
 
@@ -78,11 +83,20 @@ def start_copilot_session(api: str, task: str, trainee: str) -> None:
         log.warning("could not start the co-pilot's session at %s: %s", api, error)
 
 
+def pilot_mav(system_id: int = GCS_SYSTEM_ID, key: bytes | None = None) -> mavlink.MAVLink:
+    """The pilot's packer: (``system_id``, MAV_COMP_ID_MISSIONPLANNER), signing each frame with ``key``."""
+    mav = mavlink.MAVLink(None, system_id, GCS_COMPONENT_ID)
+    if key is not None:
+        mav.signing.secret_key, mav.signing.sign_outgoing = key, True
+        mav.signing.timestamp = mavlink_timestamp(time.time())  # a new stream must start near the wall clock
+    return mav
+
+
 async def fly_session(session: PilotSession, connect: str, system_id: int = GCS_SYSTEM_ID,
                       timeout: float | None = None, copilot_api: str | None = None,
-                      trainee: str | None = None) -> FlightReport:
+                      trainee: str | None = None, key: bytes | None = None) -> FlightReport:
     """Fly ``session`` over the link ``connect`` until it is done or failed (or ``timeout`` s pass)."""
-    pilot = _Pilot(session, mavlink.MAVLink(None, system_id, GCS_COMPONENT_ID))
+    pilot = _Pilot(session, pilot_mav(system_id, key))
     pilot.link = await open_link(connect, pilot.receive)
     log.info("pilot on %s", pilot.link.endpoint)
     deadline = None if timeout is None else time.monotonic() + timeout

@@ -6,6 +6,7 @@
     ├── UnknownMessageError (KeyError)   a message id the dialect does not define
     ├── WrongMessageError (ValueError)   a frame of another message than the function handles
     ├── SigningKeyError (ValueError)     a signing secret that is not 32 bytes, or a key file not to use
+    ├── SigningStateError (ValueError)   a saved signing stream table that cannot be read back
     └── ConnectionStringError (ValueError)  a link URL that is not udpin:/udpout:/tcpin:/tcp:
 
 These are raised only by the one-shot helpers (``parse_frame``, ``decode_attitude_target``,
@@ -23,6 +24,7 @@ __all__ = [
     "UnknownMessageError",
     "WrongMessageError",
     "SigningKeyError",
+    "SigningStateError",
     "ConnectionStringError",
 ]
 
@@ -49,6 +51,10 @@ class WrongMessageError(MavlinkError, ValueError):
 
 class SigningKeyError(MavlinkError, ValueError):
     """A MAVLink 2 signing secret must be exactly 32 bytes, from a file only its owner may read."""
+
+
+class SigningStateError(MavlinkError, ValueError):
+    """A saved signing stream table that cannot be read, or that this version did not write."""
 
 
 class ConnectionStringError(MavlinkError, ValueError):

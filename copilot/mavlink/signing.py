@@ -19,12 +19,14 @@ handling), per stream ``(link id, system, component)``:
 The signature is checked before the timestamp and a refused frame changes no state, so only a
 key holder moves a stream on (pymavlink records a stream's timestamp before checking the
 signature: one forged frame with a far-future timestamp would silence that stream).
+
+``table()`` and ``restore()`` carry the stream table across a restart (``copilot.signing_state``
+keeps it in a file), so a frame captured before the restart is still a replay after it.
 """
 
 from __future__ import annotations
 
 import hashlib
-import os
 from pathlib import Path
 
 from .errors import SigningKeyError
@@ -106,6 +108,7 @@ class SignatureCheck:
         self.require = require
         self.timestamp = 0  # the local timestamp: max(wall clock, every accepted timestamp)
         self._streams: dict[tuple[int, int, int], int] = {}  # (link id, system, component) -> last timestamp
+        self.changed = False  # a stream moved on since ``table()`` was last taken
 
     def check(self, frame: Frame, unix_time: float) -> str | None:
         if not frame.signed:
@@ -124,7 +127,21 @@ class SignatureCheck:
             return "replay"
         self._streams[stream] = stamp
         self.timestamp = max(local, stamp)
+        self.changed = True
         return None
+
+    def table(self) -> dict:
+        """The local timestamp and every stream's last one, as plain data (``restore`` takes it back)."""
+        self.changed = False
+        return {"timestamp": self.timestamp,
+                "streams": [[*stream, stamp] for stream, stamp in sorted(self._streams.items())]}
+
+    def restore(self, timestamp: int, streams: list[tuple[int, int, int, int]]) -> None:
+        """Take back a saved table: each stream's last timestamp, and the local one."""
+        for link_id, system, component, stamp in streams:
+            key = (link_id, system, component)
+            self._streams[key] = max(stamp, self._streams.get(key, 0))
+        self.timestamp = max(self.timestamp, timestamp)
 
 
 class Signer:
