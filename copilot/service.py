@@ -190,13 +190,15 @@ def banner(config: ProxyConfig, options: CopilotOptions, api_url: str, builtin_v
             "Connect with:",
             "  a synthetic pilot  copilot pilot --profile novice-2 --task C",
             "  QGroundControl     just start it (it listens on UDP 14550)",
-            "  MAVProxy           mavproxy.py --master=udpin:127.0.0.1:14550",
+            f"  MAVProxy           mavproxy.py --master=udpin:127.0.0.1:14550 --target-system {config.vehicle_sysid} "
+            "--target-component 0  (0: it prints the co-pilot's messages too)",
             '  MAVSDK-Python      await Mavsdk(config).add_any_connection("udpin://0.0.0.0:14540")  (mavsdk.asyncio)',
             '  pymavlink          mavutil.mavlink_connection("udpin:0.0.0.0:14540")',
         ]
     if config.pilot_key is not None:
         lines.append("MAVLink 2 signing: pilot frames checked, badly signed or replayed ones dropped"
-                     + (", unsigned ones too" if config.require_signing else "; unsigned ones pass"))
+                     + (", unsigned ones too" if config.require_signing else "; unsigned ones pass")
+                     + (f"; streams kept in {config.signing_state}" if config.signing_state else ""))
     lines += [f"Live skills: curl {api_url}/skills    API docs: {api_url}/docs"]
     lines.append(f"Instructor dashboard: {api_url}/" + ("#token=<the --api-token>" if options.api_token else ""))
     if config.tlog:
