@@ -148,6 +148,10 @@ class PilotSession:
     def receive(self, msg, now: float) -> None:
         """Take one decoded message from the vehicle."""
         kind = msg.get_type()
+        if kind == "STATUSTEXT" and self.target is not None and msg.get_srcComponent() != self.target[1] \
+                and msg.get_srcSystem() == self.target[0]:  # another component of the vehicle: the co-pilot
+            log.info("component %d: %s", msg.get_srcComponent(), msg.text)
+            return
         if kind == "BAD_DATA" or not self._from_vehicle(msg):
             return
         if kind == "HEARTBEAT":

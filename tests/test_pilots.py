@@ -269,3 +269,25 @@ def test_copilot_pilot_flies_the_simulator_over_real_udp():
     assert rmse < 0.3, pilot.stdout
     for step_seen in ("mode OFFBOARD", "armed", "mode LAND", "disarmed (landed)"):
         assert step_seen in sim_log
+
+
+def test_the_pilot_logs_what_the_co_pilot_says_and_still_follows_only_the_autopilot(caplog):
+    import logging
+
+    from pymavlink.dialects.v20 import common
+
+    from sim.pilot_session import PilotSession
+    from sim.profile_files import get_profile
+    from sim.tasks import get_task
+
+    def received(sysid, compid, msg):
+        return common.MAVLink(None).parse_char(msg.pack(common.MAVLink(None, sysid, compid)))
+
+    session = PilotSession(get_profile("expert-1"), get_task("C"))
+    onboard = common.MAV_TYPE_ONBOARD_CONTROLLER, common.MAV_AUTOPILOT_INVALID
+    session.receive(received(1, 191, common.MAVLink_heartbeat_message(*onboard, 0, 0, 4, 3)), 0.0)
+    assert session.target is None  # the co-pilot's heartbeat is no vehicle
+    session.receive(received(1, 1, common.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3)), 0.0)
+    with caplog.at_level(logging.INFO, logger="sim.pilot_session"):
+        session.receive(received(1, 191, common.MAVLink_statustext_message(6, b"co-pilot: turn, assistance 50%")), 0.1)
+    assert session.target == (1, 1) and "component 191: co-pilot: turn, assistance 50%" in caplog.text
