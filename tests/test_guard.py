@@ -187,14 +187,15 @@ def test_the_co_pilots_commands_pass_the_same_guard():
     (tick,) = ticks(core.receive("pilot", raw := command(pilot, Q), 0.01))
     assert sent(core.finish(tick, [np.inf, 0, 0, 10], 0.011)) == [raw]  # the pilot's command instead
     assert core.guard_counts["assist"]["non_finite"] == 1 and core.fallback_counts["bad_command"] == 1
-    # a heading command the timer re-encodes with a non-finite heading estimate: nothing goes out
+    # a heading command the timer re-encodes: a non-finite heading estimate never reaches the encoding
     (tick,) = ticks(core.receive("pilot", command(pilot, Q, mask=4), 0.02))
     core.finish(tick, None, 0.021)
     core.receive("vehicle", vehicle.attitude_encode(0, 0.0, 0.0, math.nan, 0, 0, 0).pack(vehicle), 0.03)
     core.receive("vehicle", vehicle.local_position_ned_encode(0, 0, 0, -1, 0, 0, 0).pack(vehicle), 0.03)
     (timer_tick,) = core.timer(0.04)
-    assert sent(core.finish(timer_tick, timer_tick.u_h + [0, 0, 0.1, 0], 0.041)) == []
-    assert core.fallback_counts["guard"] == 1 and core.guard_counts["assist"]["non_finite"] == 2
+    assert timer_tick.x is None and core.state.refused == {"ATTITUDE": 1}  # refused: no state to encode with
+    (out,) = sent(core.finish(timer_tick, timer_tick.u_h + [0, 0, 0.1, 0], 0.041))
+    assert all(map(math.isfinite, fields(out)["q"])) and core.guard_counts["assist"]["non_finite"] == 1
 
 
 def test_health_and_metrics_show_the_guard():
