@@ -15,7 +15,7 @@ still refuses is a 400.
     GET  /health            links (receive buffers, per-peer counters), telemetry age and refused (non-finite)
                             telemetry, fallbacks, guard drops/repairs and signing drops by reason, bundle id
     GET  /metrics           Prometheus text: ticks, fallbacks, guard, signing drops, decision latency, frames per
-                            link, per-peer traffic
+                            link, per-peer traffic, peer evictions and refused TCP clients per link
     WS   /stream            /skills at 20 Hz
     GET  /trainees          trainees with stored sessions (``--progress-db``)
     GET  /trainees/{id}/progress   a trainee's sessions: per-sub-skill score, time, assistance, tracking error
