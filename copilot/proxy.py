@@ -14,13 +14,18 @@ unchanged within the budget and the fallback is recorded in ``core.fallbacks``. 
 may answer with a bare command or with an ``Answer`` that says why not: its ``fallback``
 reason (a failed MPC solve, say) is recorded like the runner's own. This module ships
 ``PassThroughAssist``; the co-pilot (``copilot.skills.assist``, composed with the API in
-``copilot.service``) plugs into the same seam.
+``copilot.service``) plugs into the same seam. What the proxy adds (commands from the timer,
+announcements) comes from the co-pilot's own component (``copilot.mavlink.component``), which,
+when an assist is plugged in, heartbeats to the pilot links once a second; a bare proxy adds
+nothing at all.
 
 Floods: each link reads its socket in batches, and the loop serves the links' batches and the
-tick in turn, so a busy link cannot starve another. Each pilot-side UDP peer has a budget
-(``peer_rate``, ``peer_burst``; ``copilot.peers``): over it, its datagrams are dropped before
-parsing and counted, and a datagram that held no valid frame spends the budget faster. The
-vehicle's link has none: its telemetry is trusted and may be fast.
+tick in turn, so a busy link cannot starve another. Each pilot-side peer (a UDP address, a TCP
+connection) has a budget (``peer_rate``, ``peer_burst``; ``copilot.peers``): over it, its
+datagrams are dropped before parsing and counted (a connection is read no further until the
+budget refills), and what held no valid frame spends the budget faster; a ``udpin`` sender is
+answered only once it has sent a valid frame. The vehicle's link has none: its telemetry is
+trusted and may be fast.
 """
 
 from __future__ import annotations
@@ -36,10 +41,11 @@ from typing import Protocol
 
 import numpy as np
 
-from copilot.links import PX4_SITL_PEERS, UDP_RECEIVE_BUFFER, Link, open_link
+from copilot.links import MAX_TCP_CONNECTIONS, PX4_SITL_PEERS, UDP_RECEIVE_BUFFER, Link, open_link
 from copilot.peers import Budget, peer_stats
 from copilot.mavlink.core import ProxyCore, Tick, Transmit
 from copilot.mavlink.tlog import TlogWriter
+from copilot.signing_state import StreamFile
 
 __all__ = ["Assist", "PassThroughAssist", "AssistRunner", "ProxyConfig", "Proxy", "Tick", "DEFAULT_PILOTS", "DEFAULT_VEHICLE"]
 
@@ -167,6 +173,9 @@ class ProxyConfig:
     """Secret the proxy signs with towards the vehicle (None: the pilot key): what it changes or adds."""
     require_signing: bool = False
     """Drop unsigned pilot frames too (needs ``pilot_key``)."""
+    signing_state: Path | None = None
+    """Keep the pilot key's stream table (each stream's last timestamp) in this file across restarts
+    (``copilot.signing_state``; the CLI's default: beside the key); None: in memory only."""
     receive_buffer: int = UDP_RECEIVE_BUFFER
     """Bytes of receive buffer each UDP socket asks the kernel for (net.core.rmem_max caps it)."""
     peer_rate: float = 1_000_000.0
@@ -174,6 +183,8 @@ class ProxyConfig:
     its datagrams are dropped unread and counted (0: no limit). ~100x a busy ground station."""
     peer_burst: float = 2_000_000.0
     """Bytes such a peer may send at once above ``peer_rate``: a burst of ~15,000 small frames."""
+    max_tcp_connections: int = MAX_TCP_CONNECTIONS
+    """Clients each pilot-side ``tcpin`` link serves at once; more are refused (closed, counted)."""
 
 
 class Proxy:
@@ -195,29 +206,40 @@ class Proxy:
             vehicle_key=config.vehicle_key,
             require_signing=config.require_signing,
             unix_offset=time.time() - time.monotonic(),
+            heartbeat=assist is not None,
             record=self._record if self.tlog else None,
         )
         self.urls = dict(zip(pilot_names, config.pilots)) | {"vehicle": config.vehicle}
+        check = self.core.signature_check
+        self.streams = None if check is None or config.signing_state is None else StreamFile(config.signing_state, check)
 
     def _record(self, raw: bytes) -> None:
         self.tlog.write(raw, time.time())
 
     async def start(self) -> None:
+        """Read the saved signing streams, then open the links."""
         config = self.config
+        if self.streams is not None:
+            self.streams.load()
         budget = Budget(config.peer_rate, config.peer_burst) if config.peer_rate else None
         for name, url in self.urls.items():  # the vehicle is trusted: it has no budget
             link = await open_link(url, self._on_receive, name, receive_buffer=config.receive_buffer,
-                                   peer_budget=None if name == "vehicle" else budget)
+                                   peer_budget=None if name == "vehicle" else budget,
+                                   max_connections=config.max_tcp_connections)
             link.on_peer_gone = self._on_peer_gone
             self.links[name] = link
             log.info("%s: %s", name, url)
 
-    def _on_receive(self, link: Link, data: bytes, peer) -> None:
+    def _on_receive(self, link: Link, data: bytes, peer) -> bool:
+        """Whether ``data`` held a valid frame (a sender of nothing else is not answered)."""
         counters = self.core.counters[link.name]
         frames = counters.frames_in
         self._dispatch(self.core.receive(link.name, data, time.monotonic(), peer, link.stream))
-        if counters.frames_in == frames and link.peer_table is not None:  # junk: it spends the budget faster
+        if counters.frames_in != frames:
+            return True
+        if not link.stream:  # a datagram of junk spends the budget faster (a stream's chunk may end mid-frame)
             link.peer_table.penalise(peer, len(data))
+        return False
 
     def _on_peer_gone(self, link: Link, peer) -> None:
         self.core.forget(link.name, peer)
@@ -232,7 +254,7 @@ class Proxy:
 
     def announce(self, text: str) -> None:
         """Tell every pilot link ``text`` (a STATUSTEXT, see ``ProxyCore.announce``)."""
-        self._dispatch(self.core.announce(text))
+        self._dispatch(self.core.announce(text, time.monotonic()))
 
     def _answered(self, tick: Tick, u, fallback: str | None) -> None:
         if fallback is not None:
@@ -252,6 +274,8 @@ class Proxy:
                 await asyncio.sleep(max(0.0, next_tick - loop.time()))
                 now = time.monotonic()
                 self._dispatch(self.core.timer(now))
+                if self.streams is not None:
+                    self.streams.save(now)
                 if loop.time() >= next_stats:
                     next_stats = loop.time() + (self.config.stats_every_s or 1.0)
                     self._housekeeping(now)
@@ -286,6 +310,8 @@ class Proxy:
     def close(self) -> None:
         for link in self.links.values():
             link.close()
+        if self.streams is not None:
+            self.streams.save(time.monotonic(), force=True)
         self.runner.close()
         if self.tlog:
             self.tlog.close()
