@@ -9,7 +9,7 @@ never touch the flight: a body is a pydantic model (unknown fields, wrong types 
 outside the schema: 422), over ``MAX_BODY`` bytes it is refused unread (413), and what the core
 still refuses is a 400.
 
-    GET  /skills            sub-skill, confidence, scores, alpha, assistance, session, t
+    GET  /skills            sub-skill, confidence, scores, alpha, assistance, session, vehicle, t
     GET  /session           the session (or null); POST|PUT {"task", "trainee", "start"} arms one; DELETE ends it
     GET  /mode              the mode; PUT {"mode": "sd-sc"} changes it
     GET  /health            links (receive buffers, per-peer counters), telemetry age, fallbacks, guard
@@ -17,11 +17,13 @@ still refuses is a 400.
     GET  /metrics           Prometheus text: ticks, fallbacks, guard, signing drops, decision latency, frames per
                             link, per-peer traffic
     WS   /stream            /skills at 20 Hz
+    GET  /tasks/{task}/path the path a session of the task follows, one point per tick (the /fly page draws it)
     GET  /trainees          trainees with stored sessions (``--progress-db``)
     GET  /trainees/{id}/progress   a trainee's sessions: per-sub-skill score, time, assistance, tracking error
     GET  /progress          the trainees' progress page (``copilot.dashboard``)
     GET  /docs              OpenAPI
     GET  /                  the instructor dashboard (``copilot.dashboard``)
+    GET  /fly               the trainee's chase view (``copilot.dashboard``)
 
 A listener on a non-loopback address needs a Bearer token (``--api-token``, at least 16
 characters); with one, every route asks for it, ``/health``, ``/docs`` and ``/stream`` included
@@ -38,14 +40,15 @@ import json
 import math
 import time
 from bisect import bisect_left
+from typing import Literal
 
 from fastapi import FastAPI, WebSocket, WebSocketDisconnect
-from fastapi.responses import JSONResponse, PlainTextResponse
+from fastapi.responses import JSONResponse, PlainTextResponse, Response
 
-from copilot.api_models import (MAX_BODY, MAX_MESSAGE, NO_TRAINEE, REFUSALS, ModeReply, ModeRequest, ProgressReply,
-                                SessionReply, SessionRequest, SkillsReply, TraineesReply)
+from copilot.api_models import (MAX_BODY, MAX_MESSAGE, NO_TASK, NO_TRAINEE, REFUSALS, ModeReply, ModeRequest,
+                                ProgressReply, SessionReply, SessionRequest, SkillsReply, TaskPathReply, TraineesReply)
 from copilot.api_security import BearerAuth, BodyLimit, check_api_token, cut_stalled_writers, document_bearer
-from copilot.conventions import SUBSKILLS
+from copilot.conventions import DT, SUBSKILLS, TASKS
 from copilot.dashboard import add_pages, is_public
 from copilot.mavlink.guard import REPAIRS
 from copilot.peers import peer_stats
@@ -113,6 +116,7 @@ class CopilotState:
         self.progress = None  # the service's ProgressRecorder, where sessions are stored
         manifest = None if core.bundle is None else core.bundle.manifest
         self.bundle = {"id": bundle_id(manifest), "metrics": None if manifest is None else manifest.get("metrics")}
+        self._paths: dict[str, bytes] = {}  # task -> its GET /tasks/{task}/path answer, built once
 
     # -- reads --------------------------------------------------------------------------------
     def skills(self) -> dict:
@@ -136,7 +140,32 @@ class CopilotState:
             "fallback": None if d is None else d.fallback,
             "mpc_status": None if d is None else d.mpc_status,
             "note": note,
+            "vehicle": self.vehicle(),
         }
+
+    def vehicle(self) -> dict | None:
+        """The latest telemetry, from where the vehicle last armed; None without a proxy or before it is known.
+
+        Read from the proxy's state estimate, not the last decision: the core steps only while a
+        pilot command is fresh, and the trainee's page shows the vehicle before anyone flies it.
+        """
+        x = None if self.proxy is None else self.proxy.core.state.x
+        if x is None:
+            return None
+        x = self.core.sessions.relative(x)
+        return {"position": _rounded(x[0:3], 3), "velocity": _rounded(x[3:6], 3), "attitude": _rounded(x[6:9], 4)}
+
+    def task_path(self, task: str) -> bytes:
+        """The JSON of ``TaskPathReply`` for ``task``, serialised once (a task's path is ~4000 points)."""
+        if task not in self.core.references:
+            raise ApiError(404, f"no task {task!r} in this co-pilot's bundle"
+                                f" (it has {', '.join(sorted(self.core.references)) or 'none'})")
+        if task not in self._paths:
+            reference = self.core.references[task]  # [p, v, yaw] per tick
+            self._paths[task] = json.dumps({"task": task, "tick_s": DT,
+                                            "position": [_rounded(p, 2) for p in reference[:, :3]],
+                                            "yaw": _rounded(reference[:, 6], 3)}, separators=(",", ":")).encode()
+        return self._paths[task]
 
     def session(self) -> dict | None:
         session = self.core.sessions.current
@@ -328,6 +357,10 @@ def make_app(state: CopilotState, token: str | None = None):
     async def trainee_progress(trainee_id: str) -> dict:
         return await state.trainee_progress(trainee_id)
 
+    @app.get("/tasks/{task}/path", response_model=TaskPathReply, responses=NO_TASK)
+    async def task_path(task: Literal[TASKS]) -> Response:
+        return Response(state.task_path(task), media_type="application/json")  # built once, not re-validated
+
     @app.websocket("/stream")
     async def stream(websocket: WebSocket) -> None:
         """/skills at ``STREAM_HZ``; the stream takes no messages: one from the client closes it (1003).
@@ -346,6 +379,10 @@ def make_app(state: CopilotState, token: str | None = None):
 
     add_pages(app)
     return app
+
+
+def _rounded(values, digits: int) -> list[float]:
+    return [round(float(v), digits) for v in values]
 
 
 def parse_api_address(text: str, token: str | None) -> tuple[str, int]:

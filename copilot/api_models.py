@@ -14,8 +14,9 @@ from pydantic import BaseModel, ConfigDict, Field
 from copilot.conventions import MODES, SUBSKILLS, TASKS
 from copilot.skills.decision import REFERENCE_MODE
 
-__all__ = ["MAX_BODY", "MAX_MESSAGE", "NO_TRAINEE", "REFUSALS", "ModeReply", "ModeRequest", "ProgressReply",
-           "SessionReply", "SessionRequest", "SessionView", "SkillsReply", "TraineesReply"]
+__all__ = ["MAX_BODY", "MAX_MESSAGE", "NO_TASK", "NO_TRAINEE", "REFUSALS", "ModeReply", "ModeRequest", "ProgressReply",
+           "SessionReply", "SessionRequest", "SessionView", "SkillsReply", "TaskPathReply", "TraineesReply",
+           "VehicleView"]
 
 MAX_BODY = 16 * 1024  # bytes of a request body; the largest valid one is under 200
 MAX_MESSAGE = 4 * 1024  # bytes of a WebSocket message from a client (/stream takes none)
@@ -64,6 +65,14 @@ class ModeReply(Reply):
     modes: list[str]
 
 
+class VehicleView(Reply):
+    """The vehicle's latest telemetry, position taken from where it last armed (as the task's path)."""
+
+    position: list[float]  # m, NED: north, east, down
+    velocity: list[float]  # m/s, NED
+    attitude: list[float]  # rad: roll, pitch, yaw
+
+
 class SkillsReply(Reply):
     t: float | None
     subskill: Literal[SUBSKILLS] | None
@@ -77,6 +86,21 @@ class SkillsReply(Reply):
     fallback: str | None
     mpc_status: str | None
     note: str | None
+    vehicle: VehicleView | None  # None before the vehicle's position and attitude are known
+
+
+class TaskPathReply(Reply):
+    """``GET /tasks/{task}/path``: the path the co-pilot holds a session of ``task`` to, one point per tick.
+
+    A session's tick ``k`` indexes it: ``position[k]`` is where the trainee should be ``k`` ticks
+    into the task, ``yaw[k]`` the heading. It is the expert distribution's mean (the MPC's
+    reference), from where the vehicle last armed, as ``SkillsReply.vehicle``.
+    """
+
+    task: Literal[TASKS]
+    tick_s: float
+    position: list[list[float]]  # m, NED, one [n, e, d] per tick
+    yaw: list[float]  # rad, one per tick
 
 
 REFUSALS = {  # what a change may answer besides 2xx, for the OpenAPI schema
@@ -125,4 +149,5 @@ class ProgressReply(Reply):
     sessions: list[SessionProgress]  # in the order flown
 
 
+NO_TASK = {404: {"description": "this co-pilot's bundle has no such task"}}
 NO_TRAINEE = {404: {"description": "the id is not a positive integer, or no trainee has it"}}

@@ -198,7 +198,9 @@ def banner(config: ProxyConfig, options: CopilotOptions, api_url: str, builtin_v
         lines.append("MAVLink 2 signing: pilot frames checked, badly signed or replayed ones dropped"
                      + (", unsigned ones too" if config.require_signing else "; unsigned ones pass"))
     lines += [f"Live skills: curl {api_url}/skills    API docs: {api_url}/docs"]
-    lines.append(f"Instructor dashboard: {api_url}/" + ("#token=<the --api-token>" if options.api_token else ""))
+    token = "#token=<the --api-token>" if options.api_token else ""
+    lines.append(f"Instructor dashboard: {api_url}/{token}")
+    lines.append(f"Trainee's chase view: {api_url}/fly{token}")
     if config.tlog:
         lines.append(f"Recording the session to {config.tlog}")
     if options.record:

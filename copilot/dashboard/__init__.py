@@ -1,4 +1,5 @@
-"""The instructor dashboard: static pages served by the API at ``/``, fed by ``WS /stream``.
+"""The dashboard: static pages served by the API, fed by ``WS /stream``: the instructor's at ``/``
+and ``/progress``, the trainee's chase view at ``/fly`` (three.js, vendored).
 
 ``add_pages(app)`` adds the pages (``PAGES``), ``/conventions.json`` (the constants they draw
 with, from ``copilot.conventions``) and ``/static``. These carry no flight data, so they need no
@@ -21,7 +22,7 @@ __all__ = ["PAGES", "STATIC", "add_pages", "is_public"]
 
 STATIC = Path(__file__).parent / "static"
 
-PAGES = {"/": "index.html", "/progress": "progress.html"}
+PAGES = {"/": "index.html", "/progress": "progress.html", "/fly": "fly.html"}
 """Route -> page in ``STATIC``."""
 
 PAGE_HEADERS = {  # scripts and styles only from the co-pilot itself; not framed; no referrer leaves

@@ -2,19 +2,10 @@
 // second, gives link health and fallbacks; the mode buttons PUT /mode.
 
 import { request, stream } from "./api.js";
+import { $, clock, known, named, percent } from "./format.js";
 import { Timeline } from "./timeline.js";
 
-const $ = (id) => document.getElementById(id);
-const known = (x) => x !== null && x !== undefined;
-const percent = (x) => (known(x) ? `${Math.round(100 * x)}%` : "-");
 const fixed = (x, digits = 2) => (known(x) ? x.toFixed(digits) : "-");
-const NAMES = { ascend_descend: "ascend/descend", slow_stop: "slow stop" };
-const named = (subskill) => NAMES[subskill] ?? subskill;
-
-function clock(seconds) {
-  const s = Math.max(0, Math.floor(seconds));
-  return `${Math.floor(s / 60)}:${String(s % 60).padStart(2, "0")}`;
-}
 
 function element(tag, className, text) {
   const e = document.createElement(tag);
