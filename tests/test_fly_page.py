@@ -105,7 +105,7 @@ def test_without_a_task_the_page_shows_the_vehicle_and_says_no_task_is_armed(bro
         expect(page.locator("#banner")).to_have_text(re.compile(r"^No task armed"))
         expect(page.locator("#task")).to_have_text("no task")
         expect(page.locator("#altitude")).to_have_text("0.0 m")  # on the ground, telemetry shown
-        page.wait_for_function("() => Number(document.getElementById('view').dataset.frames) > 2")
+        page.wait_for_function("() => Number(document.getElementById('view').dataset.frames) >= 1")
         assert dataset(page, "vehicle") == pytest.approx([0, 0, 0], abs=0.05) and dataset(page, "target") is None
         assert len(np.unique(shot(page).reshape(-1, 3), axis=0)) > 50  # a scene drawn, not a blank canvas
         assert not errors, errors

@@ -110,7 +110,7 @@ export class ChaseView {
     this.target = new THREE.Group();  // where the trainee should be now, and the heading to hold there
     this.target.add(mesh(new THREE.SphereGeometry(0.22, 20, 12), colours.target),
       mesh(new THREE.TorusGeometry(0.7, 0.05, 8, 40), colours.target));
-    this.heading = new THREE.ArrowHelper(new THREE.Vector3(1, 0, 0), new THREE.Vector3(), 1.6, colours.target, 0.45, 0.3);
+    this.heading = new THREE.ArrowHelper(new THREE.Vector3(1, 0, 0), new THREE.Vector3(), 2.4, colours.target, 0.5, 0.35);
     this.target.add(this.heading);
     this.gap = new THREE.Line(new THREE.BufferGeometry().setFromPoints([new THREE.Vector3(), new THREE.Vector3()]),
       new THREE.LineBasicMaterial({ color: colours.target }));
@@ -126,6 +126,7 @@ export class ChaseView {
 
     this.yaw = null;  // the camera's heading, following the vehicle's
     this.frames = 0;
+    this.seen = null;  // what the last update showed
     this.pending = false;
     this.waited = 0;  // ms a frame waits for its turn, smoothed
     this.adapted = 0;  // when the scale last changed, ms
@@ -148,6 +149,7 @@ export class ChaseView {
       this.path.mesh.geometry.dispose();
     }
     this.path = null;
+    this.seen = null;
     if (path) {
       const points = [], segment = [];  // kept points; per tick, its point's index
       for (const [n, e, d] of path.position) {
@@ -165,8 +167,11 @@ export class ChaseView {
   }
 
   // vehicle: the stream's {position, attitude} or null; k: the path's tick the trainee should be at, or null.
+  // Nothing is drawn again when nothing moved (a vehicle on the ground, say).
   update(vehicle, k) {
-    const path = this.path;
+    const path = this.path, seen = JSON.stringify([vehicle?.position, vehicle?.attitude, k]);
+    if (seen === this.seen) return;
+    this.seen = seen;
     this.vehicle.visible = this.shadow.visible = Boolean(vehicle);
     if (vehicle) {
       const [n, e, d] = vehicle.position, [roll, pitch, yaw] = vehicle.attitude;
