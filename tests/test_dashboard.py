@@ -69,6 +69,20 @@ def flying(service, profile: str, log: Path):
             pilot.terminate()
 
 
+@contextlib.contextmanager
+def page_of_a_flight(browser, path: str, log: Path):
+    """A page of the service at ``path``, its stream live, while novice-2 flies task C (md-sc, the
+    simulator at 2x); yields (service, page, its errors)."""
+    from playwright.sync_api import expect
+
+    config = ProxyConfig(pilots=["udpin:127.0.0.1:0"], stats_every_s=0)
+    with CopilotThread(config, options(mode="md-sc"), builtin_vehicle=True, speed=2.0) as service, \
+            flying(service, "novice-2", log):
+        page, errors = open_page(browser, service.api + path)
+        expect(page.locator("#connection")).to_have_text("live")
+        yield service, page, errors
+
+
 def text(page, selector: str) -> str:
     return page.locator(selector).text_content()
 
@@ -115,11 +129,7 @@ def test_the_dashboard_follows_a_live_flight_and_its_mode_buttons_reach_the_co_p
     from playwright.sync_api import expect
 
     readme_png = os.environ.get("DASHBOARD_PNG")
-    config = ProxyConfig(pilots=["udpin:127.0.0.1:0"], stats_every_s=0)
-    with CopilotThread(config, options(mode="md-sc"), builtin_vehicle=True, speed=2.0) as service, \
-            flying(service, "novice-2", tmp_path / "pilot.log"):
-        page, errors = open_page(browser, service.api + "/")
-        expect(page.locator("#connection")).to_have_text("live")
+    with page_of_a_flight(browser, "/", tmp_path / "pilot.log") as (service, page, errors):
         expect(page.locator("#session-state")).to_have_text("active", timeout=60_000)
         expect(page.locator("#trainee")).to_have_text("novice-2")
         expect(page.locator("#assistance")).to_have_text(re.compile(r"^(50|90)%$"), timeout=20_000)  # a novice

@@ -1,16 +1,12 @@
 """The trainee's page, /fly: what the API adds for it (the vehicle in /skills and /stream, a task's
 path), then the page itself in headless Chromium, on a vehicle waiting with no task and during a
-real flight of ``copilot pilot`` through the service and the simulator.
-
-``FLY_PNG=docs/fly.png pytest tests/test_fly_page.py -k flight`` also writes the docs' screenshot
-there (``bench/fly_page.py`` makes it with the page's update rate).
+real flight of ``copilot pilot`` through the service and the simulator. (``bench/fly_page.py``
+measures the page's update rate in such a flight and makes the docs' screenshot.)
 """
 
 import io
 import json
-import os
 import re
-import shutil
 from types import SimpleNamespace
 
 import httpx
@@ -20,7 +16,7 @@ from bundles import trained_on_the_tasks
 from mavlink_helpers import sender
 from test_api import TOKEN, ServerThread, bundle, stepped  # noqa: F401 (bundle: its fixture)
 from test_copilot_e2e import CopilotThread, options
-from test_dashboard import browser, flying, needs_chromium, open_page, text  # noqa: F401 (browser: its fixture)
+from test_dashboard import browser, needs_chromium, open_page, page_of_a_flight, text  # noqa: F401 (browser: its fixture)
 
 from copilot.api import ApiError, CopilotState
 from copilot.conventions import DT
@@ -90,6 +86,12 @@ def shot(page) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(page.locator("#view").screenshot())).convert("RGB"), dtype=float)
 
 
+MOVED = """([vehicle, target]) => {  // the vehicle 0.5 m on, and the marker on along the path
+    const view = document.getElementById('view'), now = JSON.parse(view.dataset.vehicle);
+    return Math.hypot(...now.map((x, i) => x - vehicle[i])) > 0.5 && view.dataset.target !== JSON.stringify(target);
+}"""
+
+
 def dataset(page, name: str):
     return json.loads(page.locator("#view").get_attribute(f"data-{name}"))
 
@@ -116,30 +118,18 @@ def test_without_a_task_the_page_shows_the_vehicle_and_says_no_task_is_armed(bro
 def test_during_a_flight_the_page_follows_the_vehicle_along_the_path(browser, tmp_path):
     from playwright.sync_api import expect
 
-    docs_png = os.environ.get("FLY_PNG")
-    config = ProxyConfig(pilots=["udpin:127.0.0.1:0"], stats_every_s=0)
-    with CopilotThread(config, options(mode="md-sc"), builtin_vehicle=True, speed=2.0) as service, \
-            flying(service, "novice-2", tmp_path / "pilot.log"):
-        page, errors = open_page(browser, service.api + "/fly")
-        expect(page.locator("#connection")).to_have_text("live")
+    with page_of_a_flight(browser, "/fly", tmp_path / "pilot.log") as (_, page, errors):
         expect(page.locator("#task")).to_have_text("task C", timeout=30_000)  # the pilot armed the session
         expect(page.locator("#elapsed")).to_have_text(re.compile(r"^0:0\d of 1:2\d$"), timeout=60_000)  # started
         expect(page.locator("#banner")).to_be_hidden()
         expect(page.locator("#assistance")).to_have_text(re.compile(r"^(50|90)%$"), timeout=20_000)  # a novice
-        before = dict(vehicle=dataset(page, "vehicle"), target=dataset(page, "target"), pixels=shot(page),
-                      subskill=text(page, "#subskill"), elapsed=text(page, "#elapsed"))
+        before = {"vehicle": dataset(page, "vehicle"), "target": dataset(page, "target"), "pixels": shot(page),
+                  "subskill": text(page, "#subskill"), "elapsed": text(page, "#elapsed")}
         expect(page.locator("#elapsed")).not_to_have_text(before["elapsed"], timeout=10_000)
-        page.wait_for_timeout(1000)
-        vehicle, target = dataset(page, "vehicle"), dataset(page, "target")
-        assert np.linalg.norm(np.subtract(vehicle, before["vehicle"])) > 0.05, (vehicle, before)  # it moved
-        assert target != before["target"]  # the point of now moved on along the path
-        assert np.abs(shot(page) - before["pixels"]).mean() > 1  # and the view with them
+        page.wait_for_function(MOVED, arg=[before["vehicle"], before["target"]], timeout=30_000)  # a hover ends
+        assert np.abs(shot(page) - before["pixels"]).mean() > 1  # and the view moved with them
         assert text(page, "#subskill") in SUBSKILL_NAMES
         expect(page.locator("#subskill")).not_to_have_text(before["subskill"], timeout=30_000)  # a new sub-skill
         assert text(page, "#assistance") != "-" and re.fullmatch(r"\d+\.\d m", text(page, "#offset"))
-        if docs_png:  # the docs' picture: well into the task
-            expect(page.locator("#elapsed")).to_have_text(re.compile(r"^0:[3-5]\d of"), timeout=90_000)
-            page.screenshot(path=tmp_path / "fly.png")
-            shutil.copy(tmp_path / "fly.png", docs_png)
         assert not errors, errors
     expect(page.locator("#connection")).to_have_text("disconnected")
