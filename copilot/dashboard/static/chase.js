@@ -17,9 +17,10 @@ const KEEP_M = 0.1;  // the path's tube takes a point every 0.1 m: a hover's tic
 const RADIAL = 6;  // sides of the path's tube
 const SCALE = { min: 0.4, slow_ms: 30, quick_ms: 12, every_ms: 1000 };  // adapt(): the resolution's bounds and pace
 const SKY = 0xdde9f5;
-const GROUND_M = 200, GRID_M = 5;  // m: how far the ground's grid reaches (past the fog's end), its squares
+const GRID_M = 5, REACH_M = 80;  // the ground grid's squares; how far it reaches around the camera (the fog's end)
 
 const wrap = (angle) => Math.atan2(Math.sin(angle), Math.cos(angle));
+const snap = (metres) => GRID_M * Math.round(metres / GRID_M);
 
 // A polyline as a three.js curve whose parameter runs evenly over its points (not its length),
 // so the tube built from it has one segment per point and a point's segment is its index.
@@ -39,12 +40,13 @@ class Polyline extends THREE.Curve {
   getTangentAt(u, target) { return this.getTangent(u, target); }
 }
 
-// The ground's grid, GRID_M squares out to GROUND_M, as lines GRID_M long: software-rendered
-// Chromium lost whole lines that passed behind the camera, and a textured ground cost it 10x more.
+// The ground's grid around the camera (draw() moves it along), GRID_M squares out to REACH_M, as
+// lines GRID_M long: software-rendered Chromium lost whole lines that passed behind the camera, a
+// textured ground cost it 10x more, and each line it draws costs: this is the least that reads.
 function grid() {
   const points = [];
-  for (let a = -GROUND_M; a <= GROUND_M; a += GRID_M) {
-    for (let b = -GROUND_M; b < GROUND_M; b += GRID_M) {
+  for (let a = -REACH_M; a <= REACH_M; a += GRID_M) {
+    for (let b = -REACH_M; b < REACH_M; b += GRID_M) {
       points.push(a, 0, b, a, 0, b + GRID_M, b, 0, a, b + GRID_M, 0, a);
     }
   }
@@ -87,14 +89,15 @@ export class ChaseView {
     container.append(this.renderer.domElement);
     this.scene = new THREE.Scene();
     this.scene.background = new THREE.Color(SKY);
-    this.scene.fog = new THREE.Fog(SKY, 50, 180);
+    this.scene.fog = new THREE.Fog(SKY, 0.4 * REACH_M, REACH_M);
     this.scene.add(new THREE.HemisphereLight(0xffffff, 0x7c8a6a, 2.2), new THREE.DirectionalLight(0xffffff, 1.2));
     this.camera = new THREE.PerspectiveCamera(60, 1, 0.3, 400);
 
-    const ground = new THREE.Mesh(new THREE.PlaneGeometry(4 * GROUND_M, 4 * GROUND_M).rotateX(-Math.PI / 2),
+    const ground = new THREE.Mesh(new THREE.PlaneGeometry(20 * REACH_M, 20 * REACH_M).rotateX(-Math.PI / 2),
       new THREE.MeshBasicMaterial({ color: 0xc9d8bd }));
     ground.position.y = -0.1;  // under the grid, far enough for the depth buffer out to the fog
-    this.scene.add(ground, grid());
+    this.grid = grid();
+    this.scene.add(ground, this.grid);
 
     this.world = new THREE.Group();  // NED from here down
     this.world.matrixAutoUpdate = false;
@@ -128,7 +131,7 @@ export class ChaseView {
     this.frames = 0;
     this.seen = null;  // what the last update showed
     this.pending = false;
-    this.waited = 0;  // ms a frame waits for its turn, smoothed
+    this.took = 0;  // ms a frame holds the page, smoothed
     this.adapted = 0;  // when the scale last changed, ms
     new ResizeObserver(() => this.resize()).observe(container);
     this.resize();
@@ -207,10 +210,9 @@ export class ChaseView {
   draw() {
     if (this.pending) return;
     this.pending = true;
-    const asked = performance.now();
     requestAnimationFrame(() => {
       this.pending = false;
-      this.adapt(performance.now() - asked);
+      const start = performance.now();
       const at = this.vehicle.visible ? this.vehicle.position : new THREE.Vector3(0, 0, 0);
       const yaw = this.yaw ?? 0, forward = new THREE.Vector3(Math.cos(yaw), Math.sin(yaw), 0);
       const eye = at.clone().addScaledVector(forward, -CHASE.back).add(new THREE.Vector3(0, 0, -CHASE.up));
@@ -218,20 +220,22 @@ export class ChaseView {
       this.world.updateMatrixWorld(true);
       this.camera.position.copy(this.world.localToWorld(eye));
       this.camera.lookAt(this.world.localToWorld(look));
+      this.grid.position.set(snap(this.camera.position.x), 0, snap(this.camera.position.z));
       this.renderer.render(this.scene, this.camera);
       this.container.dataset.frames = String(++this.frames);
+      setTimeout(() => this.adapt(performance.now() - start));  // runs once the frame has been handed on
     });
   }
 
-  // A frame that waited long for its turn (a software renderer, a busy machine: the last frame is
-  // still being drawn) lowers the resolution, down to SCALE.min; quick ones raise it again. So the
-  // view keeps up with the stream, sharper or blurrier, rather than falling behind it.
-  adapt(waited) {
-    this.waited += 0.2 * (waited - this.waited);
+  // A frame that held the page long (a software renderer, a busy machine) lowers the resolution,
+  // down to SCALE.min; quick ones raise it again. So the view keeps up with the stream, sharper or
+  // blurrier, rather than falling behind it and taking the CPU the co-pilot needs.
+  adapt(took) {
+    this.took += 0.2 * (took - this.took);
     const now = performance.now();
     if (now - this.adapted < SCALE.every_ms) return;
-    const scale = this.waited > SCALE.slow_ms ? Math.max(SCALE.min, this.scale * 0.8)
-      : this.waited < SCALE.quick_ms ? Math.min(1, this.scale * 1.1) : this.scale;
+    const scale = this.took > SCALE.slow_ms ? Math.max(SCALE.min, this.scale * 0.8)
+      : this.took < SCALE.quick_ms ? Math.min(1, this.scale * 1.1) : this.scale;
     if (scale === this.scale) return;
     this.scale = scale;
     this.adapted = now;
