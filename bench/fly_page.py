@@ -7,8 +7,8 @@ through it. Two windows of --seconds in the same flight:
 - without the page, from 15 s into the session: the co-pilot's late ticks, and the messages a
   plain WebSocket client gets from `/stream`;
 - with headless Chromium (Debian's, through Playwright) on `/fly` at 1280x800, from --at
-  seconds: the same two, plus the stream messages the page handled, the frames its chase view
-  drew and the resolution it settled at (chase.js lowers it while frames wait).
+  seconds: the same two, plus the stream messages the page received, the frames its chase view
+  drew and the resolution it settled at (chase.js lowers it while frames are slow).
 
 Then it writes the page's screenshot to --out.
 
@@ -21,6 +21,7 @@ import argparse
 import asyncio
 import contextlib
 import json
+import os
 import shutil
 import sys
 import time
@@ -33,11 +34,6 @@ from copilot.service import Copilot, CopilotOptions
 
 PROFILE, TASK = "novice-2", "C"
 BASELINE_AT = 15.0  # s into the session: the window without the page
-COUNTING = """() => {  // stream messages handled: each one writes the view's data-vehicle
-    window.handled = 0;
-    new MutationObserver((records) => { handled += records.filter((r) => r.attributeName === 'data-vehicle').length; })
-        .observe(document.getElementById('view'), {attributes: true});
-}"""
 
 
 class Flight:
@@ -83,7 +79,7 @@ class Flight:
                 with contextlib.suppress(TimeoutError):
                     json.loads(await asyncio.wait_for(ws.recv(), left))
                     received += 1
-        return {"late": self.late() - late, "messages_per_s": received / seconds}
+        return {"late": self.late() - late, "messages_per_s": received / seconds, "load": os.getloadavg()[0]}
 
 
 async def run(args) -> tuple[dict, dict]:
@@ -94,17 +90,17 @@ async def run(args) -> tuple[dict, dict]:
         without = await flight.window(args.seconds)
         browser = await playwright.chromium.launch(executable_path=shutil.which("chromium"), args=["--no-sandbox"])
         page = await browser.new_page(viewport={"width": 1280, "height": 800})
-        errors = []
+        errors, received = [], []  # the page's uncaught errors; when each stream message reached it
         page.on("pageerror", lambda error: errors.append(str(error)))
+        page.on("websocket", lambda ws: ws.on("framereceived", lambda _: received.append(time.monotonic())))
         await page.goto(flight.copilot.api_url + "/fly")
         await flight.until(args.at)
-        await page.evaluate(COUNTING)
         view = page.locator("#view")
         frames = int(await view.get_attribute("data-frames"))
         start = time.monotonic()
         with_page = await flight.window(args.seconds)
         elapsed = time.monotonic() - start
-        with_page.update(handled_per_s=await page.evaluate("handled") / elapsed,
+        with_page.update(page_messages_per_s=sum(start <= t <= start + elapsed for t in received) / elapsed,
                          frames_per_s=(int(await view.get_attribute("data-frames")) - frames) / elapsed,
                          scale=await view.get_attribute("data-scale") or "1.00")
         await page.screenshot(path=args.out)
@@ -124,9 +120,10 @@ def main() -> None:
     ticks = round(args.seconds / DT)
     print(f"/fly during {PROFILE}'s flight of task {TASK}, two {args.seconds:g} s windows ({ticks} ticks each):")
     print(f"                                  without the page (at {BASELINE_AT:g} s)   with it (at {args.at:g} s)")
+    print(f"  machine load (1 min)            {without['load']:>10.1f}                  {with_page['load']:>6.1f}")
     print(f"  co-pilot ticks late             {without['late']:>10}                  {with_page['late']:>6}")
     print(f"  /stream messages to a client    {without['messages_per_s']:>10.1f}/s                {with_page['messages_per_s']:>6.1f}/s")
-    print(f"  stream messages the page handled                                {with_page['handled_per_s']:>6.1f}/s"
+    print(f"  /stream messages to the page                                    {with_page['page_messages_per_s']:>6.1f}/s"
           "  (target >= 20)")
     print(f"  chase-view frames drawn                                         {with_page['frames_per_s']:>6.1f}/s"
           f"  at {with_page['scale']} of full resolution")

@@ -86,6 +86,12 @@ def shot(page) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(page.locator("#view").screenshot())).convert("RGB"), dtype=float)
 
 
+def scene_colours(pixels: np.ndarray) -> int:
+    """Distinct colours in the view's lower middle, where no panel lies: the ground, its grid and its fog."""
+    h, w, _ = pixels.shape
+    return len(np.unique(pixels[int(0.45 * h):int(0.9 * h), int(0.3 * w):int(0.7 * w)].reshape(-1, 3), axis=0))
+
+
 MOVED = """([vehicle, target]) => {  // the vehicle 0.5 m on, and the marker on along the path
     const view = document.getElementById('view'), now = JSON.parse(view.dataset.vehicle);
     return Math.hypot(...now.map((x, i) => x - vehicle[i])) > 0.5 && view.dataset.target !== JSON.stringify(target);
@@ -109,7 +115,8 @@ def test_without_a_task_the_page_shows_the_vehicle_and_says_no_task_is_armed(bro
         expect(page.locator("#altitude")).to_have_text("0.0 m")  # on the ground, telemetry shown
         page.wait_for_function("() => Number(document.getElementById('view').dataset.frames) >= 1")
         assert dataset(page, "vehicle") == pytest.approx([0, 0, 0], abs=0.05) and dataset(page, "target") is None
-        assert len(np.unique(shot(page).reshape(-1, 3), axis=0)) > 50  # a scene drawn, not a blank canvas
+        page.wait_for_timeout(1500)  # past the first frames, and a change of resolution after them
+        assert scene_colours(shot(page)) > 10  # a scene drawn, not a blank canvas
         assert not errors, errors
 
 
@@ -127,7 +134,8 @@ def test_during_a_flight_the_page_follows_the_vehicle_along_the_path(browser, tm
                   "subskill": text(page, "#subskill"), "elapsed": text(page, "#elapsed")}
         expect(page.locator("#elapsed")).not_to_have_text(before["elapsed"], timeout=10_000)
         page.wait_for_function(MOVED, arg=[before["vehicle"], before["target"]], timeout=30_000)  # a hover ends
-        assert np.abs(shot(page) - before["pixels"]).mean() > 1  # and the view moved with them
+        after = shot(page)
+        assert np.abs(after - before["pixels"]).mean() > 1 and scene_colours(after) > 10  # and the view with them
         assert text(page, "#subskill") in SUBSKILL_NAMES
         expect(page.locator("#subskill")).not_to_have_text(before["subskill"], timeout=30_000)  # a new sub-skill
         assert text(page, "#assistance") != "-" and re.fullmatch(r"\d+\.\d m", text(page, "#offset"))

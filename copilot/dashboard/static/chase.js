@@ -15,7 +15,9 @@ const CHASE = { back: 6, up: 2.2, look: 5, follow: 0.2 };  // m behind, above, l
 const AHEAD_S = 8;  // s of path drawn bright from the point of now
 const KEEP_M = 0.1;  // the path's tube takes a point every 0.1 m: a hover's ticks share one
 const RADIAL = 6;  // sides of the path's tube
-const SCALE = { min: 0.4, slow_ms: 30, quick_ms: 12, every_ms: 1000 };  // adapt(): the resolution's bounds and pace
+// adapt(): the resolution's floor, what a slow and a quick frame take, how often it may change, and the
+// first frames it leaves alone (they compile the shaders)
+const SCALE = { min: 0.4, slow_ms: 30, quick_ms: 12, every_ms: 1000, warm_frames: 5 };
 const SKY = 0xdde9f5;
 const GRID_M = 5, REACH_M = 80;  // the ground grid's squares; how far it reaches around the camera (the fog's end)
 
@@ -82,9 +84,9 @@ export class ChaseView {
   // Throws where the browser has no WebGL.
   constructor(container, colours) {
     this.container = container;
-    this.renderer = new THREE.WebGLRenderer({ antialias: false });
+    this.renderer = new THREE.WebGLRenderer({ antialias: false });  // a software renderer pays 4x a pixel for it
     this.ratio = Math.min(window.devicePixelRatio, 2);  // pixels per CSS pixel at full resolution
-    this.scale = 1;  // of that resolution, lowered while frames wait (adapt)
+    this.scale = 1;  // of that resolution, lowered while frames are slow (adapt)
     this.renderer.setPixelRatio(this.ratio);
     container.append(this.renderer.domElement);
     this.scene = new THREE.Scene();
@@ -231,6 +233,7 @@ export class ChaseView {
   // down to SCALE.min; quick ones raise it again. So the view keeps up with the stream, sharper or
   // blurrier, rather than falling behind it and taking the CPU the co-pilot needs.
   adapt(took) {
+    if (this.frames <= SCALE.warm_frames) return;
     this.took += 0.2 * (took - this.took);
     const now = performance.now();
     if (now - this.adapted < SCALE.every_ms) return;
@@ -240,7 +243,8 @@ export class ChaseView {
     this.scale = scale;
     this.adapted = now;
     this.renderer.setPixelRatio(this.ratio * scale);
-    this.renderer.setSize(this.container.clientWidth, this.container.clientHeight);
+    this.renderer.setSize(this.container.clientWidth, this.container.clientHeight);  // clears the canvas
     this.container.dataset.scale = scale.toFixed(2);
+    this.draw();
   }
 }

@@ -62,6 +62,7 @@ const distance = (a, b) => Math.hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]);
 function render(m) {
   $("subskill").textContent = m.subskill ? named(m.subskill) : "none yet";
   $("subskill-swatch").className = `swatch ${m.subskill ?? ""}`;
+  $("subskill-swatch").hidden = !m.subskill;
   $("assistance").textContent = percent(m.assistance);
   $("assistance-bar").style.width = `${100 * m.assistance}%`;
 
