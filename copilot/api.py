@@ -42,6 +42,7 @@ import time
 from bisect import bisect_left
 from typing import Literal
 
+import numpy as np
 from fastapi import FastAPI, WebSocket, WebSocketDisconnect
 from fastapi.responses import JSONResponse, PlainTextResponse, Response
 
@@ -116,7 +117,7 @@ class CopilotState:
         self.progress = None  # the service's ProgressRecorder, where sessions are stored
         manifest = None if core.bundle is None else core.bundle.manifest
         self.bundle = {"id": bundle_id(manifest), "metrics": None if manifest is None else manifest.get("metrics")}
-        self._paths: dict[str, bytes] = {}  # task -> its GET /tasks/{task}/path answer, built once
+        self._paths = {task: path_json(task, reference) for task, reference in core.references.items()}
 
     # -- reads --------------------------------------------------------------------------------
     def skills(self) -> dict:
@@ -156,15 +157,10 @@ class CopilotState:
         return {"position": _rounded(x[0:3], 3), "velocity": _rounded(x[3:6], 3), "attitude": _rounded(x[6:9], 4)}
 
     def task_path(self, task: str) -> bytes:
-        """The JSON of ``TaskPathReply`` for ``task``, serialised once (a task's path is ~4000 points)."""
-        if task not in self.core.references:
-            raise ApiError(404, f"no task {task!r} in this co-pilot's bundle"
-                                f" (it has {', '.join(sorted(self.core.references)) or 'none'})")
+        """The JSON of ``TaskPathReply`` for ``task``; 404 for a task the bundle lacks."""
         if task not in self._paths:
-            reference = self.core.references[task]  # [p, v, yaw] per tick
-            self._paths[task] = json.dumps({"task": task, "tick_s": DT,
-                                            "position": [_rounded(p, 2) for p in reference[:, :3]],
-                                            "yaw": _rounded(reference[:, 6], 3)}, separators=(",", ":")).encode()
+            raise ApiError(404, f"no task {task!r} in this co-pilot's bundle"
+                                f" (it has {', '.join(sorted(self._paths)) or 'none'})")
         return self._paths[task]
 
     def session(self) -> dict | None:
@@ -383,6 +379,13 @@ def make_app(state: CopilotState, token: str | None = None):
 
 def _rounded(values, digits: int) -> list[float]:
     return [round(float(v), digits) for v in values]
+
+
+def path_json(task: str, reference: np.ndarray) -> bytes:
+    """``TaskPathReply`` of a task's ``[p, v, yaw]`` reference as JSON. Built once, before the flight:
+    ~100 kB take ~10 ms, which a request answered on the proxy's loop would take from its ticks."""
+    return json.dumps({"task": task, "tick_s": DT, "position": np.round(reference[:, :3], 2).tolist(),
+                       "yaw": np.round(reference[:, 6], 3).tolist()}, separators=(",", ":")).encode()
 
 
 def parse_api_address(text: str, token: str | None) -> tuple[str, int]:
