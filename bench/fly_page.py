@@ -12,7 +12,7 @@ through it. Two windows of --seconds in the same flight:
 
 Then it writes the page's screenshot to --out.
 
-    PYTHONPATH=. .venv/bin/python bench/fly_page.py [--out docs/fly.png] [--at 40] [--seconds 5]
+    PYTHONPATH=. .venv/bin/python bench/fly_page.py [--out docs/fly.png] [--at 26] [--seconds 5]
 
 About 70 s. The stream sends 20 messages a second; the page draws at most one frame per message.
 """
@@ -113,7 +113,8 @@ async def run(args) -> tuple[dict, dict]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="docs/fly.png", help="screenshot to write (default: docs/fly.png)")
-    parser.add_argument("--at", type=float, default=40.0, help="session seconds when the page is measured (default: 40)")
+    parser.add_argument("--at", type=float, default=26.0,
+                        help="session seconds when the page is measured (default: 26, the screenshot then falls in a strafe)")
     parser.add_argument("--seconds", type=float, default=5.0, help="length of each window (default: 5)")
     args = parser.parse_args()
     without, with_page = asyncio.run(run(args))
