@@ -17,6 +17,10 @@ A file holds profiles; a profile gives a :class:`sim.pilots.Handling` per sub-sk
     delay = 0.14                     # s, reaction time
     gain = 1.0                       # share of the expert's correction, (0, 1]
     lag = 0.0                        # s, how late the plan's motion is followed
+    yaw_drift = 0.0                  # rad/s, unwanted yaw rate (a hover that turns)
+    side_drift = 0.0                 # m/s, unwanted sideways speed, + right (a hover that strafes)
+    vertical_drift = 0.0             # m/s, unwanted climb (+) or sink (-) (a strafe that ascends)
+    brake = 1.0                      # share of the plan's change of speed followed, [0, 1]
 
     [profile.ascend_descend]         # hover, turn, strafe, ascend_descend, slow_stop
     noise = { thrust = 8.0 }
@@ -24,8 +28,9 @@ A file holds profiles; a profile gives a :class:`sim.pilots.Handling` per sub-sk
     gain = 0.2
     lag = 1.2
 
+The drift keys are faults that look like another sub-skill flown well (:mod:`sim.pilots`).
 Anything else (an unknown sub-skill, channel or key, a missing name, a negative or
-non-finite value, a duplicate name) is a :class:`ProfileFileError` naming the file, the
+non-finite value, a ``brake`` outside [0, 1], a duplicate name) is a :class:`ProfileFileError` naming the file, the
 profile and the key. :func:`dump_profiles` writes the same format back (``all`` holding
 what the sub-skills share), so ``load -> dump -> load`` gives the same profiles.
 """
@@ -53,8 +58,9 @@ __all__ = [
     "shipped_file",
 ]
 
-SHIPPED_SETS = ("expert", "novice", "progressive", "uneven")
-"""The profile sets shipped in ``sim/profiles/<set>.toml``: training (expert, novice) and evaluation."""
+SHIPPED_SETS = ("expert", "novice", "progressive", "uneven", "confusable")
+"""The profile sets shipped in ``sim/profiles/<set>.toml``: training (expert, novice) and evaluation only
+(progressive, uneven, confusable)."""
 
 _FOLDER = Path(__file__).with_name("profiles")
 _HANDLING_KEYS = tuple(f.name for f in fields(Handling))

@@ -161,7 +161,8 @@ def test_commands_stay_inside_the_vehicle_limits():
 
 def test_profile_sets_follow_the_paper():
     sets = profile_sets()
-    assert {name: len(p) for name, p in sets.items()} == {"expert": 6, "novice": 6, "progressive": 10, "uneven": 3}
+    assert {name: len(p) for name, p in sets.items()} == {"expert": 6, "novice": 6, "progressive": 10, "uneven": 3,
+                                                          "confusable": 5}
     names = [p.name for ps in sets.values() for p in ps]
     assert len(set(names)) == len(names)
     # Pilots differ per sub-skill; experts are weak nowhere, novices everywhere.
@@ -178,6 +179,49 @@ def test_profile_sets_follow_the_paper():
     assert all(0 < len(w) < len(SUBSKILLS) for w in weak) and set().union(*weak) == set(SUBSKILLS)
     assert get_profile("uneven-2").weak_subskills == ("ascend_descend", "slow_stop")  # paper Fig. 4, pilot 2
     assert get_profile("novice-2") is sets["novice"][1]
+    # Each confusable pilot is weak in one or two sub-skills, by a drift fault alone.
+    assert all(1 <= len(p.weak_subskills) <= 2 for p in sets["confusable"])
+    assert all(not h.is_weak(s) for p in sets["confusable"] for s, h in zip(SUBSKILLS, p.handling)
+               if s not in p.weak_subskills)
+
+
+def _segments(task, subskill):
+    return [seg for seg in task.segments if seg.subskill == subskill]
+
+
+def test_drift_faults_are_another_subskills_motion_flown_steadily():
+    """A hover that yaws turns at the drift rate, one that slides moves sideways at the drift speed, a strafe
+    that climbs rises, a slow stop without braking carries on: each tracked as steadily as an expert."""
+    task = get_task("C")
+    faults = {"yaw": Handling(yaw_drift=0.3), "side": Handling(side_drift=0.6),
+              "climb": Handling(vertical_drift=0.5), "coast": Handling(brake=0.0)}
+    where = {"yaw": "hover", "side": "hover", "climb": "strafe", "coast": "slow_stop"}
+    profiles = [PilotProfile(name, "test", tuple(h if s == where[name] else Handling() for s in SUBSKILLS))
+                for name, h in faults.items()]
+    expert = PilotProfile("expert-like", "test", (Handling(),) * len(SUBSKILLS))
+    pilots = Pilots([*profiles, expert], task, np.random.default_rng(0))
+    trace = rollout(start_state(task, len(profiles) + 1), lambda k, x: pilots.command(x, k), len(task))
+    x = trace.states
+    hover = max(_segments(task, "hover"), key=lambda seg: seg.stop - seg.start)
+    mid = slice(hover.start + 50, hover.stop - 5)  # past the first second, when the drift has built up
+    yaw_rate = np.diff(np.unwrap(x[0, mid, 8])) / DT
+    assert abs(np.median(yaw_rate) - 0.3) < 0.03
+    heading = x[1, mid, 8]
+    right = np.column_stack([-np.sin(heading), np.cos(heading)])
+    assert abs(np.median(np.sum(x[1, mid, 3:5] * right, axis=1)) - 0.6) < 0.06
+    strafe = _segments(task, "strafe")[0]
+    climbed = -(x[2, strafe.stop - 1, 2] - x[2, strafe.start, 2]) + (task.position[strafe.stop - 1, 2]
+                                                                       - task.position[strafe.start, 2])
+    assert abs(climbed - 0.5 * strafe.duration) < 0.4
+    stop = _segments(task, "slow_stop")[0]
+    entry = np.linalg.norm(task.velocity[stop.start, :2])
+    assert np.linalg.norm(x[3, stop.stop - 10, 3:5]) > 0.8 * entry > 1.0  # still at speed where it should stop
+    # Steady: the faulty pilots' stick moves no more than the expert's, and they are weak where they drift.
+    sticks = np.abs(np.diff(trace.controls[:, :, :3], axis=1)).mean(axis=(1, 2))
+    assert (sticks[:-1] < 1.5 * sticks[-1]).all()
+    assert [p.weak_subskills for p in profiles] == [("hover",), ("hover",), ("strafe",), ("slow_stop",)]
+    # Without a drift the plan is the task's own, exactly.
+    np.testing.assert_array_equal(pilots.course.position[-1], task.position)
 
 
 def test_bad_profiles_and_states_are_refused():
@@ -188,6 +232,10 @@ def test_bad_profiles_and_states_are_refused():
     with pytest.raises(ValueError, match=r"turn\.noise\.yaw_rate: must be finite"):
         PilotProfile("bad", "test", tuple(Handling((1, 1, float("nan"), 1)) if s == "turn" else Handling()
                                           for s in SUBSKILLS))
+    for handling, message in ((Handling(brake=1.5), r"hover\.brake: must be between 0 and 1"),
+                              (Handling(side_drift=float("inf")), r"hover\.side_drift: must be finite")):
+        with pytest.raises(ValueError, match=message):
+            PilotProfile("bad", "test", (handling,) + (Handling(),) * 4)
     pilots = Pilots(profile_sets()["expert"][:2], get_task("A"), np.random.default_rng(0))
     with pytest.raises(ValueError, match="expected states"):
         pilots.command(hover_state(3), 0)
