@@ -39,9 +39,10 @@ uneven pilot's weakness shows in its weak sub-skills' own channels and errors.
 Profiles are data: TOML files (``sim/profiles/*.toml``, schema in :mod:`sim.profile_files`
 and the README). ``expert-1..6`` and ``novice-1..6`` are for training; ``progressive-1..10``
 (novice-like to expert-like), ``uneven-1..3`` (strong in some sub-skills, weak in others) and
-``confusable-1..5`` (expert-like but for one or two drift faults) for evaluation only. ``Pilots`` flies a batch of profiles on one task at once, one call per
-tick, in closed loop on whatever state it is given (assisted or not), so it can fly with the
-co-pilot blending its commands. The pilot knows the plan it flies, so the sub-skill it is
+``confusable-1..5`` (expert-like but for one or two drift faults) for evaluation only.
+``Pilots`` flies a batch of profiles on one task at once, one call per tick, in closed loop
+on whatever state it is given (assisted or not), so it can fly with the co-pilot blending
+its commands. The pilot knows the plan it flies, so the sub-skill it is
 "in" is the task's designed segment at that tick (the learner never sees that label).
 """
 
