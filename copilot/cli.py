@@ -393,11 +393,12 @@ def _pilots_show(args) -> int:
 @command
 def _cmd_eval(sub) -> None:
     parser = sub.add_parser(
-        "eval", help="evaluate the co-pilot on the progressive and uneven pilots (paper Fig. 3, Table 2, Fig. 4)",
+        "eval", help="evaluate the co-pilot on the progressive, uneven and confusable pilots (paper Fig. 3, "
+        "Table 2, Fig. 4; paired CIs, targeting)",
         description="Fly the evaluation pilots in closed loop through the shipped decision core under each "
         "variant (nsc, sd-sc, md-sc, ...), with the same pilots and seeds for every variant, and write "
         "<out>/report.md with the tables and figures, the PNGs and runs/ticks Parquet files.")
-    parser.add_argument("scenario", choices=("progressive", "uneven", "all"), nargs="?", default="all",
+    parser.add_argument("scenario", choices=("progressive", "uneven", "confusable", "all"), nargs="?", default="all",
                         help="which scenario to run (default: all)")
     parser.add_argument("--over-mavlink", action="store_true",
                         help="instead: fly uneven-3 on task A through copilot demo and copilot pilot over UDP "
@@ -406,7 +407,9 @@ def _cmd_eval(sub) -> None:
     parser.add_argument("--bundle", default=None, help="model bundle folder (default: the shipped one)")
     parser.add_argument("--modes", nargs="+", default=None, metavar="VARIANT",
                         help="variants the uneven scenario compares (default: all; nsc always flies)")
-    parser.add_argument("--runs", type=_count, default=None, help="runs per profile per task (default: 10 / 6)")
+    parser.add_argument("--runs", type=_count, default=None,
+                        help="runs per profile per task (default: progressive 10, uneven 6, confusable 4, "
+                        "expert reference 2)")
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS, help="tasks (default: A B C)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the pilots' noise (default: 0)")
     parser.add_argument("--workers", type=_count, default=None, help="processes (default: every core)")
@@ -442,11 +445,11 @@ def _eval(args) -> int:
     if args.modes:
         config = dataclasses.replace(config, variants=tuple(args.modes))
     if args.quick:
-        config = dataclasses.replace(config, tasks=("A",), runs={"progressive": 1, "uneven": 1}, levels=(1, 4, 7, 10),
+        config = dataclasses.replace(config, tasks=("A",), runs=dict.fromkeys(config.runs, 1), levels=(1, 4, 7, 10),
                                      variants=args.modes and tuple(args.modes) or ("nsc", "sd-sc", "md-sc"),
                                      fig4=("A", "uneven-2", 0))
     if args.runs:
-        config = dataclasses.replace(config, runs={"progressive": args.runs, "uneven": args.runs})
+        config = dataclasses.replace(config, runs=dict.fromkeys(config.runs, args.runs))
     try:
         report = report_again(config) if args.report_only else evaluate(config)
     except ValueError as error:

@@ -122,16 +122,25 @@ def table2(records: Sequence[RunRecord], variants: Sequence[str], tasks: Sequenc
     return table
 
 
-def format_table2(table: dict[str, dict[str, Cell]], paper: bool = True) -> str:
-    """Markdown: per sub-skill and variant, error, reduction and assistance, the paper's beside."""
+def format_table2(table: dict[str, dict[str, Cell]], paper: bool = True, md_vs_sd: dict[str, object] | None = None,
+                  ) -> str:
+    """Markdown: per sub-skill and variant, error, reduction and assistance, the paper's beside.
+
+    ``md_vs_sd`` (sub-skill -> the paired MD-SC - SD-SC error difference with its CI) fills a column
+    on the md-sc rows.
+    """
+    diff = md_vs_sd is not None
     lines = ["| sub-skill | framework | error, m (mean +- std over runs) | per-tick std | vs NSC | assistance "
+             + ("| MD-SC - SD-SC error, m [95% CI] " if diff else "")
              + ("| paper error | paper vs NSC | paper assistance |" if paper else "|"),
-             "|---|---|---|---|---|---|" + ("---|---|---|" if paper else "")]
+             "|---|---|---|---|---|---|" + ("---|" if diff else "") + ("---|---|---|" if paper else "")]
     for s, row in table.items():
         for variant, c in row.items():
             reduction = "" if c.reduction is None else f"{c.reduction:+.1f}%"
             line = (f"| {s} | {variant} | {c.rmse:.2f} +- {c.rmse_std:.2f} | {c.tick_std:.2f} | {reduction} "
                     f"| {c.assistance:.2f} +- {c.assistance_std:.2f} |")
+            if diff:
+                line += f" {md_vs_sd.get(s, '') if variant == 'md-sc' else ''} |"
             if paper:
                 ref = PAPER_TABLE2.get(s, {}).get(variant)
                 if ref is None:

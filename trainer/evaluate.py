@@ -9,9 +9,15 @@ the PNGs and the Parquet results into ``out``.
 * uneven (paper Table 2, Fig. 4): ``uneven-1..3`` x ``runs`` (6) x tasks A, B, C under every
   variant: NSC, SD-SC, MD-SC, MD-SC with our smoothed authority, with the paper's argmax
   confidence rule, with the reference-aware discriminator, and the two ablations (the
-  unconditioned D with per-sub-skill memory, the conditional D with one global score).
+  unconditioned D with per-sub-skill memory, the conditional D with one global score);
+* confusable: ``confusable-1..5`` x ``runs`` (4) x tasks A, B, C under every variant, pilots
+  whose fault is another sub-skill's motion flown well, where only conditioning on the
+  sub-skill can tell the fault from good flying.
 
-The models were trained on the expert and novice sets only; these profiles are never tuned on.
+Each scenario but progressive gets paired differences with bootstrap CIs and the targeting
+metrics (:mod:`trainer.eval_stats`); the expert set flies under NSC alone (``runs["expert"]``,
+2) to say what error is expert-level. The models were trained on the expert and novice sets
+only; the evaluation profiles are never tuned on.
 """
 
 from __future__ import annotations
@@ -35,6 +41,7 @@ from trainer.eval_figures import (
     plot_progression,
 )
 from trainer.eval_report import (
+    Summary,
     format_reductions,
     format_table2,
     progression,
@@ -43,11 +50,22 @@ from trainer.eval_report import (
     table2,
     write_parquet,
 )
+from trainer.eval_stats import (
+    BOOTSTRAP_SEED,
+    RESAMPLES,
+    compare,
+    expert_levels,
+    format_paired,
+    format_targeting,
+    stated_differences,
+)
 
 __all__ = ["EvalConfig", "SCENARIOS", "evaluate", "report_again"]
 
-SCENARIOS = ("progressive", "uneven")
+SCENARIOS = ("progressive", "uneven", "confusable")
 PROGRESSIVE_VARIANTS = ("nsc", "md-sc")
+EXPERT_REFERENCE = "expert"
+"""The scenario name of the expert set's NSC flights: what error is expert-level, per sub-skill."""
 
 
 @dataclass(frozen=True)
@@ -62,8 +80,9 @@ class EvalConfig:
     """model bundle (default: the one shipped in the package)"""
     variants: tuple[str, ...] = tuple(VARIANTS)
     """decision-core variants the uneven scenario compares (NSC always flies too)"""
-    runs: dict[str, int] = field(default_factory=lambda: {"progressive": 10, "uneven": 6})
-    """runs per profile per task (paper III.C)"""
+    runs: dict[str, int] = field(default_factory=lambda: {"progressive": 10, "uneven": 6, "confusable": 4,
+                                                          "expert": 2})
+    """runs per profile per task (paper III.C); ``expert``: the NSC flights that set the expert level"""
     tasks: tuple[str, ...] = TASK_NAMES
     """tasks flown"""
     profiles: tuple[PilotProfile, ...] = ()
@@ -96,19 +115,37 @@ def _jobs(config: EvalConfig):
         profiles = [p for p in sets[scenario] if scenario != "progressive" or config.levels is None
                     or p.level in config.levels]
         jobs += plan(scenario, profiles, config.tasks, config.runs.get(scenario, 6), chosen, config.seed)
-    for group in dict.fromkeys(p.group for p in config.profiles):
+    groups = list(dict.fromkeys(p.group for p in config.profiles))
+    for group in groups:
         jobs += plan(group, sets[group], config.tasks, config.runs.get("uneven", 6), variants, config.seed)
+    if groups or set(config.scenarios) - {"progressive"}:  # the expert level the targeting metrics need
+        jobs += plan(EXPERT_REFERENCE, sets["expert"], config.tasks, config.runs.get("expert", 2), ("nsc",),
+                     config.seed)
     return jobs
 
 
-def _uneven_section(name: str, records: Sequence[RunRecord], variants, out: Path, config: EvalConfig) -> list[str]:
+def _uneven_section(name: str, records: Sequence[RunRecord], variants, out: Path, config: EvalConfig,
+                    levels: dict[str, float]) -> list[str]:
     summaries = [summarise(r) for r in records]
     mine = [r for r in records if r.job.scenario == name]
     lines = [f"## {name}: error and assistance per sub-skill (paper Table 2)", ""]
     for title, tasks in (("task C alone", ("C",)), ("all tasks pooled", None)):
         if tasks and not set(tasks) & set(config.tasks):
             continue
-        lines += [f"### {title}", "", format_table2(table2(mine, variants, tasks), paper=name == "uneven"), ""]
+        chosen = [s for s in summaries if tasks is None or s.task in tasks]
+        md_vs_sd = ({k: error for k, (error, _) in compare(chosen, "md-sc", "sd-sc").items()}
+                    if {"md-sc", "sd-sc"} <= set(variants) else None)
+        lines += [f"### {title}", "", format_table2(table2(mine, variants, tasks), paper=name == "uneven",
+                                                    md_vs_sd=md_vs_sd), ""]
+    lines += _paired_section(summaries, variants)
+    lines += ["### Targeting (all tasks pooled)", "",
+              "Weak sub-skills come from the profiles, not the models. Assistance is the mean 1 - alpha over "
+              "the ticks of the weak and of the strong sub-skills; needless: the share of all assistance given "
+              "in sub-skills the pilot already flies at expert level without correction (its NSC error no "
+              "worse than the worst expert pilot's: "
+              + ", ".join(f"{k} {v:.2f} m" for k, v in levels.items()) + "); missed need: the share of "
+              "weak-sub-skill ticks flown at alpha 1.", "",
+              format_targeting(mine, summaries, variants, levels), ""]
     lines += ["### Where the gain comes from (all tasks pooled)", "",
               "Error reduction against NSC @ mean assistance, per sub-skill. md-sc: the conditional D with a score "
               "per sub-skill; uncond-subskill: the unconditioned D with a score per sub-skill (z picks the memory); "
@@ -146,6 +183,19 @@ def _uneven_section(name: str, records: Sequence[RunRecord], variants, out: Path
         lines += [f"### An online run (paper Fig. 4): task {task}, {profile}, run {run + 1}", "",
                   f"![online run]({figure.name})", ""]
     return lines
+
+
+def _paired_section(summaries: Sequence[Summary], variants: Sequence[str]) -> list[str]:
+    """Every variant against md-sc and sd-sc on the same runs; the text names only differences whose CI excludes 0."""
+    lines = ["### Paired differences (all tasks pooled)", "",
+             "Each variant minus md-sc and minus sd-sc on the same runs (same pilot, task, run and hand): the "
+             "mean per-run difference in error and in assistance with its 95% bootstrap CI over runs "
+             f"({RESAMPLES:,} resamples, seed {BOOTSTRAP_SEED}) and the Wilcoxon signed-rank p-value. Bold: the CI "
+             "excludes 0.", ""]
+    for a, b in (("md-sc", "sd-sc"), ("md-sc-smooth", "md-sc"), ("md-sc-ref", "md-sc")):
+        if {a, b} <= set(variants):
+            lines += ["- " + stated_differences(compare(summaries, a, b), a, b)]
+    return lines + ["", format_paired(summaries, variants), ""]
 
 
 def _progressive_section(records: Sequence[RunRecord], out: Path, config: EvalConfig) -> list[str]:
@@ -201,9 +251,11 @@ def write_report(config: EvalConfig, bundle, records: Sequence[RunRecord], prove
     scenarios = {r.job.scenario for r in records}
     if "progressive" in scenarios:
         lines += _progressive_section(records, out, config)
+    levels = expert_levels(summarise(r) for r in records if r.job.scenario == EXPERT_REFERENCE)
     for name in [s for s in config.scenarios if s != "progressive"] + list(dict.fromkeys(p.group for p in config.profiles)):
         if name in scenarios:
-            lines += _uneven_section(name, [r for r in records if r.job.scenario == name], variants, out, config)
+            lines += _uneven_section(name, [r for r in records if r.job.scenario == name], variants, out, config,
+                                     levels)
     report = out / "report.md"
     report.write_text("\n".join(lines))
     return report
