@@ -22,7 +22,7 @@ import multiprocessing
 import os
 import zlib
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -44,7 +44,8 @@ VARIANTS: dict[str, dict] = {
     "uncond-subskill": {"mode": "md-sc", "discriminator": "unconditioned", "memory": "subskill"},
     "cond-global": {"mode": "md-sc", "discriminator": "conditional", "memory": "global"},
 }
-"""Decision-core configurations by name: DecisionConfig fields, ``confidence`` for its ScoreConfig.
+"""Decision-core configurations by name: DecisionConfig fields, ``confidence`` for its ScoreConfig,
+``tuning`` for fields of the authority mapping (candidates of ``bench/authority.py``).
 
 ``uncond-subskill`` and ``cond-global`` are issue 11's ablations of where MD-SC's gain comes from:
 the unconditioned D with a score kept per sub-skill (z only picks the memory), and the
@@ -95,6 +96,7 @@ def _config(variant: str):
     from copilot.skills.scores import ScoreConfig
 
     fields = dict(VARIANTS[variant])
+    fields.pop("tuning", None)
     confidence = fields.pop("confidence", None)
     if confidence is not None:
         fields["scores"] = ScoreConfig(confidence=confidence)
@@ -125,6 +127,8 @@ def fly_job(job: Job, bundle, x0: np.ndarray | None = None) -> list[RunRecord]:
     for variant in job.variants:
         passive = VARIANTS[variant]["mode"] == "nsc"
         core = DecisionCore(None if passive else bundle, _config(variant))
+        if "tuning" in VARIANTS[variant]:
+            core.authority = replace(core.authority, **VARIANTS[variant]["tuning"])
         if not passive:
             core.start_session(job.task, immediate=True)
         cores.append(core)
