@@ -4,7 +4,7 @@ The baseline in the same run is the same job under NSC alone (the pilots and the
 without the models), so the ratio is what the co-pilot costs per tick. ``--campaign`` also
 times the full ``copilot eval all`` campaign (target: <= 20 min on the 2-core machine) and prints
 the README's evaluation figures from it (Spearman per task, reductions and assistance per
-sub-skill).
+sub-skill, and where MD-SC differs from SD-SC by paired CIs on the uneven and confusable pilots).
 
     .venv/bin/python bench/eval.py [--campaign]
 """
@@ -20,6 +20,7 @@ from copilot.skills.bundle import load_bundle
 from sim.profile_files import get_profile
 from trainer.eval_campaign import Job, fly_job
 from trainer.eval_report import format_reductions, progression, read_records, summarise, table2
+from trainer.eval_stats import compare, stated_differences
 from trainer.evaluate import EvalConfig, evaluate
 
 TARGET_S = 20 * 60
@@ -56,6 +57,9 @@ def main() -> None:
             f"{task} {progression(summaries, task).spearman:+.2f}" for task in "ABC"))
         uneven = [r for r in records if r.job.scenario == "uneven"]
         print(format_reductions(table2(uneven, ("nsc", "sd-sc", "md-sc", "md-sc-smooth", "md-sc-argmax"))))
+        for scenario in ("uneven", "confusable"):
+            mine = [s for s in summaries if s.scenario == scenario]
+            print(f"{scenario}: " + stated_differences(compare(mine, "md-sc", "sd-sc"), "md-sc", "sd-sc"))
 
 
 if __name__ == "__main__":
