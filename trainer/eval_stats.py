@@ -187,9 +187,9 @@ def targeting(records: Sequence[RunRecord], summaries: Sequence[Summary], varian
     def mean(values: np.ndarray) -> float:
         return float(values.mean()) if values.size else float("nan")
 
-    total = assistance.sum()
+    total = assistance.sum()  # no expert level known (no expert flights) or no assistance: needless undefined
     return Targeting(mean(assistance[in_weak]), mean(assistance[~in_weak]),
-                     float(assistance[easy[designed]].sum() / total) if total > 0 else float("nan"),
+                     float(assistance[easy[designed]].sum() / total) if total > 0 and levels else float("nan"),
                      mean(alpha_one[in_weak]), expert_level)
 
 

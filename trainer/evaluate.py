@@ -143,7 +143,8 @@ def _uneven_section(name: str, records: Sequence[RunRecord], variants, out: Path
               "the ticks of the weak and of the strong sub-skills; needless: the share of all assistance given "
               "in sub-skills the pilot already flies at expert level without correction (its NSC error no "
               "worse than the worst expert pilot's: "
-              + ", ".join(f"{k} {v:.2f} m" for k, v in levels.items()) + "); missed need: the share of "
+              + (", ".join(f"{k} {v:.2f} m" for k, v in levels.items()) or "no expert flights in these results")
+              + "); missed need: the share of "
               "weak-sub-skill ticks flown at alpha 1.", "",
               format_targeting(mine, summaries, variants, levels), ""]
     lines += ["### Where the gain comes from (all tasks pooled)", "",
