@@ -9,6 +9,10 @@ paper warns of. ``SmoothAuthority`` keeps the same levels and thresholds but
 * stays at a level at least ``min_dwell_s`` before the next change,
 * moves alpha towards the level's value at most ``slew_per_s`` per second.
 
+Its defaults are the setting ``bench/authority.py`` picks on the pilots held out of training:
+at most 15 level switches per minute while giving up at most 10% of the step map's error
+reduction (figures in docs/evaluation.md).
+
 Both take ``update(score, now) -> alpha``; ``score`` None (nothing to judge yet) targets full
 authority, 1.0. They are sans-IO: time is passed in. Evaluation chooses which one ships. The
 thresholds and levels default to the paper's and can come from a bundle's manifest, where a
@@ -52,9 +56,9 @@ class SmoothAuthority:
     """Upper score bounds of each level but the last."""
     levels: tuple[float, ...] = AUTHORITY_LEVELS
     """alpha at each level, the last full authority (1.0)."""
-    hysteresis: float = 0.05
+    hysteresis: float = 0.1
     """Score margin past a threshold before the level changes."""
-    min_dwell_s: float = 1.0
+    min_dwell_s: float = 0.5
     """s at a level before it may change again."""
     slew_per_s: float = 1.0
     """Largest change of alpha per second (0.1 -> 1.0 takes 0.9 s)."""
