@@ -1,10 +1,14 @@
 """The co-pilot's REST API: live skills, the session, the mode, health and metrics.
 
 ``CopilotState`` is what the API reads and changes, a plain object over the decision core and
-the proxy's core, tested without sockets. ``make_app`` is the thin FastAPI adapter and
-``ApiServer`` runs it on uvicorn inside the proxy's own asyncio loop; every handler is a
-coroutine (FastAPI would run a plain ``def`` in a worker thread), so each runs between two
-proxy callbacks and needs no lock. Bad requests get a 4xx with a reason and
+the proxy's core, tested without sockets. The API does not share the co-pilot's time:
+``ApiServer`` runs uvicorn in a thread of its own with its own event loop, so a request is parsed,
+validated and answered there, never between two of the proxy's callbacks. The co-pilot calls
+``CopilotState.tick()`` on its own loop once a tick; that applies the changes the API queued
+(``change``: PUT /mode, POST, PUT and DELETE /session) and publishes a fresh ``snapshot()``, the one
+place that builds what the API reads (``read``). A handler reads the latest snapshot, a whole
+object swapped in at once, so it needs no lock; a change waits for the tick that applies it and
+answers its result. Bad requests get a 4xx with a reason and
 never touch the flight: a body is a pydantic model (unknown fields, wrong types and values
 outside the schema: 422), over ``MAX_BODY`` bytes it is refused unread (413), and what the core
 still refuses is a 400.
@@ -36,8 +40,12 @@ import hashlib
 import ipaddress
 import json
 import math
+import queue
+import threading
 import time
 from bisect import bisect_left
+from concurrent.futures import Future
+from functools import partial
 
 from fastapi import FastAPI, WebSocket, WebSocketDisconnect
 from fastapi.responses import JSONResponse, PlainTextResponse
@@ -54,6 +62,7 @@ from copilot.skills.decision import ALL_MODES, DecisionCore
 __all__ = ["ApiError", "ApiServer", "CopilotState", "LatencyHistogram", "make_app", "parse_api_address"]
 
 STREAM_HZ = 20.0
+CHANGE_TIMEOUT_S = 2.0  # a change not applied by then: the co-pilot's loop is not ticking
 MAX_ID = 2**31 - 1  # the store's ids are SQL INTEGERs: a larger one names nobody
 
 
@@ -111,10 +120,58 @@ class CopilotState:
         self.core, self.proxy, self.clock = core, proxy, clock
         self.latency = latency or LatencyHistogram()
         self.progress = None  # the service's ProgressRecorder, where sessions are stored
+        self.loop_monitor = None  # the service's LoopMonitor, the co-pilot loop's stalls
+        self.latest: dict | None = None  # the snapshot the API reads; replaced whole, never changed
+        self._changes: queue.SimpleQueue = queue.SimpleQueue()
         manifest = None if core.bundle is None else core.bundle.manifest
         self.bundle = {"id": bundle_id(manifest), "metrics": None if manifest is None else manifest.get("metrics")}
 
-    # -- reads --------------------------------------------------------------------------------
+    # -- the co-pilot's side: once a tick, on its loop -----------------------------------------
+    def snapshot(self) -> dict:
+        """What the API reads, by name: the one place it is built (a new read adds a key here)."""
+        return {"skills": self.skills(), "session": self.session(), "mode": self.mode(), "health": self.health(),
+                "metrics": self.metrics()}
+
+    def tick(self) -> None:
+        """Apply the queued changes, publish a fresh snapshot, then answer the changes (so a read
+        after a change's reply sees it)."""
+        answered = []
+        while True:
+            try:
+                change, future = self._changes.get_nowait()
+            except queue.Empty:
+                break
+            if future.set_running_or_notify_cancel():
+                try:
+                    answered.append((future, change(), None))
+                except Exception as error:  # an ApiError, or a bug: the request's answer, not the tick's
+                    answered.append((future, None, error))
+        self.latest = self.snapshot()
+        for future, result, error in answered:
+            if error is None:
+                future.set_result(result)
+            else:
+                future.set_exception(error)
+
+    # -- the API's side: any thread ---------------------------------------------------------
+    def read(self, name: str):
+        """``name`` of the latest snapshot; 503 before the co-pilot's first tick."""
+        latest = self.latest
+        if latest is None:
+            raise ApiError(503, "the co-pilot has not ticked yet")
+        return latest[name]
+
+    async def change(self, method, *args):
+        """``method(*args)`` applied on the co-pilot's loop at its next tick; its result (or its ApiError)."""
+        future: Future = Future()
+        self._changes.put((partial(method, *args), future))
+        try:
+            return await asyncio.wait_for(asyncio.wrap_future(future), CHANGE_TIMEOUT_S)
+        except TimeoutError:
+            raise ApiError(503, f"the co-pilot did not apply the change within {CHANGE_TIMEOUT_S:g} s "
+                                "(its loop is not ticking)") from None
+
+    # -- reads, built on the co-pilot's loop ----------------------------------------------------
     def skills(self) -> dict:
         d, session = self.core.last, self.core.sessions.current
         scores = (None,) * len(SUBSKILLS) if d is None else d.scores
@@ -175,6 +232,7 @@ class CopilotState:
             "bundle": self.bundle,
             "mode": self.core.mode,
             "progress": None if self.progress is None else self.progress.health(),
+            "loop": None if self.loop_monitor is None else self.loop_monitor.health(),
         }
 
     def metrics(self) -> str:
@@ -205,6 +263,8 @@ class CopilotState:
             lines.append("# TYPE copilot_progress_writes_total counter")
             lines += [f'copilot_progress_writes_total{{result="{k}"}} {self.progress.counts[k]}'
                       for k in ("stored", "failed")]
+        if self.loop_monitor is not None:
+            lines += self.loop_monitor.prometheus()
         return "\n".join(lines) + "\n"
 
     def _peer_metrics(self) -> list[str]:
@@ -251,7 +311,7 @@ class CopilotState:
         except ProgressStoreError as error:  # a database down answers 503, the flight goes on
             raise ApiError(503, str(error)) from None
 
-    # -- changes --------------------------------------------------------------------------------
+    # -- changes, applied on the co-pilot's loop (``change``) -----------------------------------
     def start_session(self, task: str, trainee: str = "", start: str = "at_start") -> dict:
         """Arm a session; ``start="now"`` starts its clock on the next tick (an instructor's "go")."""
         try:
@@ -289,36 +349,36 @@ def make_app(state: CopilotState, token: str | None = None):
 
     @app.get("/skills", response_model=SkillsReply)
     async def skills() -> dict:
-        return state.skills()
+        return state.read("skills")
 
     @app.get("/session", response_model=SessionReply)
     async def get_session() -> dict:
-        return {"session": state.session()}
+        return {"session": state.read("session")}
 
     @app.post("/session", status_code=201, response_model=SessionReply, responses=REFUSALS)
     @app.put("/session", status_code=201, response_model=SessionReply, responses=REFUSALS)
     async def start_session(body: SessionRequest) -> dict:
-        return {"session": state.start_session(body.task, body.trainee, body.start)}
+        return {"session": await state.change(state.start_session, body.task, body.trainee, body.start)}
 
     @app.delete("/session", response_model=SessionReply)
     async def stop_session() -> dict:
-        return {"session": state.stop_session()}
+        return {"session": await state.change(state.stop_session)}
 
     @app.get("/mode", response_model=ModeReply)
     async def get_mode() -> dict:
-        return state.mode()
+        return state.read("mode")
 
     @app.put("/mode", response_model=ModeReply, responses=REFUSALS)
     async def put_mode(body: ModeRequest) -> dict:
-        return state.set_mode(body.mode)
+        return await state.change(state.set_mode, body.mode)
 
     @app.get("/health")
     async def health() -> dict:
-        return state.health()
+        return state.read("health")
 
     @app.get("/metrics", response_class=PlainTextResponse)
     async def metrics() -> str:
-        return state.metrics()
+        return state.read("metrics")
 
     @app.get("/trainees", response_model=TraineesReply)
     async def trainees() -> dict:
@@ -337,7 +397,7 @@ def make_app(state: CopilotState, token: str | None = None):
         try:
             with contextlib.suppress(WebSocketDisconnect):
                 while not heard.done():
-                    await websocket.send_json(state.skills())
+                    await websocket.send_json(state.read("skills"))
                     await asyncio.wait([heard], timeout=1.0 / STREAM_HZ)
                 if heard.result()["type"] == "websocket.receive":
                     await websocket.close(1003, "this stream takes no messages")
@@ -371,28 +431,35 @@ def parse_api_address(text: str, token: str | None) -> tuple[str, int]:
 
 
 class ApiServer:
-    """uvicorn serving ``app`` in the running loop: ``await start()``, ``port``, ``await stop()``."""
+    """uvicorn serving ``app`` in a thread of its own with its own loop: ``await start()``, ``port``, ``await stop()``."""
 
     def __init__(self, app, host: str, port: int):
         import uvicorn
 
         class Server(uvicorn.Server):
             @contextlib.contextmanager
-            def capture_signals(self):  # the proxy's runner owns SIGINT and SIGTERM
+            def capture_signals(self):  # the service's runner owns SIGINT and SIGTERM
                 yield
 
         from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
 
         self.server = Server(uvicorn.Config(app, host=host, port=port, log_level="warning", lifespan="off",
                                             ws=cut_stalled_writers(WebSocketsSansIOProtocol), ws_max_size=MAX_MESSAGE))
-        self._task: asyncio.Task | None = None
+        self._thread: threading.Thread | None = None
+        self._error: BaseException | None = None
+
+    def _serve(self) -> None:
+        try:
+            asyncio.run(self.server.serve())
+        except BaseException as error:  # uvicorn exits (SystemExit) when it cannot bind
+            self._error = error
 
     async def start(self) -> None:
-        self._task = asyncio.create_task(self.server.serve())
+        self._thread = threading.Thread(target=self._serve, name="copilot-api", daemon=True)
+        self._thread.start()
         while not self.server.started:
-            if self._task.done():
-                self._task.result()  # raises why it could not start (address in use, ...)
-                raise OSError("the API server stopped before it started")
+            if not self._thread.is_alive():
+                raise OSError(f"the API server could not start: {self._error!r}")
             await asyncio.sleep(0.01)
 
     @property
@@ -400,7 +467,7 @@ class ApiServer:
         return self.server.servers[0].sockets[0].getsockname()[1]
 
     async def stop(self) -> None:
-        if self._task is not None:
+        if self._thread is not None:
             self.server.should_exit = True
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._task
+            await asyncio.to_thread(self._thread.join)
+            self._thread = None

@@ -198,6 +198,8 @@ class Proxy:
             record=self._record if self.tlog else None,
         )
         self.urls = dict(zip(pilot_names, config.pilots)) | {"vehicle": config.vehicle}
+        self.on_tick: Callable[[], None] | None = None
+        """Called on the loop once a tick, after the assist's (the API's changes and snapshot)."""
 
     def _record(self, raw: bytes) -> None:
         self.tlog.write(raw, time.time())
@@ -252,6 +254,8 @@ class Proxy:
                 await asyncio.sleep(max(0.0, next_tick - loop.time()))
                 now = time.monotonic()
                 self._dispatch(self.core.timer(now))
+                if self.on_tick is not None:
+                    self.on_tick()
                 if loop.time() >= next_stats:
                     next_stats = loop.time() + (self.config.stats_every_s or 1.0)
                     self._housekeeping(now)

@@ -1,10 +1,13 @@
-"""The co-pilot service: proxy + decision core + REST API in one asyncio loop (``copilot proxy``, ``copilot demo``).
+"""The co-pilot service: proxy + decision core on one asyncio loop, the REST API beside it (``copilot proxy``, ``copilot demo``).
 
 ``build_core`` loads the bundle and makes the decision core, before any socket opens, so a
 missing or invalid bundle is a clear error at start-up (``--mode nsc`` runs without one).
-``Copilot`` composes the rest: the ``Proxy`` with the co-pilot in its assist seam, the API on
-uvicorn in the same loop, the decision record, the ground-station announcements, and for the
-demo the built-in simulator (the one place ``copilot`` imports ``sim``).
+``Copilot`` composes the rest: the ``Proxy`` with the co-pilot in its assist seam, the decision
+record, the ground-station announcements, the loop's stall monitor, the API on uvicorn in its own
+thread (``copilot.api``), and for the demo the built-in simulator in a thread of its own with its
+own clock (``sim.endpoint.VehicleThread``; the one place ``copilot`` imports ``sim``). Every first
+call that costs (torch, the MPCs, the database, the Parquet writer) is made while composing,
+before the vehicle link opens, so no flight pays for one.
 """
 
 from __future__ import annotations
@@ -79,14 +82,15 @@ def build_core(options: CopilotOptions, vehicle):
 class Copilot:
     """The service's parts, composed; ``await start()``, then ``await run()`` until cancelled.
 
-    ``builtin_vehicle``: the simulator runs in this loop too, ``speed`` times real time (the
-    demo); the proxy then ticks ``speed`` times faster, so the decision core still steps once
-    per simulated 50 Hz tick.
+    ``builtin_vehicle``: the simulator runs beside it, in its own thread and loop, ``speed`` times
+    real time (the demo); the proxy then ticks ``speed`` times faster, so the decision core still
+    steps once per simulated 50 Hz tick.
     """
 
     def __init__(self, config: ProxyConfig, options: CopilotOptions, builtin_vehicle: bool = False,
                  speed: float = 1.0):
         from copilot.api import ApiServer, CopilotState, make_app, parse_api_address
+        from copilot.loop_monitor import LoopMonitor
         from copilot.skills.announce import Announcer
         from copilot.skills.assist import CopilotAssist
         from copilot.skills.blend import VehicleSpec
@@ -117,10 +121,13 @@ class Copilot:
 
             self.recorder = DecisionRecorder(options.record)
         self.proxy = Proxy(config, CopilotAssist(self.core, self._on_step, config.budget_s))
+        self.proxy.on_tick = self.state.tick
         self.state.proxy = self.proxy
+        self.monitor = self.state.loop_monitor = LoopMonitor()
         self.api = ApiServer(make_app(self.state, options.api_token), host, port)
         self._host = host
-        self._sim: asyncio.Task | None = None
+        self._vehicle = None  # the built-in simulator's VehicleThread
+        self._monitoring: asyncio.Task | None = None
 
     def _on_step(self, decision, seconds: float) -> None:
         self.state.latency.observe(seconds)
@@ -136,13 +143,17 @@ class Copilot:
         return f"http://{self._host}:{self.api.port}"
 
     async def start(self) -> None:
+        self._monitoring = asyncio.create_task(self.monitor.run())
         await self.proxy.start()
+        self.state.tick()  # the first snapshot, before the API answers
         await self.api.start()
         if self.params is not None:
-            from sim.endpoint import run_vehicle
+            from sim.endpoint import VehicleThread
+            from sim.vehicle import Vehicle
 
             link = f"udpout:127.0.0.1:{self.proxy.links['vehicle'].address[1]}"
-            self._sim = asyncio.create_task(run_vehicle([link], speed=self.speed, params=self.params))
+            self._vehicle = VehicleThread(Vehicle(self.params), [link], speed=self.speed)
+            self._vehicle.start()
 
     async def run(self) -> None:
         try:
@@ -152,10 +163,14 @@ class Copilot:
 
     async def close(self) -> None:
         """Stop everything; safe to call again."""
-        if self._sim is not None:
-            self._sim.cancel()
+        if self._vehicle is not None:
+            self._vehicle.stop()
+            self._vehicle = None
+        if self._monitoring is not None:
+            self._monitoring.cancel()
             with contextlib.suppress(asyncio.CancelledError):
-                await self._sim
+                await self._monitoring
+            self._monitoring = None
         await self.api.stop()
         self.proxy.close()
         if self.recorder is not None:

@@ -12,12 +12,18 @@ SET_ATTITUDE_TARGET advances exactly one 20 ms tick (``design.md``: one tick = o
 pilot command), which makes scripted flights fast and deterministic; when no setpoint
 has come for ``LOCKSTEP_IDLE`` wall seconds the clock runs free again, so heartbeats,
 commands and the offboard failsafe carry on while the pilot is away.
+
+``VehicleThread`` runs an endpoint in a thread of its own, with its own event loop and clock, as
+``copilot demo`` does: a stall of the co-pilot's loop then looks to the vehicle as it would to a
+real PX4. The vehicle keeps ticking, and its failsafe sees only the silence of setpoints.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
+import threading
 import time
 from collections.abc import Hashable, Sequence
 
@@ -27,7 +33,7 @@ from copilot.links import (  # the one transport layer
 from sim.dynamics import DT, MultirotorParams
 from sim.vehicle import ArmingChanged, CommandRejected, Home, InputDropped, ModeChanged, PeerSeen, Vehicle
 
-__all__ = ["DEFAULT_LINKS", "VehicleEndpoint", "run_vehicle", "serve"]
+__all__ = ["DEFAULT_LINKS", "VehicleEndpoint", "VehicleThread", "run_vehicle", "serve"]
 
 log = logging.getLogger("sim.endpoint")
 
@@ -156,6 +162,61 @@ class VehicleEndpoint:
         if refused.total() > self._reported_drops:
             log.warning("refused input so far: %s", dict(refused))
             self._reported_drops = refused.total()
+
+
+class VehicleThread:
+    """A ``VehicleEndpoint`` in its own thread and event loop: ``start()`` opens its links, ``stop()`` ends it.
+
+    A thread rather than a process: the vehicle keeps the demo's one process and its
+    in-process tests, and Python hands the GIL over every 5 ms (``sys.getswitchinterval``),
+    so a co-pilot busy in Python code delays a 20 ms vehicle tick by at most that.
+    """
+
+    def __init__(self, vehicle: Vehicle, links: Sequence[str], *, speed: float = 1.0, lockstep: bool = False):
+        self.endpoint = VehicleEndpoint(vehicle, links, speed=speed, lockstep=lockstep)
+        self._thread = threading.Thread(target=self._main, name="copilot-vehicle", daemon=True)
+        self._opened = threading.Event()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._task: asyncio.Task | None = None
+        self._error: BaseException | None = None
+        self.endpoints: list[Endpoint] = []
+
+    def start(self) -> list[Endpoint]:
+        """Start the thread, wait for the links; returns their endpoints (raises why they did not open)."""
+        self._thread.start()
+        self._opened.wait()
+        if self._error is not None:
+            self._thread.join()
+            raise self._error
+        return self.endpoints
+
+    def _main(self) -> None:
+        async def main() -> None:
+            self._loop, self._task = asyncio.get_running_loop(), asyncio.current_task()
+            try:
+                self.endpoints = await self.endpoint.open()
+            except BaseException as error:
+                self._error = error
+                raise
+            finally:
+                self._opened.set()
+            await self.endpoint.run()
+
+        try:
+            asyncio.run(main())
+        except asyncio.CancelledError:
+            pass
+        except BaseException as error:  # recorded for start(), or logged if the vehicle failed in flight
+            if self._error is None:
+                log.exception("the vehicle stopped: %s", error)
+
+    def stop(self) -> None:
+        """Cancel the vehicle's loop and wait for its links to close; safe to call again."""
+        if self._loop is not None and self._thread.is_alive():
+            with contextlib.suppress(RuntimeError):  # its loop closed meanwhile: it has stopped already
+                self._loop.call_soon_threadsafe(self._task.cancel)
+        if self._thread.ident is not None:
+            self._thread.join()
 
 
 async def run_vehicle(

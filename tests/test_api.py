@@ -85,27 +85,31 @@ def test_copilot_proxy_takes_the_token_from_the_environment_and_refuses_a_weak_o
 
 
 class ServerThread:
-    """An ApiServer on 127.0.0.1:0 in a thread with its own loop, stepping the core at 50 Hz meanwhile."""
+    """The co-pilot's side in a thread with its own loop: the core stepped at 50 Hz and the state ticked
+    after each step (the API's changes applied, its snapshot published), the ApiServer beside it."""
 
     def __init__(self, state, token=None):
         self.state, self.token = state, token
         self.ready = threading.Event()
 
     def __enter__(self):
-        threading.Thread(target=asyncio.run, args=(self._main(),), daemon=True).start()
+        self.thread = threading.Thread(target=asyncio.run, args=(self._main(),), daemon=True)
+        self.thread.start()
         assert self.ready.wait(10)
         return self
 
     async def _main(self):
         self.loop = asyncio.get_running_loop()
         self.server = ApiServer(make_app(self.state, self.token), "127.0.0.1", 0)
+        self.state.tick()
         await self.server.start()
         self.stopped = asyncio.Event()
         self.ready.set()
         core, x, i = self.state.core, self.state.core.last.x, 0
-        while not self.stopped.is_set():  # the proxy's ticks, on the same loop as the handlers
+        while not self.stopped.is_set():  # the proxy's ticks
             i += 1
             core.step(i * DT, x, np.array([0.0, 0.0, 0.0, 14.7]))
+            self.state.tick()
             await asyncio.sleep(DT)
         await self.server.stop()
 
@@ -115,6 +119,7 @@ class ServerThread:
 
     def __exit__(self, *exc):
         self.loop.call_soon_threadsafe(self.stopped.set)
+        self.thread.join(10)
 
 
 def test_a_real_uvicorn_server_answers_every_route(bundle):

@@ -203,13 +203,14 @@ def test_a_database_from_a_newer_version_or_no_database_at_all_is_refused_with_t
 
 
 class ApiThread:
-    """A real uvicorn server over ``state`` on 127.0.0.1:0, in a thread with its own loop."""
+    """A real uvicorn server over ``state`` on 127.0.0.1:0, and a thread with its own loop ticking the state."""
 
     def __init__(self, state):
         self.state, self.ready = state, threading.Event()
 
     def __enter__(self):
-        threading.Thread(target=asyncio.run, args=(self._main(),), daemon=True).start()
+        self.thread = threading.Thread(target=asyncio.run, args=(self._main(),), daemon=True)
+        self.thread.start()
         assert self.ready.wait(10)
         self.client = httpx.Client(base_url=f"http://127.0.0.1:{self.server.port}")
         return self.client
@@ -217,14 +218,18 @@ class ApiThread:
     async def _main(self):
         self.loop, self.stopped = asyncio.get_running_loop(), asyncio.Event()
         self.server = ApiServer(make_app(self.state), "127.0.0.1", 0)
+        self.state.tick()
         await self.server.start()
         self.ready.set()
-        await self.stopped.wait()
+        while not self.stopped.is_set():  # the co-pilot's ticks: reads see the store the test sets
+            self.state.tick()
+            await asyncio.sleep(0.02)
         await self.server.stop()
 
     def __exit__(self, *exc):
         self.client.close()
         self.loop.call_soon_threadsafe(self.stopped.set)
+        self.thread.join(10)
 
 
 def test_the_api_lists_trainees_and_refuses_a_bad_trainee_id_with_a_404_over_a_real_server(tmp_path):

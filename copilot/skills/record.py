@@ -120,6 +120,7 @@ class DecisionRecorder:
         self._file = open(self._stream_path, "wb", buffering=0)  # unbuffered: each batch goes to the OS at once
         fcntl.flock(self._file, fcntl.LOCK_EX)  # live: no other recorder's recover() touches it
         self._writer = pa.ipc.new_stream(self._file, self.schema)
+        pa.RecordBatch.from_pylist([], schema=self.schema)  # its first call imports pandas (~0.5 s): not mid-flight
         self._rows: list[dict] = []
         self.flush_every = flush_every  # s of the rows' t
 
