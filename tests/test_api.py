@@ -99,6 +99,10 @@ class ServerThread:
         return self
 
     async def _main(self):
+        import torch
+
+        torch.set_num_threads(1)  # per thread (OpenMP's): a new thread's first torch call at two costs up to a second
+        self.state.core.warm_up()  # on the thread that steps, as copilot.service.build_core does
         self.loop = asyncio.get_running_loop()
         self.server = ApiServer(make_app(self.state, self.token), "127.0.0.1", 0)
         self.state.tick()

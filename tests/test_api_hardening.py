@@ -104,7 +104,8 @@ def test_a_stream_client_that_talks_is_closed(server):
 
 def test_a_stream_client_that_never_reads_is_cut_off_with_bounded_buffers(server, client, monkeypatch):
     big = {"pad": "x" * 32768}  # fill the kernel's buffers in a second, not minutes
-    monkeypatch.setattr(server.state, "skills", lambda: big)
+    read = server.state.read  # what /stream sends: the snapshot's skills
+    monkeypatch.setattr(server.state, "read", lambda name: big if name == "skills" else read(name))
     monkeypatch.setattr(copilot.api, "STREAM_HZ", 1000.0)
     monkeypatch.setattr(copilot.api_security, "STALL_S", 0.5)
     connections = server.server.server.server_state.connections
