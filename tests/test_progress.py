@@ -249,6 +249,7 @@ def test_the_api_lists_trainees_and_refuses_a_bad_trainee_id_with_a_404_over_a_r
                             ("9" * 30, "no trainee with id 9999")):
             answer = client.get(f"/trainees/{bad}/progress")
             assert answer.status_code == 404 and reason in answer.json()["detail"], (bad, answer.text)
+        assert wait_for(lambda: client.get("/health").json()["progress"] is not None, 5)  # the next tick's snapshot
         assert client.get("/health").json()["progress"]["revision"] == "0001"
         assert 'copilot_progress_writes_total{result="failed"} 0' in client.get("/metrics").text
         page = client.get("/progress")
