@@ -1,16 +1,17 @@
 """What bad API requests cost the command flow: fallbacks per flight, quiet against abused.
 
 Each round flies the scripted 3 s flight of tests/test_copilot_e2e.py (a socket vehicle and
-pilot around a real co-pilot, fixed:0.5, the shipped bundle) twice: once quiet (the baseline),
-once while tests/api_abuse.py sends bad requests from its own process (every malformed body,
-a 1 GB declared body, a talking /stream client; about 100 a second). It prints each flight's
-fallbacks by reason and pilot frames answered, then the totals and the abused/quiet ratio of
-late ticks. The API shares the proxy's loop, so a request handled in the loop's thread holds
-the GIL the MPC's worker thread needs; ``late`` is where that shows.
+pilot around a real co-pilot, fixed:0.5, the shipped bundle) twice, back to back so both meet the
+same machine load: once quiet (the baseline), once while tests/api_abuse.py sends bad requests
+from its own process (every malformed body, a 1 GB declared body, a talking /stream client;
+about 100 a second). It prints each flight's fallbacks by reason and pilot frames answered, then
+the totals, and the late ticks of both, quiet and abused, side by side. The API runs in its own
+thread and loop (``copilot.api.ApiServer``): a request is parsed, refused and answered there,
+never on the co-pilot's loop, so abuse should add no ``late`` ticks; what it still costs is the
+CPU and GIL time its thread takes.
 
     .venv/bin/python bench/api_abuse.py [--rounds 4]
 """
-
 from __future__ import annotations
 
 import argparse
@@ -39,7 +40,9 @@ def main() -> None:
     for name, total in totals.items():
         print(f"total {name:7s} {dict(sorted(total.items()))}")
     quiet, abused = totals["quiet"]["late"], totals["abused"]["late"]
-    print(f"late ticks abused/quiet: {abused}/{quiet}" + (f" = {abused / quiet:.2f}" if quiet else ""))
+    ticks = totals["quiet"]["ticks"], totals["abused"]["ticks"]
+    print(f"late ticks: quiet {quiet}, abused {abused} (of {ticks[0]} and {ticks[1]} pilot commands)"
+          + (f" (abused/quiet {abused / quiet:.2f})" if quiet else ""))
 
 
 if __name__ == "__main__":

@@ -17,9 +17,9 @@ still refuses is a 400.
     GET  /session           the session (or null); POST|PUT {"task", "trainee", "start"} arms one; DELETE ends it
     GET  /mode              the mode; PUT {"mode": "sd-sc"} changes it
     GET  /health            links (receive buffers, per-peer counters), telemetry age, fallbacks, guard
-                            drops/repairs and signing drops by reason, bundle id and metrics
-    GET  /metrics           Prometheus text: ticks, fallbacks, guard, signing drops, decision latency, frames per
-                            link, per-peer traffic
+                            drops/repairs and signing drops by reason, bundle id and metrics, loop stalls
+    GET  /metrics           Prometheus text: ticks, fallbacks, guard, signing drops, decision latency, loop
+                            stalls, frames per link, per-peer traffic
     WS   /stream            /skills at 20 Hz
     GET  /trainees          trainees with stored sessions (``--progress-db``)
     GET  /trainees/{id}/progress   a trainee's sessions: per-sub-skill score, time, assistance, tracking error

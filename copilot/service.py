@@ -99,6 +99,7 @@ class Copilot:
         self.config, self.options, self.speed, self.params = config, options, speed, None
         vehicle = VehicleSpec(max_thrust=config.max_thrust)
         if builtin_vehicle:
+            import sim.endpoint  # noqa: F401 (imported now, not on the loop in start(): an import is a first call too)
             from sim.dynamics import MultirotorParams
 
             self.params = p = MultirotorParams()

@@ -98,7 +98,8 @@ def valid_attitude_target(rng: random.Random, mav, target_system: int = 1, targe
 
 
 class ProxyThread:
-    """A ``Proxy`` (and optionally the simulator) on real sockets, in a thread with its own loop.
+    """A ``Proxy`` on real sockets, in a thread with its own loop (and optionally the simulator in its own,
+    ``sim.endpoint.VehicleThread``, as ``copilot demo`` runs it).
 
     ``with ProxyThread(config) as proxy:`` starts it; ``proxy.port(name)`` is a link's bound
     port; leaving the block cancels everything and closes the tlog.
@@ -121,20 +122,21 @@ class ProxyThread:
             self.loop = asyncio.get_running_loop()
             self.proxy = Proxy(self.config, self.assist)
             await self.proxy.start()
-            tasks = [asyncio.create_task(self.proxy.run())]
+            vehicle = None
             if self.vehicle_links is not None:
-                from sim.endpoint import run_vehicle
+                from sim.endpoint import VehicleThread
+                from sim.vehicle import Vehicle
 
-                links = [url.format(vehicle_port=self.port("vehicle")) for url in self.vehicle_links]
-                tasks.append(asyncio.create_task(run_vehicle(links)))
+                vehicle = VehicleThread(Vehicle(), [url.format(vehicle_port=self.port("vehicle"))
+                                                    for url in self.vehicle_links])
+                vehicle.start()
             self.task = asyncio.current_task()
             self._ready.set()
             try:
-                await asyncio.gather(*tasks)
+                await self.proxy.run()
             finally:
-                for task in tasks:
-                    task.cancel()
-                await asyncio.gather(*tasks, return_exceptions=True)
+                if vehicle is not None:
+                    vehicle.stop()
 
         try:
             asyncio.run(run())
