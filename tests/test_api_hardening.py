@@ -161,7 +161,12 @@ class BadRequests:
         return self
 
     def __exit__(self, *exc):
-        out, _ = self.process.communicate(timeout=60)
+        try:
+            out, _ = self.process.communicate(timeout=60)  # it ends by itself after ``seconds``
+        finally:
+            if self.process.poll() is None:  # never left running past its test
+                self.process.kill()
+                self.process.communicate()
         assert self.process.returncode == 0
         self.result = json.loads(out)
 

@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 import yaml
 from ports import free_tcp_port, free_udp_port
+from processes import stop
 
 REPO = Path(__file__).resolve().parents[1]
 DOCKERFILE = REPO / "docker" / "Dockerfile"
@@ -165,8 +166,8 @@ def test_the_healthcheck_probes_a_real_api_with_the_token(tmp_path):
         assert probe(COPILOT_API_TOKEN="wrong") == 1  # the token came from the environment, and is required
         assert probe(COPILOT_API_TOKEN="") == 1
     finally:
-        process.send_signal(signal.SIGINT)
-        assert process.wait(timeout=15) == 0
+        stop(process, signal.SIGINT, 15)
+        assert process.returncode == 0
 
 
 def docker_daemon() -> str | None:

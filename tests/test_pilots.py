@@ -9,6 +9,7 @@ import sys
 import numpy as np
 import pytest
 from ports import free_udp_port
+from processes import stop
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim.dynamics import DT, MultirotorParams, hover_state
@@ -262,8 +263,7 @@ def test_copilot_pilot_flies_the_simulator_over_real_udp():
             capture_output=True, text=True, timeout=120,
         )
     finally:
-        sim.terminate()
-        sim_log = sim.communicate(timeout=10)[1]
+        sim_log = stop(sim)[1]
     assert pilot.returncode == 0, pilot.stdout + pilot.stderr
     rmse = float(re.search(r"position RMSE ([0-9.]+) m", pilot.stdout).group(1))
     assert rmse < 0.3, pilot.stdout

@@ -1,7 +1,6 @@
 """The proxy over real sockets on 127.0.0.1: UDP and TCP links, the assist seam, the CLI."""
 
 import random
-import signal
 import socket
 import subprocess
 import sys
@@ -10,6 +9,7 @@ import time
 import pytest
 from mavlink_helpers import ProxyThread, random_frame, sender
 from ports import free_tcp_port, free_udp_port
+from processes import stop
 
 from copilot.links import parse_connection_string
 from copilot.mavlink.attitude import decode_attitude_target
@@ -257,8 +257,7 @@ def test_cli_proxy_forwards_and_closes_its_tlog_on_sigterm(tmp_path, udp_socket)
             pytest.fail("no heartbeat through the proxy")
         time.sleep(0.5)
     finally:
-        process.send_signal(signal.SIGTERM)
-        _, err = process.communicate(timeout=10)
+        _, err = stop(process)
     assert process.returncode == 0, err
     assert "pilot0" in err and "frames" in err  # the periodic counters
     records = list(read_tlog(tlog))

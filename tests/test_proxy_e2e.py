@@ -7,7 +7,6 @@ session's tlog is then read back with pymavlink.
 
 import asyncio
 import queue
-import signal
 import re
 import subprocess
 import sys
@@ -18,6 +17,7 @@ from pathlib import Path
 import pytest
 from mavlink_helpers import ProxyThread
 from ports import free_udp_port
+from processes import stop
 from pymavlink import mavutil
 
 from copilot.proxy import ProxyConfig
@@ -213,8 +213,7 @@ def test_copilot_demo_serves_the_sim_and_says_how_to_connect(tmp_path):
         finally:
             conn.close()
     finally:
-        process.send_signal(signal.SIGTERM)
-        out, err = process.communicate(timeout=10)
+        out, err = stop(process)
     assert process.returncode == 0, err
     assert "simulated PX4 quadrotor" in out and f"udpin:127.0.0.1:{port}" in out and "Ctrl-C" in out
     assert "mode md-sc" in out and "task C" in out and "/skills" in out and "/docs" in out

@@ -16,6 +16,7 @@ import time
 
 import pytest
 from ports import free_udp_port
+from processes import stop
 from pymavlink import mavutil
 from pymavlink.dialects.v10 import common as common_v1
 from pymavlink.dialects.v20 import common as common_v2
@@ -93,8 +94,8 @@ def demo(tmp_path, monkeypatch):
         yield qgc
     finally:
         qgc.close()
-        process.send_signal(signal.SIGINT)
-        assert process.wait(timeout=15) == 0, (tmp_path / "demo.log").read_text()
+        stop(process, signal.SIGINT, 15)
+        assert process.returncode == 0, (tmp_path / "demo.log").read_text()
         log.close()
 
 

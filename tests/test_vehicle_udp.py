@@ -57,6 +57,9 @@ class Process:
         try:
             return self.proc.wait(timeout=10)
         finally:
+            if self.proc.poll() is None:  # it did not stop: never left running past its test
+                self.proc.kill()
+                self.proc.wait()
             self._reader.join(timeout=5)
             self._pipe.close()
 
