@@ -47,7 +47,8 @@ def other_copilot():
     api = f"127.0.0.1:{free_tcp_port()}"
     process = subprocess.Popen([sys.executable, "-m", "copilot.cli", "proxy", "--mode", "nsc", "--vehicle",
                                 "udpin:127.0.0.1:0", "--pilot", "udpin:127.0.0.1:0", "--api", api,
-                                "--progress-db", "off", "--stats-every", "0"], stderr=subprocess.DEVNULL)
+                                "--progress-db", "off", "--stats-every", "0"],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120
         while True:
