@@ -61,7 +61,10 @@ def build_core(options: CopilotOptions, vehicle):
     from copilot.skills.decision import DecisionConfig, DecisionCore
     from copilot.skills.scores import ScoreConfig
 
-    torch.set_num_threads(1)  # one tick's LSTM is latency-bound: threads only add hand-offs
+    # One tick's LSTM is latency-bound: threads only add hand-offs. The setting is this thread's
+    # (OpenMP's), like the warm-up below: the core ticks on the thread that builds it, as the
+    # service does (another thread's first classify, at two threads, took up to a second here).
+    torch.set_num_threads(1)
 
     config = DecisionConfig(mode=options.mode, authority=options.authority,
                             scores=dataclasses.replace(ScoreConfig(), confidence=options.confidence))
