@@ -65,14 +65,14 @@ def test_a_stalled_co_pilot_loop_during_a_real_flight_is_counted_and_the_flight_
             stall(service, STALL_S)  # climbing: the pilot streams setpoints the proxy cannot forward
             in_task = wait_for(lambda: sessions.current is not None and (sessions.current.k or 0) >= 100, 45)
             stall(service, STALL_S)
-            flown = wait_for(lambda: (sessions.current.k or 0) >= 250, 20)
+            flown = in_task and wait_for(lambda: (sessions.current.k or 0) >= 250, 20)
             health = httpx.get(service.api + "/health").json()
             metrics = httpx.get(service.api + "/metrics").text
+            mode = service.copilot._vehicle.endpoint.vehicle.mode.name  # before the pilot stops streaming
+            modes = [r.getMessage() for r in caplog.records
+                     if r.name == "sim.endpoint" and r.getMessage().startswith("mode")]
             pilot.terminate()
-        vehicle = service.copilot._vehicle.endpoint.vehicle
-        mode = vehicle.mode.name
     assert took_off and in_task and flown, f"{sessions.current}\n{log.read_text()}"
-    modes = [r.getMessage() for r in caplog.records if r.name == "sim.endpoint" and r.getMessage().startswith("mode")]
     assert not [m for m in modes if "failsafe" in m], modes
     assert mode == "OFFBOARD", modes
     loop = health["loop"]
