@@ -25,6 +25,8 @@ import signal
 import subprocess
 import sys
 import tempfile
+import time
+import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -71,6 +73,22 @@ def _free_port(kind: int) -> int:
         return s.getsockname()[1]
 
 
+def _wait_until_up(demo: subprocess.Popen, api: str, seconds: float = 120.0) -> None:
+    """Until the demo's API answers, which it does once its links and its simulator are up: a pilot
+    started before gives up after 10 s without a vehicle, and a busy machine starts the demo slower."""
+    deadline = time.monotonic() + seconds
+    while True:
+        try:
+            urllib.request.urlopen(f"{api}/health", timeout=1.0).close()
+            return
+        except OSError:
+            if demo.poll() is not None:
+                raise RuntimeError("copilot demo stopped:\n" + demo.stderr.read()[-2000:]) from None
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"copilot demo did not answer within {seconds:g} s") from None
+            time.sleep(0.2)
+
+
 def _fly(profile: str, task: str, folder: Path, timeout: float) -> Path:
     """Fly the run over MAVLink; the decision record's Parquet file."""
     import socket
@@ -81,6 +99,7 @@ def _fly(profile: str, task: str, folder: Path, timeout: float) -> Path:
                                        "--api", f"127.0.0.1:{api}", "--record", str(folder), "--stats-every", "0"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
+        _wait_until_up(demo, f"http://127.0.0.1:{api}")
         pilot = subprocess.Popen(copilot + ["pilot", "--profile", profile, "--task", task, "--connect",
                                             f"udpin:127.0.0.1:{udp}", "--timeout", str(timeout),
                                             "--copilot-api", f"http://127.0.0.1:{api}"],
@@ -91,7 +110,11 @@ def _fly(profile: str, task: str, folder: Path, timeout: float) -> Path:
             raise RuntimeError("copilot pilot failed:\n" + "".join(log[-20:]))
     finally:
         demo.send_signal(signal.SIGINT)
-        demo_log = demo.communicate(timeout=30)[1]
+        try:
+            demo_log = demo.communicate(timeout=30)[1]
+        except subprocess.TimeoutExpired:  # never left running
+            demo.kill()
+            demo_log = demo.communicate()[1]
     records = sorted(folder.glob("decisions-*.parquet"))
     if not records:
         raise RuntimeError("copilot demo wrote no decision record:\n" + demo_log[-2000:])
