@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -151,6 +152,11 @@ class Copilot:
         await self.proxy.start()
         self.state.tick()  # the first snapshot, before the API answers
         await self.api.start()
+        # The start-up heap (torch, FastAPI, SQLAlchemy: some 300,000 objects) out of the collector's
+        # sight: a full collection scanning it held every thread 0.4-0.6 s mid-flight, the
+        # simulator's included, long enough for the vehicle's offboard failsafe at --speed 2.
+        gc.collect()
+        gc.freeze()
         if self.params is not None:
             from sim.endpoint import VehicleThread
             from sim.vehicle import Vehicle
