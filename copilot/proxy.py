@@ -212,6 +212,8 @@ class Proxy:
         self.urls = dict(zip(pilot_names, config.pilots)) | {"vehicle": config.vehicle}
         check = self.core.signature_check
         self.streams = None if check is None or config.signing_state is None else StreamFile(config.signing_state, check)
+        self.on_tick: Callable[[], None] | None = None
+        """Called on the loop once a tick, after the assist's (the API's changes and snapshot)."""
 
     def _record(self, raw: bytes) -> None:
         self.tlog.write(raw, time.time())
@@ -276,6 +278,8 @@ class Proxy:
                 self._dispatch(self.core.timer(now))
                 if self.streams is not None:
                     self.streams.save(now)
+                if self.on_tick is not None:
+                    self.on_tick()
                 if loop.time() >= next_stats:
                     next_stats = loop.time() + (self.config.stats_every_s or 1.0)
                     self._housekeeping(now)

@@ -104,7 +104,8 @@ def test_a_stream_client_that_talks_is_closed(server):
 
 def test_a_stream_client_that_never_reads_is_cut_off_with_bounded_buffers(server, client, monkeypatch):
     big = {"pad": "x" * 32768}  # fill the kernel's buffers in a second, not minutes
-    monkeypatch.setattr(server.state, "skills", lambda: big)
+    read = server.state.read  # what /stream sends: the snapshot's skills
+    monkeypatch.setattr(server.state, "read", lambda name: big if name == "skills" else read(name))
     monkeypatch.setattr(copilot.api, "STREAM_HZ", 1000.0)
     monkeypatch.setattr(copilot.api_security, "STALL_S", 0.5)
     connections = server.server.server.server_state.connections
@@ -160,7 +161,12 @@ class BadRequests:
         return self
 
     def __exit__(self, *exc):
-        out, _ = self.process.communicate(timeout=60)
+        try:
+            out, _ = self.process.communicate(timeout=60)  # it ends by itself after ``seconds``
+        finally:
+            if self.process.poll() is None:  # never left running past its test
+                self.process.kill()
+                self.process.communicate()
         assert self.process.returncode == 0
         self.result = json.loads(out)
 
