@@ -1,0 +1,40 @@
+site_name: skill-copilot
+site_description: A MAVLink co-pilot that trains drone pilots with sub-skill-conditioned shared control
+docs_dir: docs
+site_dir: build/site
+strict: true
+theme:
+  name: material
+  font: false  # no Google Fonts: the site reads offline, like the dashboard
+  features:
+    - navigation.sections
+    - content.code.copy
+hooks:
+  - tools/docs_reference.py
+markdown_extensions:
+  - tables
+  - admonition
+  - toc:
+      permalink: true
+validation:
+  links:
+    not_found: warn
+    anchors: warn
+    unrecognized_links: warn
+nav:
+  - Home: index.md
+  - Getting started: getting-started.md
+  - Flying:
+      - Vehicles, ground stations and scripts: flying.md
+  - The co-pilot and its API: copilot.md
+  - Safety: safety.md
+  - For instructors: instructors.md
+  - Docker: docker.md
+  - Pilot profiles and datasets: pilots.md
+  - Labels and training: training.md
+  - Evaluation: evaluation.md
+  - Benchmarks: benchmarks.md
+  - Architecture: architecture.md
+  - Reference:
+      - CLI: reference/cli.md
+      - REST API: reference/api.md
