@@ -4,15 +4,19 @@ PYTHON ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+TORCH ?= 2.13.0
+TORCH_CPU_INDEX ?= https://download.pytorch.org/whl/cpu
 
 .PHONY: demo sim test bench docs clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	# The CPU wheel of torch lies on disk; install it first so the project's
-	# torch range is already satisfied and no CUDA build is pulled.
-	$(BIN)/pip install --quiet torch==2.13.0
+	# torch first, so the project's torch range is already satisfied: the small CPU wheel from
+	# PyTorch's CPU index (one short try, no retries), else the default index (on machines
+	# with a local wheel that is the CPU build; on others PyPI's CUDA build).
+	$(BIN)/pip install --quiet --timeout 5 --retries 0 torch==$(TORCH) --index-url $(TORCH_CPU_INDEX) \
+	  || $(BIN)/pip install --quiet torch==$(TORCH)
 	$(BIN)/pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
