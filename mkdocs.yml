@@ -14,6 +14,9 @@ hooks:
 markdown_extensions:
   - tables
   - admonition
+  - pymdownx.snippets:  # bench figures: --8<-- "figures/<bench>.md", written by the bench itself
+      base_path: [docs]
+      check_paths: true
   - toc:
       permalink: true
 validation:

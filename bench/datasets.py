@@ -17,6 +17,7 @@ import numpy as np
 from sim.profile_files import profile_sets
 from sim.tasks import get_task
 from trainer.datasets import GenerateConfig, fly, generate
+from figures import Figures  # bench/figures.py: the printed figures, kept for the docs
 
 TARGET_S = 180.0
 
@@ -43,4 +44,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    with Figures("datasets"):
+        main()

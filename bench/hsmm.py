@@ -1,7 +1,7 @@
 """Seconds per Gibbs sweep of our HSMM against pyhsmm 0.1.7, and ARI after 50 sweeps.
 
-The set-up is the one issue 5 measured pyhsmm on (0.58 s per sweep on this machine, its C++
-messages): 3 true states, D = 6, T = 3000, durations 1 + Poisson(50), means 3 * randn(3, 6),
+The set-up is the one pyhsmm was measured on (0.58 s per sweep on the 2-core build machine, its C++
+messages; pyhsmm no longer builds, so that figure is kept as a constant): 3 true states, D = 6, T = 3000, durations 1 + Poisson(50), means 3 * randn(3, 6),
 unit noise, next state (s + 1 + randint(2)) % 3; a model of 20 states, duration truncation
 200, alpha = gamma = init concentration = 6, NIW(0, I, 0.25, D + 2), Gamma(60, 2) durations;
 50 sweeps after one warm-up. Target: <= 0.058 s per sweep (10x) with equal or better ARI.
@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from trainer.hsmm import GibbsSampler, HSMMConfig, adjusted_rand_index
+from figures import Figures  # bench/figures.py: the printed figures, kept for the docs
 
 PYHSMM_SECONDS_PER_SWEEP = 0.58
 SWEEPS = 50
@@ -50,7 +51,7 @@ def gibbs_seconds_per_sweep(seed: int = 0) -> tuple[float, float, int]:
 
 
 def time_labelling(data: Path = Path("data")) -> None:
-    """``copilot train hsmm`` with its defaults on data/ (outputs to a temp dir): runtime (issue 8:
+    """``copilot train hsmm`` with its defaults on data/ (outputs to a temp dir): runtime (target
     <= 2 min) and agreement with the designed segments (expert >= 92%, novice >= 85%)."""
     if not all((data / f"{name}.parquet").is_file() for name in ("expert", "novice")):
         print(f"labelling: no {data}/expert.parquet and novice.parquet (run `copilot data generate`)")
@@ -70,10 +71,11 @@ def main() -> None:
     per_sweep, ari, fallbacks = gibbs_seconds_per_sweep()
     print(f"ours   {per_sweep:.4f} s/sweep   ARI after {SWEEPS} sweeps {ari:.3f}"
           f"   (log-space fallbacks in the last sweep: {fallbacks})")
-    print(f"pyhsmm {PYHSMM_SECONDS_PER_SWEEP:.4f} s/sweep   (0.1.7, C++ messages, issue 5)")
+    print(f"pyhsmm {PYHSMM_SECONDS_PER_SWEEP:.4f} s/sweep   (0.1.7, C++ messages, measured earlier on the 2-core build machine)")
     print(f"speed-up {PYHSMM_SECONDS_PER_SWEEP / per_sweep:.1f}x   (target >= 10x, <= 0.058 s/sweep)")
     time_labelling()
 
 
 if __name__ == "__main__":
-    main()
+    with Figures("hsmm"):
+        main()

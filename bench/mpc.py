@@ -1,6 +1,6 @@
 """Per-solve time of the MPC assist in closed loop with the simulator, and sparse vs condensed.
 
-Targets (issue 4), one core: p99 under 1 ms while tracking, under 5 ms saturated (many
+Targets, one core: p99 under 1 ms while tracking, under 5 ms saturated (many
 bounds active); 50 Hz leaves 20 ms for the whole tick. A solve is the whole ``Mpc.solve``
 call: the in-place update, OSQP, and U^-1. Both clocks are printed: ``cpu`` is the thread's
 CPU time (what the solve costs a core), ``wall`` the elapsed time, which on a shared machine
@@ -42,6 +42,7 @@ from copilot.assist.thrust_map import attitude_from_accel  # noqa: E402
 from sim.dynamics import DT, MultirotorParams, hover_state  # noqa: E402
 from sim.rollout import rollout  # noqa: E402
 from sim.tasks import get_task  # noqa: E402
+from figures import Figures  # noqa: E402  # bench/figures.py: the printed figures, kept for the docs
 
 VEHICLE = MultirotorParams()
 TARGET_MS = {"tracking": 1.0, "saturated": 5.0}
@@ -199,4 +200,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    with Figures("mpc"):
+        main()

@@ -1,6 +1,6 @@
 """Steps per second of the batched dynamics, and the CPU share of one vehicle at 50 Hz.
 
-Targets (issue 2): >= 1e6 vehicle-steps/s batched on one core; the single-vehicle step
+Targets: >= 1e6 vehicle-steps/s batched on one core; the single-vehicle step
 cheap enough that a 50 Hz vehicle endpoint uses < 5% of a core.
 
     .venv/bin/python bench/sim_step.py
@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 
+from figures import Figures
 from sim.dynamics import DT, MultirotorParams, hover_state, step
 
 PARAMS = MultirotorParams()
@@ -42,4 +43,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    with Figures("sim_step"):
+        main()

@@ -14,7 +14,7 @@ the MPC assists), for ``--minutes``. Once a second this process reads the servic
   the next starts, nobody streams). Missed are the owed ticks with no decision, plus those the
   assist answered "late" or "busy" (the pilot's command went out unchanged).
 
-Targets (issue 12): growth < 10 MB, missed < 0.1% over 10 minutes. Not part of the tests.
+Targets: growth < 10 MB, missed < 0.1% over 10 minutes. Not part of the tests.
 
     .venv/bin/python bench/soak.py [--minutes 10]
 """
@@ -33,6 +33,7 @@ import psutil
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from proxy import free_port  # noqa: E402  (bench/proxy.py)
+from figures import Figures  # noqa: E402  # bench/figures.py: the printed figures, kept for the docs
 
 TICK_HZ = 50.0
 MISSED_FALLBACKS = ("late", "busy")
@@ -119,4 +120,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    with Figures("soak"):
+        main()

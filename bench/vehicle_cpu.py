@@ -1,4 +1,4 @@
-"""CPU share of the simulated vehicle at 50 Hz real time (target, issue 2: < 5% of a core).
+"""CPU share of the simulated vehicle at 50 Hz real time (target: < 5% of a core).
 
 Four figures, cheapest first, measured in the same run:
 
@@ -63,6 +63,7 @@ def cpu_seconds(pid: int) -> float:
 
 IDLE_LOOP = """
 import asyncio
+from figures import Figures  # bench/figures.py: the printed figures, kept for the docs
 async def main():
     while True:
         await asyncio.sleep(0.02)
@@ -136,4 +137,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    with Figures("vehicle_cpu"):
+        main()
