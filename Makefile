@@ -4,15 +4,19 @@ PYTHON ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+TORCH ?= 2.13.0
+TORCH_CPU_INDEX ?= https://download.pytorch.org/whl/cpu
 
-.PHONY: demo sim test bench clean
+.PHONY: demo sim test bench docs clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	# The CPU wheel of torch lies on disk; install it first so the project's
-	# torch range is already satisfied and no CUDA build is pulled.
-	$(BIN)/pip install --quiet torch==2.13.0
+	# torch first, so the project's torch range is already satisfied: the small CPU wheel from
+	# PyTorch's CPU index (one short try, no retries), else the default index (on machines
+	# with a local wheel that is the CPU build; on others PyPI's CUDA build).
+	$(BIN)/pip install --quiet --timeout 5 --retries 0 torch==$(TORCH) --index-url $(TORCH_CPU_INDEX) \
+	  || $(BIN)/pip install --quiet torch==$(TORCH)
 	$(BIN)/pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
@@ -32,6 +36,10 @@ chromium:
 	@command -v chromium >/dev/null || [ "$$(id -u)" != 0 ] || ! command -v apt-get >/dev/null || \
 	  { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium; } || \
 	  echo "could not install chromium: tests/test_dashboard.py will skip"
+
+# The documentation site, strict: a broken internal link or anchor fails the build.
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
 
 bench: $(STAMP)
 	for b in bench/*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
