@@ -5,7 +5,8 @@ discriminator tick p99 <= 0.2 ms. A call is the whole bundle method (normalisati
 the softmax or sigmoid). Both clocks are printed: ``cpu`` is the thread's CPU time (what a call
 costs a core), ``wall`` the elapsed time, which on a shared machine also counts the time other
 processes held the core. The torch forward of one conditional-discriminator tick is printed
-beside the numpy forward the bundle uses.
+beside the numpy forward the bundle uses; the streaming classifier's tick (a numpy step of its
+two LSTM states and the head, ``copilot/skills/stream.py``) beside the same step in torch.
 
 Training throughput (``--threads`` torch threads, 1 by default as the pipeline trains): the
 classifier's Adam steps on batches of 32 chunks of 200 ticks, as tick-steps/s and as supervised
@@ -60,6 +61,16 @@ def inference(path: str | None, calls: int) -> None:
     x, u, error = window[-1, :12], window[-1, 12:], rng.normal(scale=0.1, size=7)
     print(f"inference, one thread, bundle {path or 'shipped'}:")
     print(row("classify (150-tick window)", *timed(lambda: bundle.classify(window), calls // 4), TARGET_MS["classify"]))
+    stream = bundle.streaming()
+    print(row("classify, streaming (one tick)", *timed(lambda: stream.push(x, u), calls), TARGET_MS["classify"]))
+    lstm, step_input = bundle.classifier.lstm, torch.from_numpy(bundle.features(window[-1:]))[None].expand(2, 1, -1)
+    state = tuple(torch.zeros(lstm.num_layers, 2, lstm.hidden_size) for _ in range(2))
+
+    def torch_step():
+        with torch.inference_mode():
+            bundle.classifier.head(lstm(step_input, state)[0][0, -1])
+
+    print(row("  same, torch LSTM step (for scale)", *timed(torch_step, calls), None))
     tick = TARGET_MS["discriminator"]
     print(row("score_conditional (5 sub-skills)", *timed(lambda: bundle.score_conditional(x, u), calls), tick))
     print(row("score_unconditioned", *timed(lambda: bundle.score_unconditioned(x, u), calls), tick))

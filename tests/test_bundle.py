@@ -24,7 +24,7 @@ from copilot.skills.bundle import (
 from copilot.skills.features import Normaliser
 from copilot.skills.models import Discriminator, DiscriminatorShape, SubskillClassifier
 from sim.dynamics import MultirotorParams
-from trainer.skill_metrics import online_predictions
+from trainer.skill_metrics import window_predictions
 from trainer.train_skills import SkillsConfig, training_manifest
 
 
@@ -180,11 +180,11 @@ def test_the_readme_states_the_shipped_figures(shipped):
     assert f"(target >= 0.95) | {lowest_auc} |" in readme
 
 
-def test_online_predictions_are_the_bundle_called_every_few_ticks(folder):
+def test_window_predictions_are_the_bundle_called_every_few_ticks(folder):
     """The evaluation's fast path (a prefix pass, then batched windows) equals calling classify online."""
     bundle = load_bundle(folder)
     xu = flight_window(WINDOW + 60) + np.random.default_rng(1).normal(scale=0.3, size=(WINDOW + 60, FEATURE_DIM))
     every = 7
-    named = online_predictions(bundle, xu, every, batch=16)
+    named = window_predictions(bundle, xu, every, batch=16)
     called = {k: bundle.classify(xu[max(0, k - WINDOW + 1):k + 1]).argmax() for k in range(0, len(xu), every)}
     np.testing.assert_array_equal(named, [called[k - k % every] for k in range(len(xu))])

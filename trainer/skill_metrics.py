@@ -15,11 +15,12 @@ import torch
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy.stats import rankdata, spearmanr
 
-from copilot.conventions import SUBSKILLS
+from copilot.conventions import STATE_DIM, SUBSKILLS
 from copilot.skills.bundle import DISCRIMINATORS, Bundle, softmax, window_probabilities
 from trainer.skill_data import LabelledRun, stack
 
-__all__ = ["auc", "confusion", "online_predictions", "classifier_report", "discriminator_report"]
+__all__ = ["auc", "confusion", "online_predictions", "window_predictions", "accuracies", "classifier_report",
+           "discriminator_report"]
 
 
 def auc(positive: np.ndarray, negative: np.ndarray) -> float:
@@ -36,8 +37,14 @@ def confusion(true: np.ndarray, predicted: np.ndarray, classes: int = len(SUBSKI
     return np.bincount(true * classes + predicted, minlength=classes * classes).reshape(classes, classes)
 
 
-def online_predictions(bundle: Bundle, xu: np.ndarray, every: int, batch: int = 512) -> np.ndarray:
-    """(T,) sub-skill the online classifier names at each tick of one run.
+def online_predictions(bundle: Bundle, xu: np.ndarray) -> np.ndarray:
+    """(T,) sub-skill the online (streaming) classifier names at each tick of one run, as the co-pilot runs it."""
+    stream = bundle.streaming()
+    return np.array([np.argmax(stream.push(row[:STATE_DIM], row[STATE_DIM:])) for row in xu], dtype=np.int64)
+
+
+def window_predictions(bundle: Bundle, xu: np.ndarray, every: int, batch: int = 512) -> np.ndarray:
+    """(T,) sub-skill the window classifier (the reference) names at each tick of one run.
 
     Called at ticks 0, every, 2 every, ... on the last ``bundle.window`` ticks (fewer at the
     start), its answer held until the next call. The early windows are prefixes of the first
@@ -58,19 +65,34 @@ def online_predictions(bundle: Bundle, xu: np.ndarray, every: int, batch: int = 
     return named[np.arange(ticks) // every]
 
 
-def classifier_report(bundle: Bundle, runs: Sequence[LabelledRun], every: int) -> dict:
-    """Online accuracy against the HSMM labels and the designed segments, per group, with the confusion."""
-    named = [online_predictions(bundle, r.xu, every) for r in runs]
-    report = {"classify_every": every}
+def accuracies(runs: Sequence[LabelledRun], named: Sequence[np.ndarray]) -> dict:
+    """Per group and over all: the fraction of ticks whose named sub-skill is the HSMM label, and the designed one."""
+    report = {}
     for group in sorted({r.group for r in runs}) + ["all"]:
+        mine = [i for i, r in enumerate(runs) if group in ("all", r.group)]
+        predicted = np.concatenate([named[i] for i in mine])
+        report[group] = {"accuracy_hsmm": float((predicted == np.concatenate([runs[i].label for i in mine])).mean()),
+                         "accuracy_designed": float(
+                             (predicted == np.concatenate([runs[i].designed for i in mine])).mean())}
+    return report
+
+
+def classifier_report(bundle: Bundle, runs: Sequence[LabelledRun], every: int) -> dict:
+    """Online (streaming) accuracy per group with recall and confusions; the window classifier's beside it.
+
+    ``every``: the window classifier's call period, as it ran online before the streaming one.
+    """
+    named = [online_predictions(bundle, r.xu) for r in runs]
+    report = {"window": {"classify_every": every, **accuracies(
+        runs, [window_predictions(bundle, r.xu, every) for r in runs])}}
+    for group, figures in accuracies(runs, named).items():
         mine = [i for i, r in enumerate(runs) if group in ("all", r.group)]
         predicted = np.concatenate([named[i] for i in mine])
         label = np.concatenate([runs[i].label for i in mine])
         designed = np.concatenate([runs[i].designed for i in mine])
         counts = confusion(label, predicted)
         report[group] = {
-            "accuracy_hsmm": float((predicted == label).mean()),
-            "accuracy_designed": float((predicted == designed).mean()),
+            **figures,
             "recall_hsmm": {s: float(counts[i, i] / max(counts[i].sum(), 1)) for i, s in enumerate(SUBSKILLS)},
             "confusion_hsmm": counts.tolist(),
             "confusion_designed": confusion(designed, predicted).tolist(),

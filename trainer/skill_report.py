@@ -12,10 +12,15 @@ def _mark(ok: bool) -> str:
 
 
 def _classifier(report: dict) -> list[str]:
-    lines = [f"classifier, held-out pilots, online (window 150 every {report['classify_every']} ticks, held):"]
+    window = report.get("window")  # absent from the reports of bundles trained before streaming
+    lines = [f"classifier, held-out pilots, online (streaming, every tick; in brackets the window classifier, "
+             f"150 ticks every {window['classify_every']}, held):" if window else
+             f"classifier, held-out pilots, online (window 150 every {report['classify_every']} ticks, held):"]
     for group in ("expert", "novice", "all"):
         r = report[group]
-        lines.append(f"  {group:<7} vs HSMM {100 * r['accuracy_hsmm']:5.1f}%   vs designed {100 * r['accuracy_designed']:5.1f}%"
+        beside = (lambda key: f" ({100 * window[group][key]:5.1f}%)") if window else (lambda key: "")
+        lines.append(f"  {group:<7} vs HSMM {100 * r['accuracy_hsmm']:5.1f}%{beside('accuracy_hsmm')}"
+                     f"   vs designed {100 * r['accuracy_designed']:5.1f}%{beside('accuracy_designed')}"
                      "   recall " + " ".join(f"{s} {100 * v:.0f}%" for s, v in r["recall_hsmm"].items()))
     r = report["all"]
     lines.append(f"  targets: >= 95% vs HSMM {_mark(r['accuracy_hsmm'] >= 0.95)}, "

@@ -8,9 +8,9 @@ its HSMM label: one forward pass scores windows of every length from ``burn_in +
 ``chunks_per_epoch`` chunks drawn from a fresh random-phase tiling of the training runs (about
 38% of their ticks at the defaults), in batches of ``batch`` chunks.
 
-The classifier is measured as it runs online (:func:`trainer.skill_eval.online_predictions`):
-a window of the last 150 ticks, called every ``online_every`` ticks, its answer held between
-calls, scored at every tick.
+The classifier is measured as it runs online (:func:`trainer.skill_metrics.online_predictions`):
+streaming, every tick (``copilot/skills/stream.py``), scored at every tick; beside it the window
+classifier it replaced, the last 150 ticks every ``online_every`` ticks, its answer held between.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ class ClassifierConfig:
     burn_in: int = 50
     """leading ticks of a chunk left unsupervised (too little history to name a sub-skill)"""
     online_every: int = 5
-    """evaluation: the classifier's online call period in ticks (5: 10 Hz), answer held in between"""
+    """evaluation: the window classifier's call period in ticks (5: 10 Hz, held between), the reference"""
 
 
 def _batches(xs: Sequence[np.ndarray], ys: Sequence[np.ndarray], starts: np.ndarray, config: ClassifierConfig,

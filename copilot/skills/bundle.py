@@ -16,9 +16,11 @@ Loading never runs code: weights are safetensors, arrays are ``.npz`` read with
 the names against :mod:`copilot.conventions`, every file's hash and every tensor's shape, and
 raises :class:`BundleError` saying what is wrong.
 
-Inference: the classifier runs in torch (one LSTM call over the window from a zero state, as
-it was trained); the discriminators run a numpy forward (:mod:`copilot.skills.mlp`), a few
-microseconds per tick. Set ``torch.set_num_threads(1)`` in a latency-bound service.
+Inference: online, the classifier streams (:meth:`Bundle.streaming`, :mod:`copilot.skills.stream`:
+a numpy LSTM forward, a few LSTM steps per tick); :meth:`Bundle.classify` runs it in torch on a
+whole window from a zero state, as it was trained. The discriminators run a numpy forward
+(:mod:`copilot.skills.mlp`), a few microseconds per tick. Set ``torch.set_num_threads(1)`` in a
+latency-bound service.
 """
 
 from __future__ import annotations
@@ -35,8 +37,10 @@ from safetensors.torch import load_file, save_file
 
 from copilot.conventions import AUTHORITY_LEVELS, FEATURE_DIM, SCORE_THRESHOLDS, SUBSKILLS, WINDOW
 from copilot.skills.features import ERROR_NAMES, FEATURE_NAMES, Normaliser
+from copilot.skills.lstm import NumpyLstm
 from copilot.skills.mlp import NumpyMlp
 from copilot.skills.models import ClassifierShape, Discriminator, DiscriminatorShape, SubskillClassifier
+from copilot.skills.stream import StreamingClassifier
 
 __all__ = [
     "FORMAT_VERSION", "DEFAULT_BUNDLE", "DISCRIMINATORS", "BundleError", "ExpertDistribution", "Bundle",
@@ -89,10 +93,12 @@ class Bundle:
     errors: Normaliser
     expert: dict[str, ExpertDistribution]
     _forward: dict[str, NumpyMlp] = field(init=False, repr=False)
+    _lstm: NumpyLstm | None = field(init=False, repr=False)
 
     def __post_init__(self):
         if self.classifier is not None:
             self.classifier.eval()
+        self._lstm = None if self.classifier is None else NumpyLstm(self.classifier)
         self._forward = {name: NumpyMlp.from_module(d.net) for name, d in self.discriminators.items()}
         self._conditions = np.eye(len(SUBSKILLS))
 
@@ -105,6 +111,10 @@ class Bundle:
         return tuple(self.manifest["subskills"])
 
     # --- the classifier
+    def streaming(self, min_ticks: int = 1) -> StreamingClassifier:
+        """A fresh streaming classifier (the online one): p(z) per pushed tick once ``min_ticks`` were pushed."""
+        return StreamingClassifier(self._lstm, self.features, min_ticks, self.window)
+
     def classify(self, window: np.ndarray) -> np.ndarray:
         """(5,) sub-skill probabilities after the last tick of ``window`` (n, 16) raw ``[x, u]``, oldest first."""
         window = np.asarray(window)

@@ -6,11 +6,11 @@ is its ticks: each ``step`` is one tick of ``DT``, so smoothing, dwell and slew 
 in real time, at a sped-up simulator's rate or replaying a dataset; ``now`` only stamps the
 ``Decision``. Per tick, ``step(now, x, u_h)``:
 
-1. push ``[x, u_h]`` into the window (the pilot's own command, ``window.py``);
+1. push ``[x, u_h]`` into the streaming classifier (the pilot's own command, ``stream.py``);
 2. the session clock advances (``session.py``); without an active session alpha is 1;
-3. once the window holds ``min_window`` ticks (1 s), the classifier gives p(z | window) and
-   z = argmax, every ``classify_every`` ticks (the LSTM over 150 ticks is most of a step's
-   cost; z is held between); before that there is no z and no MD-SC score, so alpha stays 1;
+3. once the classifier has seen ``min_window`` ticks (1 s), it gives p(z | window) and
+   z = argmax, every tick (a few LSTM steps each, not the whole window); before that there
+   is no z and no MD-SC score, so alpha stays 1;
 4. the score path, two orthogonal choices (``DecisionConfig.discriminator`` and ``memory``,
    by default the mode's preset, ``PRESETS``): a discriminator scores the tick (conditional:
    under each sub-skill; unconditioned; reference: conditional on the tracking error, inside a
@@ -57,7 +57,6 @@ from copilot.skills.blend import VehicleSpec, blend
 from copilot.skills.features import tracking_error
 from copilot.skills.scores import ScoreConfig, SmoothedScore, SubskillScores
 from copilot.skills.session import Session, Sessions
-from copilot.skills.window import Window
 
 __all__ = ["ALL_MODES", "Decision", "DecisionConfig", "DecisionCore", "parse_mode"]
 
@@ -94,9 +93,7 @@ class DecisionConfig:
     scores: ScoreConfig = ScoreConfig()
     """Smoothing and confidence rule of the scores."""
     min_window: int = 50
-    """Ticks in the window before the classifier is asked (1 s)."""
-    classify_every: int = 5
-    """Ticks between classifier calls (10 Hz); the discriminators score every tick."""
+    """Ticks the classifier must have seen before it names a sub-skill (1 s)."""
     stale_after_s: float = 0.2
     """s; older telemetry means pass-through."""
     start_radius: float = 1.0
@@ -145,11 +142,13 @@ class DecisionCore:
     """See the module docstring. ``bundle`` None is allowed only in mode nsc (no scores then).
 
     ``mpcs`` (task -> object with ``solve(x, k)`` and ``reset()``) replaces the MPCs built from
-    the bundle's expert distributions: tests inject failing ones.
+    the bundle's expert distributions: tests inject failing ones. ``classifier`` (an object with
+    ``push(x, u) -> p(z) or None``) replaces the bundle's streaming one: benchmarks inject the
+    window classifier (``window.py``) to compare.
     """
 
     def __init__(self, bundle, config: DecisionConfig = DecisionConfig(), vehicle: VehicleSpec = VehicleSpec(),
-                 mpcs: dict | None = None):
+                 mpcs: dict | None = None, classifier=None):
         if bundle is None and config.mode != "nsc":
             raise ValueError(f"mode {config.mode} needs a model bundle (only nsc runs without one)")
         self.bundle, self.config, self.vehicle = bundle, config, vehicle
@@ -158,7 +157,7 @@ class DecisionCore:
             task: Mpc(vehicle, e.mean, e.cov, e.yaw, config.mpc) for task, e in expert.items()}
         self.references = {task: reference_of(e) for task, e in expert.items()}
         self.sessions = Sessions({task: e.mean for task, e in expert.items()}, config.start_radius)
-        self.window = Window(config.min_window if bundle is None else bundle.window)
+        self.classifier = classifier or (None if bundle is None else bundle.streaming(config.min_window))
         self._memories: dict[tuple[str, str], SubskillScores | SmoothedScore] = {}  # by score path
         mapping = {} if bundle is None else {"thresholds": tuple(bundle.manifest["score_thresholds"]),
                                               "levels": tuple(bundle.manifest["authority_levels"])}
@@ -171,7 +170,7 @@ class DecisionCore:
     def warm_up(self) -> None:
         """Run the classifier and each MPC once, so the first real ticks do not pay for first calls."""
         if self.bundle is not None:
-            self.bundle.classify(np.zeros((self.window.length, 16)))
+            self.bundle.streaming().push(np.zeros(12), np.zeros(4))
         for task, mpc in self.mpcs.items():
             x = np.zeros(12)
             x[:3] = self.sessions.starts[task]
@@ -213,7 +212,6 @@ class DecisionCore:
             return self._decide(now, x, u_h, 1.0, None, None, None, fallback="no_telemetry")
         session = self.sessions.tick(now, x, armed, custom_mode)
         x = self.sessions.relative(x)  # from where the vehicle took off: as the models and tasks see it
-        self.window.push(x, u_h)
         z, score, scores = self._score(clock, x, u_h, session)
         judged = dict(z=z, score=score, session=session, scores=scores)
         mode = self._mode
@@ -266,11 +264,7 @@ class DecisionCore:
         bundle = self.bundle
         if bundle is None:
             return None, None, (None,) * len(SUBSKILLS)
-        probs = None
-        if len(self.window) >= self.config.min_window:
-            if self._probs is None or self.counts["ticks"] % self.config.classify_every == 0:
-                self._probs = bundle.classify(self.window.view())
-            probs = self._probs
+        probs = self._probs = self.classifier.push(x, u_h)
         discriminator, memory = path = self.score_path(session)
         if discriminator == "unconditioned":
             d = np.full(len(SUBSKILLS), bundle.score_unconditioned(x, u_h))

@@ -1,10 +1,12 @@
-"""The classifier's window: the last L ticks of ``[x, u_h]``, oldest first.
+"""The window classifier, the paper's online form: the LSTM over the last L ticks from a zero state.
 
-It always holds the pilot's own command u_h, never the blended one: the classifier and the
-discriminators judge the pilot, and a window of the co-pilot's commands would judge the MPC.
+Each answer replays the whole window (150 LSTM steps, about 31 M multiply-adds), so it ran
+every 5th tick with its answer held between. The co-pilot now classifies with the streaming
+classifier (``stream.py``); this one stays as the reference it is measured against
+(``bench/decision.py``, ``bench/classifier.py``, ``tests/test_stream.py``).
 
-Before it is full the window is as long as the ticks seen so far; the decision core
-classifies only once it holds ``min_ticks`` of them (``DecisionConfig.min_window``).
+Before it is full the window is as long as the ticks seen so far; it answers only once it holds
+``min_ticks`` of them.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import numpy as np
 
 from copilot.conventions import FEATURE_DIM, STATE_DIM, WINDOW
 
-__all__ = ["Window"]
+__all__ = ["Window", "WindowClassifier"]
 
 
 class Window:
@@ -44,3 +46,24 @@ class Window:
 
     def clear(self) -> None:
         self._next = self.count = 0
+
+
+class WindowClassifier:
+    """``push(x, u)`` per tick -> p(z) from ``bundle.classify`` on the window every ``every`` ticks, held between."""
+
+    def __init__(self, bundle, min_ticks: int, every: int = 5):
+        self.bundle, self.min_ticks, self.every = bundle, min_ticks, every
+        self.window = Window(bundle.window)
+        self._probs: np.ndarray | None = None
+
+    @property
+    def count(self) -> int:
+        return self.window.count
+
+    def push(self, x: np.ndarray, u: np.ndarray) -> np.ndarray | None:
+        self.window.push(x, u)
+        if len(self.window) < self.min_ticks:
+            return None
+        if self._probs is None or self.window.count % self.every == 0:
+            self._probs = self.bundle.classify(self.window.view())
+        return self._probs

@@ -1,0 +1,63 @@
+"""The streaming sub-skill classifier: the paper's LSTM on every tick, at O(1) cost per tick.
+
+The window classifier (``window.py``) answers from the last L = 150 ticks, replayed from a zero
+state: 150 LSTM steps per answer. Here ``states`` (2) LSTM states run side by side, restarted
+from zero in turn, one every ``stride = L // states`` ticks (75). Each tick steps every state
+once and answers from the one restarted longest ago, which has seen the ticks since its restart:
+between (states - 1) stride + 1 and states stride <= L of them (76 to 150), inside the 51 to 200
+ticks the classifier is trained on (``trainer/train_classifier.py``: chunks from a zero state,
+supervised past a 50-tick burn-in). Nothing is approximated: each answer is the trained model on a window from a
+zero state, only the window's length varies. Before the first L ticks the answering state has
+seen every tick, so the answer is exactly the window classifier's.
+
+It reads the pilot's own command u_h, never the blended one: the classifier and the
+discriminators judge the pilot, and the co-pilot's commands would judge the MPC.
+
+:func:`restart_of` is the schedule; ``tests/test_stream.py`` checks each answer equals torch on
+the window it names.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from copilot.conventions import STATE_DIM, WINDOW
+from copilot.skills.features import Normaliser
+from copilot.skills.lstm import NumpyLstm
+
+__all__ = ["StreamingClassifier", "restart_of"]
+
+
+def restart_of(tick: int, window: int = WINDOW, states: int = 2) -> int:
+    """The tick whose restart the answer at ``tick`` (0-based) starts from: its window is restart..tick."""
+    stride = window // states
+    return max(0, (tick // stride - (states - 1)) * stride)
+
+
+class StreamingClassifier:
+    """``push(x, u)`` per tick -> (5,) p(z) once ``min_ticks`` ticks were pushed, else None."""
+
+    def __init__(self, lstm: NumpyLstm, features: Normaliser, min_ticks: int, window: int = WINDOW,
+                 states: int = 2):
+        if not 1 <= states <= window:
+            raise ValueError(f"states must be in 1..{window}; got {states}")
+        self.lstm, self.features, self.min_ticks = lstm, features, min_ticks
+        self.window, self.states, self.stride = window, states, window // states
+        self.h, self.c = lstm.zeros(states)
+        self._row = np.zeros(len(features.mean))
+        self.count = 0  # ticks pushed
+
+    def push(self, x: np.ndarray, u: np.ndarray) -> np.ndarray | None:
+        tick = self.count
+        if tick % self.stride == 0:  # this tick restarts one state
+            slot = (tick // self.stride) % self.states
+            self.h[:, slot] = self.c[:, slot] = 0.0
+        self._row[:STATE_DIM], self._row[STATE_DIM:] = x, u
+        self.lstm.step((self._row - self.features.mean) / self.features.std, self.h, self.c)
+        self.count += 1
+        if self.count < self.min_ticks:
+            return None
+        slot = (restart_of(tick, self.window, self.states) // self.stride) % self.states
+        logits = self.lstm.logits(self.h[-1, slot])
+        p = np.exp(logits - logits.max())
+        return p / p.sum()

@@ -1,0 +1,103 @@
+"""The streaming classifier against torch: the numpy LSTM, the restart schedule, every answer's window."""
+
+import numpy as np
+import pytest
+import torch
+
+from copilot.conventions import STATE_DIM, WINDOW
+from copilot.skills.bundle import Bundle, softmax, window_probabilities
+from copilot.skills.features import Normaliser
+from copilot.skills.lstm import NumpyLstm
+from copilot.skills.models import ClassifierShape, SubskillClassifier
+from copilot.skills.stream import StreamingClassifier, restart_of
+from copilot.skills.window import WindowClassifier
+
+
+@pytest.fixture(scope="module")
+def model():
+    torch.manual_seed(3)
+    return SubskillClassifier().eval()
+
+
+@pytest.fixture(scope="module")
+def features():
+    rng = np.random.default_rng(4)
+    return Normaliser(rng.normal(size=16), rng.uniform(0.5, 2.0, size=16))
+
+
+def raw_ticks(n: int, seed: int = 5) -> np.ndarray:
+    """A random walk of raw [x, u], so the LSTM's state carries something from tick to tick."""
+    return np.cumsum(np.random.default_rng(seed).normal(scale=0.3, size=(n, 16)), axis=0)
+
+
+def test_numpy_lstm_steps_equal_torch(model):
+    x = np.random.default_rng(6).normal(size=(40, 16))
+    with torch.no_grad():
+        reference = model(torch.from_numpy(x).float()[None])[0].double().numpy()
+    lstm = NumpyLstm(model)
+    h, c = lstm.zeros(2)
+    for k, row in enumerate(x):
+        lstm.step(row, h, c)
+        for sequence in range(2):
+            np.testing.assert_allclose(lstm.logits(h[-1, sequence]), reference[k], rtol=1e-5, atol=1e-5)
+
+
+def test_numpy_lstm_takes_any_shape():
+    torch.manual_seed(7)
+    model = SubskillClassifier(ClassifierShape(hidden=8, layers=3)).eval()
+    x = np.random.default_rng(8).normal(size=(12, 16))
+    lstm = NumpyLstm(model)
+    h, c = lstm.zeros(1)
+    for row in x:
+        lstm.step(row, h, c)
+    with torch.no_grad():
+        expected = model.last_logits(torch.from_numpy(x).float()[None])[0].numpy()
+    np.testing.assert_allclose(lstm.logits(h[-1, 0]), expected, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("window, states", [(WINDOW, 2), (WINDOW, 3), (10, 2), (9, 4)])
+def test_every_answer_has_seen_between_a_stride_and_a_window_of_ticks(window, states):
+    stride = window // states
+    seen = np.array([tick - restart_of(tick, window, states) + 1 for tick in range(10 * window)])
+    early = np.arange(len(seen)) < (states - 1) * stride
+    assert (seen[early] == np.arange(len(seen))[early] + 1).all()  # every tick so far
+    assert seen[~early].min() == (states - 1) * stride + 1 and seen[~early].max() == states * stride <= window
+
+
+def test_each_streamed_answer_is_torch_on_the_window_it_names(model, features):
+    """The construction is exact: tick k's answer is the model from a zero state over restart_of(k)..k."""
+    xu = raw_ticks(3 * WINDOW + 17)
+    stream = StreamingClassifier(NumpyLstm(model), features, min_ticks=1)
+    streamed = np.array([stream.push(row[:STATE_DIM], row[STATE_DIM:]) for row in xu])
+    expected = np.array([window_probabilities(model, features, xu[None, restart_of(k):k + 1])[0]
+                         for k in range(len(xu))])
+    np.testing.assert_allclose(streamed, expected, atol=1e-5)
+    with torch.no_grad():  # before the first window fills, that window is every tick: the window classifier's
+        prefix = softmax(model(torch.from_numpy(features(xu[None, :WINDOW])))[0].numpy())
+    np.testing.assert_allclose(streamed[:WINDOW], prefix, atol=1e-5)
+
+
+def test_no_answer_before_min_ticks_then_one_every_tick(model, features):
+    bundle = Bundle({"window": WINDOW}, model, {}, features, features, {})
+    stream, window = bundle.streaming(min_ticks=50), WindowClassifier(bundle, min_ticks=50)
+    xu = raw_ticks(60)
+    answers = [(stream.push(r[:STATE_DIM], r[STATE_DIM:]), window.push(r[:STATE_DIM], r[STATE_DIM:])) for r in xu]
+    assert all(s is None and w is None for s, w in answers[:49])
+    for s, w in answers[49:]:
+        assert s.shape == (5,) and s.sum() == pytest.approx(1.0)
+    np.testing.assert_allclose(answers[49][0], answers[49][1], atol=1e-5)  # a window call, the same window
+
+
+def test_the_decision_core_names_what_the_offline_evaluation_names():
+    """One path: the sub-skill the co-pilot names each tick is the trainer's online prediction."""
+    from copilot.skills.bundle import load_bundle
+    from copilot.skills.decision import DecisionConfig, DecisionCore
+    from trainer.skill_metrics import online_predictions
+
+    bundle = load_bundle()
+    xu = bundle.features.mean + bundle.features.std * np.random.default_rng(9).normal(scale=0.5, size=(400, 16))
+    core = DecisionCore(bundle, DecisionConfig(mode="nsc"))
+    named = [core.step(k * 0.02, row[:STATE_DIM], row[STATE_DIM:]).subskill for k, row in enumerate(xu)]
+    offline = online_predictions(bundle, xu)
+    assert named[:49] == [None] * 49
+    assert named[49:] == [bundle.subskills[z] for z in offline[49:]]
