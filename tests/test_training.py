@@ -62,3 +62,30 @@ def test_cuda_is_refused_cleanly_when_absent(data, tmp_path, capsys):
         pytest.skip("a CUDA device is present")
     assert cli_main(["train", "all", "--quick", "--device", "cuda", "--data", str(data), "--out", str(tmp_path)]) == 2
     assert "no CUDA device" in capsys.readouterr().err
+
+
+def test_the_streaming_classifier_is_within_a_point_of_the_window_classifier(data, tmp_path):
+    """Held-out accuracy, against the HSMM labels and the designed segments, streamed every tick vs the
+    window classifier every 5th tick: the construction changes the cost, not what the model knows."""
+    from copilot.conventions import SUBSKILLS, WINDOW
+    from copilot.skills.bundle import Bundle
+    from copilot.skills.features import Normaliser
+    from trainer.run_log import RunLog
+    from trainer.skill_data import stack
+    from trainer.skill_metrics import accuracies, online_predictions, window_predictions
+    from trainer.train_classifier import ClassifierConfig, train_classifier
+
+    runs = load_labelled(data, "expert") + load_labelled(data, "novice")
+    train, held = split_by_pilot(runs, ("expert-6", "novice-6"))
+    features = Normaliser.fit(stack(train)["xu"])
+    config = ClassifierConfig(epochs=10, chunks_per_epoch=192)
+    model = train_classifier(config, train, held, features, RunLog(tmp_path, "classifier"),
+                             np.random.default_rng(0), progress=False)
+    bundle = Bundle({"window": WINDOW, "subskills": list(SUBSKILLS)}, model, {}, features, features, {})
+    streaming = accuracies(held, [online_predictions(bundle, r.xu) for r in held])
+    window = accuracies(held, [window_predictions(bundle, r.xu, 5) for r in held])
+    label = np.concatenate([r.label for r in held])
+    assert streaming["all"]["accuracy_hsmm"] > np.bincount(label).max() / len(label) + 0.05  # beats the majority
+    for group in ("expert", "novice", "all"):
+        for key in ("accuracy_hsmm", "accuracy_designed"):
+            assert streaming[group][key] >= window[group][key] - 0.01, (group, key, streaming, window)  # loses <= 1 point
