@@ -2,15 +2,19 @@
 
 1. Decision latency on one core (this process pinned to one CPU, torch on one thread): a
    novice flies task C through the decision core in closed loop with the simulator
-   (``sim.rollout``), once in md-sc and once at fixed alpha 0.5 (the MPC on every tick); each
-   part is timed where the core calls it: classifier, discriminators, MPC, and the whole step.
-   Target p99 <= 5 ms for the step.
+   (``sim.rollout``), in md-sc and at fixed alpha 0.5 (the MPC on every tick), once quiet and
+   once with two CPU-bound processes (busy loops) running beside it; each flight once with the
+   streaming classifier the co-pilot uses and once with the window classifier it replaced
+   (150 ticks every 5th tick). Each part is timed where the core calls it (classifier,
+   discriminators, MPC, the whole step), wall and thread CPU. Targets: step p99 <= 1.5 ms
+   quiet, <= 5 ms with the hogs. The quiet flights' mean step CPU x 50 is the decision's share
+   of a core per trainee.
 2. Added proxy latency with the co-pilot on: ``copilot proxy`` in its own process pinned to one
    CPU; this process plays the vehicle (telemetry at 50 Hz, armed, OFFBOARD, at the task's
    start and then 1.5 m above it, so a session runs) and a 50 Hz pilot, and times each SET_ATTITUDE_TARGET pilot -> vehicle,
    against direct UDP, with ``--mode fixed:0.5`` (every frame blended) and ``--mode nsc``
    (pass-through). Target p99 <= 6 ms added. The proxy's CPU share over the run is the CPU per
-   trainee (target <= 15% of a core).
+   trainee (target <= 3% of a core).
 3. ``--trainees 1,2,4,8``: that many ``copilot demo`` (sim + proxy + co-pilot) each flown by a
    ``copilot pilot`` (expert-1, whose session starts by itself) on task C; over ``--fly`` seconds of flight a trainee misses ticks when its
    co-pilot stepped fewer than 50 times a second or answered late (its ``/health``). Target:
@@ -22,6 +26,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import re
 import subprocess
@@ -40,59 +45,100 @@ OFFBOARD = 6 << 16
 
 def percentiles(ms) -> str:
     p50, p99 = np.percentile(ms, [50, 99])
-    return f"p50 {p50:6.3f}  p99 {p99:6.3f}  (n={len(ms)})"
+    return f"p50 {p50:6.3f}  p99 {p99:6.3f}"
 
 
-def timed(record: list, fn):
+def timed(wall: list, cpu: list, fn):
+    """``fn`` recording each call's wall and thread-CPU milliseconds."""
     def wrapper(*args):
-        start = time.perf_counter()
+        w, c = time.perf_counter(), time.thread_time()
         try:
             return fn(*args)
         finally:
-            record.append(1e3 * (time.perf_counter() - start))
+            wall.append(1e3 * (time.perf_counter() - w))
+            cpu.append(1e3 * (time.thread_time() - c))
     return wrapper
 
 
-def decision_latency(ticks: int, bundle_path) -> None:
-    import torch
+@contextlib.contextmanager
+def hogs(count: int):
+    """``count`` CPU-bound processes (busy loops) on this machine's CPUs while the block runs."""
+    processes = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(count)]
+    try:
+        time.sleep(0.5)  # let them start spinning
+        yield
+    finally:
+        for process in processes:
+            process.kill()
+            process.wait()
 
+
+def fly(bundle, mode: str, classifier: str, ticks: int) -> tuple[dict, dict]:
+    """One task-C flight of novice-2 through a decision core; per part, (wall ms, CPU ms) per call."""
     from copilot.conventions import DT
-    from copilot.skills.bundle import load_bundle
     from copilot.skills.decision import DecisionConfig, DecisionCore
+    from copilot.skills.window import WindowClassifier
     from sim.pilots import Pilots
     from sim.profile_files import get_profile
     from sim.rollout import rollout, start_state
     from sim.tasks import get_task
 
-    torch.set_num_threads(1)
-    bundle, task = load_bundle(bundle_path), get_task("C")
-    for mode in ("md-sc", "fixed:0.5"):
-        parts = defaultdict(list)
-        core = DecisionCore(bundle, DecisionConfig(mode=mode))
-        core.warm_up()
-        for name in ("classify", "score_conditional", "score_unconditioned", "score_reference"):
-            setattr(bundle, name, timed(parts["classifier" if name == "classify" else "discriminators"],
-                                        getattr(type(bundle), name).__get__(bundle)))
-        for mpc in core.mpcs.values():
-            mpc.solve = timed(parts["MPC"], mpc.solve)
-        core.start_session("C", immediate=True)
-        pilots = Pilots([get_profile("novice-2")], task, np.random.default_rng(0))
-        step = timed(parts["whole step"], core.step)
+    task, config = get_task("C"), DecisionConfig(mode=mode)
+    core = DecisionCore(bundle, config, classifier=WindowClassifier(bundle, config.min_window)
+                        if classifier == "window" else None)
+    core.warm_up()
+    wall, cpu = defaultdict(list), defaultdict(list)
+    core.classifier.push = timed(wall["classifier"], cpu["classifier"], core.classifier.push)
+    for name in ("score_conditional", "score_unconditioned", "score_reference"):
+        setattr(bundle, name, timed(wall["discriminators"], cpu["discriminators"], getattr(bundle, name)))
+    for mpc in core.mpcs.values():
+        mpc.solve = timed(wall["MPC"], cpu["MPC"], mpc.solve)
+    core.start_session("C", immediate=True)
+    pilots = Pilots([get_profile("novice-2")], task, np.random.default_rng(0))
+    step = timed(wall["whole step"], cpu["whole step"], core.step)
 
-        def copilot(k, x):
-            u_h = pilots.command(x, k)
-            d = step(k * DT, x[0], u_h[0])
-            return u_h if d.u is None else d.u[None]
+    def copilot(k, x):
+        u_h = pilots.command(x, k)
+        d = step(k * DT, x[0], u_h[0])
+        return u_h if d.u is None else d.u[None]
 
+    try:
         rollout(start_state(task), copilot, min(ticks, len(task)))
-        for name in ("classify", "score_conditional", "score_unconditioned", "score_reference"):
+    finally:
+        for name in ("score_conditional", "score_unconditioned", "score_reference"):
             delattr(bundle, name)
-        print(f"\ndecision latency, mode {mode}, one core, ms per call")
-        for name in ("classifier", "discriminators", "MPC", "whole step"):
-            if parts[name]:
-                print(f"  {name:15s} {percentiles(parts[name])}")
-        p99 = np.percentile(parts["whole step"], 99)
-        print(f"  step p99 {p99:.2f} ms  {'ok' if p99 <= 5 else 'MISSED'} (target <= 5 ms); counts {dict(core.counts)}")
+    return wall, cpu
+
+
+def decision_latency(ticks: int, bundle_path) -> None:
+    import torch
+
+    from copilot.skills.bundle import load_bundle
+
+    torch.set_num_threads(1)
+    bundle = load_bundle(bundle_path)
+    print(f"\ndecision step, novice-2 on task C ({ticks} ticks), this process on one CPU, torch on one thread; "
+          f"ms per call (wall; cpu: thread CPU); streaming classifier (the co-pilot's) and the window "
+          f"classifier (150 ticks every 5th, as before) in the same run")
+    share = {}
+    for load, count in (("quiet", 0), ("two CPU hogs beside it", 2)):
+        with hogs(count):
+            for mode in ("md-sc", "fixed:0.5"):
+                print(f"  {load}, mode {mode} ({'MPC on assisted ticks' if mode == 'md-sc' else 'MPC every tick'})")
+                for classifier in ("streaming", "window"):
+                    wall, cpu = fly(bundle, mode, classifier, ticks)
+                    for part in ("classifier", "discriminators", "MPC", "whole step"):
+                        if wall[part]:
+                            print(f"    {classifier:9s} {part:14s} wall {percentiles(wall[part])}   "
+                                  f"cpu {percentiles(cpu[part])}  (n={len(wall[part])})")
+                    p99, target = np.percentile(wall["whole step"], 99), 1.5 if count == 0 else 5.0
+                    print(f"    {classifier:9s} step p99 {p99:.2f} ms  {'ok' if p99 <= target else 'MISSED'} "
+                          f"(target <= {target} ms)")
+                    if count == 0:
+                        share[mode, classifier] = 50 * np.mean(cpu["whole step"]) / 1e3
+    print("  decision CPU per trainee at 50 Hz (mean step CPU x 50, quiet): " + "; ".join(
+        f"{mode} {classifier} {100 * v:.1f}%" for (mode, classifier), v in share.items())
+          + " of a core (target <= 3% for the whole co-pilot: see the proxy's share below)")
 
 
 def bundle_args(bundle_path) -> list[str]:
@@ -156,8 +202,8 @@ def proxy_latency(seconds: float, cpu: int, bundle_path) -> None:
         added = np.percentile(through, [50, 99]) - np.percentile(direct, [50, 99])
         print(f"  --mode {mode:10s} through p50 {np.percentile(through, 50):6.0f} p99 {np.percentile(through, 99):6.0f}"
               f"  added p50 {added[0]:6.0f} p99 {added[1]:6.0f}  {'ok' if added[1] <= 6000 else 'MISSED'} "
-              f"(target <= 6000); CPU {100 * share:4.1f}% of a core {'ok' if share <= 0.15 else 'MISSED'} "
-              f"(target <= 15%); {len(through)}/{len(direct)} arrived")
+              f"(target <= 6000); CPU {100 * share:4.1f}% of a core {'ok' if share <= 0.03 else 'MISSED'} "
+              f"(target <= 3%); {len(through)}/{len(direct)} arrived")
 
 
 def health(url: str) -> dict:

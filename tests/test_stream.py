@@ -35,11 +35,16 @@ def test_numpy_lstm_steps_equal_torch(model):
     with torch.no_grad():
         reference = model(torch.from_numpy(x).float()[None])[0].double().numpy()
     lstm = NumpyLstm(model)
-    h, c = lstm.zeros(2)
+    state = lstm.zeros(2)
     for k, row in enumerate(x):
-        lstm.step(row, h, c)
-        for sequence in range(2):
-            np.testing.assert_allclose(lstm.logits(h[-1, sequence]), reference[k], rtol=1e-5, atol=1e-5)
+        if k == 20:  # a restarted sequence starts over: its outputs are a pass from tick 20
+            state.restart(1)
+            with torch.no_grad():
+                restarted = model(torch.from_numpy(x[20:]).float()[None])[0].double().numpy()
+        lstm.step(row, state)
+        np.testing.assert_allclose(lstm.logits(state, 0), reference[k], rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(lstm.logits(state, 1), reference[k] if k < 20 else restarted[k - 20],
+                                   rtol=1e-4, atol=1e-5)
 
 
 def test_numpy_lstm_takes_any_shape():
@@ -47,12 +52,12 @@ def test_numpy_lstm_takes_any_shape():
     model = SubskillClassifier(ClassifierShape(hidden=8, layers=3)).eval()
     x = np.random.default_rng(8).normal(size=(12, 16))
     lstm = NumpyLstm(model)
-    h, c = lstm.zeros(1)
+    state = lstm.zeros(1)
     for row in x:
-        lstm.step(row, h, c)
+        lstm.step(row, state)
     with torch.no_grad():
         expected = model.last_logits(torch.from_numpy(x).float()[None])[0].numpy()
-    np.testing.assert_allclose(lstm.logits(h[-1, 0]), expected, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(lstm.logits(state, 0), expected, rtol=1e-4, atol=1e-5)
 
 
 @pytest.mark.parametrize("window, states", [(WINDOW, 2), (WINDOW, 3), (10, 2), (9, 4)])

@@ -43,21 +43,20 @@ class StreamingClassifier:
             raise ValueError(f"states must be in 1..{window}; got {states}")
         self.lstm, self.features, self.min_ticks = lstm, features, min_ticks
         self.window, self.states, self.stride = window, states, window // states
-        self.h, self.c = lstm.zeros(states)
+        self.state = lstm.zeros(states)
         self._row = np.zeros(len(features.mean))
         self.count = 0  # ticks pushed
 
     def push(self, x: np.ndarray, u: np.ndarray) -> np.ndarray | None:
         tick = self.count
         if tick % self.stride == 0:  # this tick restarts one state
-            slot = (tick // self.stride) % self.states
-            self.h[:, slot] = self.c[:, slot] = 0.0
+            self.state.restart((tick // self.stride) % self.states)
         self._row[:STATE_DIM], self._row[STATE_DIM:] = x, u
-        self.lstm.step((self._row - self.features.mean) / self.features.std, self.h, self.c)
+        self.lstm.step((self._row - self.features.mean) / self.features.std, self.state)
         self.count += 1
         if self.count < self.min_ticks:
             return None
         slot = (restart_of(tick, self.window, self.states) // self.stride) % self.states
-        logits = self.lstm.logits(self.h[-1, slot])
+        logits = self.lstm.logits(self.state, slot).astype(np.float64)
         p = np.exp(logits - logits.max())
         return p / p.sum()
