@@ -75,7 +75,7 @@ def inference(path: str | None, calls: int) -> None:
     print(row("score_conditional (5 sub-skills)", *timed(lambda: bundle.score_conditional(x, u), calls), tick))
     print(row("score_unconditioned", *timed(lambda: bundle.score_unconditioned(x, u), calls), tick))
     print(row("score_reference (5 sub-skills)", *timed(lambda: bundle.score_reference(x, u, error), calls), tick))
-    model = bundle.discriminators["conditional"]
+    model = bundle.discriminator("conditional")
     inputs = torch.from_numpy(np.hstack([np.tile(bundle.features(window[-1]), (5, 1)), np.eye(5)])).float()
 
     def torch_tick():

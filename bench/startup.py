@@ -33,7 +33,8 @@ def import_seconds(statement: str) -> float:
 
 
 def memory_mb(pid: int) -> dict[str, float]:
-    fields = dict(line.split(":", 1) for line in open(f"/proc/{pid}/status"))
+    with open(f"/proc/{pid}/status") as status:
+        fields = dict(line.split(":", 1) for line in status)
     return {key: int(fields[key].split()[0]) / 1024 for key in ("VmRSS", "VmHWM")}
 
 

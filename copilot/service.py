@@ -52,13 +52,9 @@ def build_core(options: CopilotOptions, vehicle):
     """The decision core for ``options``; raises ``ValueError`` (``BundleError`` included) saying what is wrong."""
     import dataclasses
 
-    import torch
-
     from copilot.skills.bundle import BundleError, load_bundle
     from copilot.skills.decision import DecisionConfig, DecisionCore
     from copilot.skills.scores import ScoreConfig
-
-    torch.set_num_threads(1)  # one tick's LSTM is latency-bound: threads only add hand-offs
 
     config = DecisionConfig(mode=options.mode, authority=options.authority,
                             scores=dataclasses.replace(ScoreConfig(), confidence=options.confidence))

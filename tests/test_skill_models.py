@@ -72,7 +72,7 @@ def test_numpy_forward_equals_torch(shape):
     inputs = np.random.default_rng(2).normal(size=(64, shape.inputs + shape.conditions))
     with torch.no_grad():
         reference = torch.sigmoid(model.net(torch.from_numpy(inputs).float())).squeeze(-1).double().numpy()
-    np.testing.assert_allclose(NumpyMlp.from_module(model.net)(inputs), reference, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(NumpyMlp.from_state({f"net.{k}": v.numpy() for k, v in model.net.state_dict().items()})(inputs), reference, rtol=1e-5, atol=1e-6)
 
 
 def test_classifier_prefix_outputs_equal_shorter_windows():

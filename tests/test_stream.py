@@ -25,6 +25,10 @@ def features():
     return Normaliser(rng.normal(size=16), rng.uniform(0.5, 2.0, size=16))
 
 
+def weights(module) -> dict:
+    return {k: v.detach().numpy() for k, v in module.state_dict().items()}
+
+
 def raw_ticks(n: int, seed: int = 5) -> np.ndarray:
     """A random walk of raw [x, u], so the LSTM's state carries something from tick to tick."""
     return np.cumsum(np.random.default_rng(seed).normal(scale=0.3, size=(n, 16)), axis=0)
@@ -34,7 +38,7 @@ def test_numpy_lstm_steps_equal_torch(model):
     x = np.random.default_rng(6).normal(size=(40, 16))
     with torch.no_grad():
         reference = model(torch.from_numpy(x).float()[None])[0].double().numpy()
-    lstm = NumpyLstm(model)
+    lstm = NumpyLstm(weights(model))
     state = lstm.zeros(2)
     for k, row in enumerate(x):
         if k == 20:  # a restarted sequence starts over: its outputs are a pass from tick 20
@@ -51,7 +55,7 @@ def test_numpy_lstm_takes_any_shape():
     torch.manual_seed(7)
     model = SubskillClassifier(ClassifierShape(hidden=8, layers=3)).eval()
     x = np.random.default_rng(8).normal(size=(12, 16))
-    lstm = NumpyLstm(model)
+    lstm = NumpyLstm(weights(model))
     state = lstm.zeros(1)
     for row in x:
         lstm.step(row, state)
@@ -72,7 +76,7 @@ def test_every_answer_has_seen_between_a_stride_and_a_window_of_ticks(window, st
 def test_each_streamed_answer_is_torch_on_the_window_it_names(model, features):
     """The construction is exact: tick k's answer is the model from a zero state over restart_of(k)..k."""
     xu = raw_ticks(3 * WINDOW + 17)
-    stream = StreamingClassifier(NumpyLstm(model), features, min_ticks=1)
+    stream = StreamingClassifier(NumpyLstm(weights(model)), features, min_ticks=1)
     streamed = np.array([stream.push(row[:STATE_DIM], row[STATE_DIM:]) for row in xu])
     expected = np.array([window_probabilities(model, features, xu[None, restart_of(k):k + 1])[0]
                          for k in range(len(xu))])
@@ -83,7 +87,7 @@ def test_each_streamed_answer_is_torch_on_the_window_it_names(model, features):
 
 
 def test_no_answer_before_min_ticks_then_one_every_tick(model, features):
-    bundle = Bundle({"window": WINDOW}, model, {}, features, features, {})
+    bundle = Bundle.from_modules({"window": WINDOW}, model, {}, features, features, {})
     stream, window = bundle.streaming(min_ticks=50), WindowClassifier(bundle, min_ticks=50)
     xu = raw_ticks(60)
     answers = [(stream.push(r[:STATE_DIM], r[STATE_DIM:]), window.push(r[:STATE_DIM], r[STATE_DIM:])) for r in xu]
@@ -106,3 +110,35 @@ def test_the_decision_core_names_what_the_offline_evaluation_names():
     offline = online_predictions(bundle, xu)
     assert named[:49] == [None] * 49
     assert named[49:] == [bundle.subskills[z] for z in offline[49:]]
+
+
+def test_the_torch_free_shapes_name_the_modules_tensors():
+    from copilot.skills.models import Discriminator, DiscriminatorShape
+
+    for shape in (ClassifierShape(), ClassifierShape(hidden=8, layers=3)):
+        assert shape.tensors() == {k: tuple(v.shape) for k, v in SubskillClassifier(shape).state_dict().items()}
+    for shape in (DiscriminatorShape(16, 5), DiscriminatorShape(23, 0, (7,))):
+        assert shape.tensors() == {k: tuple(v.shape) for k, v in Discriminator(shape).state_dict().items()}
+
+
+def test_the_service_loads_the_bundle_and_decides_without_importing_torch():
+    """Importing torch costs seconds and hundreds of MB (bench/startup.py); the co-pilot needs none of it."""
+    import subprocess
+    import sys
+
+    script = """
+import sys
+import numpy as np
+from copilot.service import CopilotOptions, build_core
+from copilot.skills.blend import VehicleSpec
+core = build_core(CopilotOptions(mode="fixed:0.5"), VehicleSpec())
+core.start_session("C", immediate=True)
+x = np.zeros(12)
+x[:3] = core.sessions.starts["C"]
+for k in range(60):
+    d = core.step(k * 0.02, x, np.array([0.0, 0.0, 0.0, 14.7]))
+assert d.subskill is not None and d.u is not None, d
+assert "torch" not in sys.modules, sorted(m for m in sys.modules if m.startswith("torch"))
+"""
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=False)
+    assert result.returncode == 0, result.stderr

@@ -81,7 +81,7 @@ def test_the_streaming_classifier_is_within_a_point_of_the_window_classifier(dat
     config = ClassifierConfig(epochs=10, chunks_per_epoch=192)
     model = train_classifier(config, train, held, features, RunLog(tmp_path, "classifier"),
                              np.random.default_rng(0), progress=False)
-    bundle = Bundle({"window": WINDOW, "subskills": list(SUBSKILLS)}, model, {}, features, features, {})
+    bundle = Bundle.from_modules({"window": WINDOW, "subskills": list(SUBSKILLS)}, model, {}, features, features, {})
     streaming = accuracies(held, [online_predictions(bundle, r.xu) for r in held])
     window = accuracies(held, [window_predictions(bundle, r.xu, 5) for r in held])
     label = np.concatenate([r.label for r in held])

@@ -18,9 +18,10 @@ def _classifier(report: dict) -> list[str]:
              f"classifier, held-out pilots, online (window 150 every {report['classify_every']} ticks, held):"]
     for group in ("expert", "novice", "all"):
         r = report[group]
-        beside = (lambda key: f" ({100 * window[group][key]:5.1f}%)") if window else (lambda key: "")
-        lines.append(f"  {group:<7} vs HSMM {100 * r['accuracy_hsmm']:5.1f}%{beside('accuracy_hsmm')}"
-                     f"   vs designed {100 * r['accuracy_designed']:5.1f}%{beside('accuracy_designed')}"
+        hsmm, designed = (f" ({100 * window[group][key]:5.1f}%)" if window else ""
+                          for key in ("accuracy_hsmm", "accuracy_designed"))
+        lines.append(f"  {group:<7} vs HSMM {100 * r['accuracy_hsmm']:5.1f}%{hsmm}"
+                     f"   vs designed {100 * r['accuracy_designed']:5.1f}%{designed}"
                      "   recall " + " ".join(f"{s} {100 * v:.0f}%" for s, v in r["recall_hsmm"].items()))
     r = report["all"]
     lines.append(f"  targets: >= 95% vs HSMM {_mark(r['accuracy_hsmm'] >= 0.95)}, "

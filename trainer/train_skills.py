@@ -131,7 +131,7 @@ def train(config: SkillsConfig, part: str = "all") -> dict:
         classifier = train_classifier(config.classifier, train_runs, held_runs, features, log, rng,
                                       device, config.progress)
         log.write()
-        metrics["classifier"] = classifier_report(Bundle(stub, classifier, {}, features, errors, {}), held_runs,
+        metrics["classifier"] = classifier_report(Bundle.from_modules(stub, classifier, {}, features, errors, {}), held_runs,
                                                   config.classifier.online_every)
         plot_confusion(config.out / "confusion.png", {
             f"held-out {g}, vs HSMM labels": np.array(metrics["classifier"][g]["confusion_hsmm"])
@@ -149,7 +149,7 @@ def train(config: SkillsConfig, part: str = "all") -> dict:
             discriminators[kind] = train_discriminator(kind, config.discriminator, normalised["train"],
                                                        normalised["held"], log, rng, device, config.progress)
             log.write()
-        bundle = Bundle(stub, classifier, discriminators, features, errors, {})
+        bundle = Bundle.from_modules(stub, classifier, discriminators, features, errors, {})
         metrics["discriminators"] = {kind: discriminator_report(bundle, kind, held_ticks, progressive, uneven,
                                                                 config.eval_stride) for kind in DISCRIMINATORS}
 

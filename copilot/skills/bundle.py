@@ -17,10 +17,11 @@ the names against :mod:`copilot.conventions`, every file's hash and every tensor
 raises :class:`BundleError` saying what is wrong.
 
 Inference: online, the classifier streams (:meth:`Bundle.streaming`, :mod:`copilot.skills.stream`:
-a numpy LSTM forward, a few LSTM steps per tick); :meth:`Bundle.classify` runs it in torch on a
-whole window from a zero state, as it was trained. The discriminators run a numpy forward
-(:mod:`copilot.skills.mlp`), a few microseconds per tick. Set ``torch.set_num_threads(1)`` in a
-latency-bound service.
+a numpy LSTM forward, a few LSTM steps per tick) and the discriminators run a numpy forward
+(:mod:`copilot.skills.mlp`), a few microseconds per tick. A bundle holds its weights as numpy
+arrays: loading it and everything the service calls never import torch. The torch modules
+(``Bundle.classifier``, ``Bundle.discriminator``) are built from them on first use, for the
+trainer, the window classifier (:meth:`Bundle.classify`, the reference) and the tests.
 """
 
 from __future__ import annotations
@@ -32,14 +33,14 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 import numpy as np
-import torch
-from safetensors.torch import load_file, save_file
+from safetensors import SafetensorError
+from safetensors.numpy import load_file
 
 from copilot.conventions import AUTHORITY_LEVELS, FEATURE_DIM, SCORE_THRESHOLDS, SUBSKILLS, WINDOW
 from copilot.skills.features import ERROR_NAMES, FEATURE_NAMES, Normaliser
 from copilot.skills.lstm import NumpyLstm
 from copilot.skills.mlp import NumpyMlp
-from copilot.skills.models import ClassifierShape, Discriminator, DiscriminatorShape, SubskillClassifier
+from copilot.skills.shapes import ClassifierShape, DiscriminatorShape
 from copilot.skills.stream import StreamingClassifier
 
 __all__ = [
@@ -84,23 +85,58 @@ class ExpertDistribution:
 
 @dataclass
 class Bundle:
-    """Trained skill models with their normalisation; the online calls of the bundle contract."""
+    """Trained skill models with their normalisation; the online calls of the bundle contract.
+
+    ``weights``: per model (``classifier`` and each of ``DISCRIMINATORS``; the trainer's partial
+    bundle of one stage may lack some) its tensors by ``state_dict`` name, as numpy arrays.
+    """
 
     manifest: dict
-    classifier: SubskillClassifier | None  # None only in the trainer's partial bundle of one stage
-    discriminators: dict[str, Discriminator]
+    weights: dict[str, dict[str, np.ndarray]]
     features: Normaliser
     errors: Normaliser
     expert: dict[str, ExpertDistribution]
     _forward: dict[str, NumpyMlp] = field(init=False, repr=False)
     _lstm: NumpyLstm | None = field(init=False, repr=False)
+    _modules: dict = field(init=False, repr=False)
 
     def __post_init__(self):
-        if self.classifier is not None:
-            self.classifier.eval()
-        self._lstm = None if self.classifier is None else NumpyLstm(self.classifier)
-        self._forward = {name: NumpyMlp.from_module(d.net) for name, d in self.discriminators.items()}
+        self._forward = {name: NumpyMlp.from_state(self.weights[name]) for name in DISCRIMINATORS
+                         if name in self.weights}
+        self._lstm = NumpyLstm(self.weights["classifier"]) if "classifier" in self.weights else None
         self._conditions = np.eye(len(SUBSKILLS))
+        self._modules = {}
+
+    @classmethod
+    def from_modules(cls, manifest: dict, classifier, discriminators: dict, features: Normaliser,
+                     errors: Normaliser, expert: dict[str, ExpertDistribution]) -> Bundle:
+        """A bundle of trained torch modules (the trainer's; ``classifier`` None: not trained in this stage)."""
+        modules = {**({} if classifier is None else {"classifier": classifier}), **discriminators}
+        bundle = cls(manifest, {name: {k: v.detach().cpu().numpy() for k, v in m.state_dict().items()}
+                                for name, m in modules.items()}, features, errors, expert)
+        bundle._modules.update({name: m.eval() for name, m in modules.items()})
+        return bundle
+
+    @property
+    def classifier(self):
+        """The classifier as a torch :class:`SubskillClassifier` (imports torch; built on first use)."""
+        return self._module("classifier")
+
+    def discriminator(self, name: str):
+        """Discriminator ``name`` as a torch :class:`Discriminator` (imports torch; built on first use)."""
+        return self._module(name)
+
+    def _module(self, name: str):
+        if name not in self._modules:
+            import torch
+
+            from copilot.skills.models import Discriminator, SubskillClassifier
+
+            classifier, discriminators = _shapes(self.manifest)
+            module = SubskillClassifier(classifier) if name == "classifier" else Discriminator(discriminators[name])
+            module.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in self.weights[name].items()})
+            self._modules[name] = module.eval()
+        return self._modules[name]
 
     @property
     def window(self) -> int:
@@ -163,8 +199,13 @@ def softmax(logits: np.ndarray) -> np.ndarray:
     return p / p.sum(axis=-1, keepdims=True)
 
 
-def window_probabilities(classifier: SubskillClassifier, features: Normaliser, windows: np.ndarray) -> np.ndarray:
-    """(B, 5) sub-skill probabilities after the last tick of raw windows (B, n, 16), each from a zero state."""
+def window_probabilities(classifier, features: Normaliser, windows: np.ndarray) -> np.ndarray:
+    """(B, 5) sub-skill probabilities after the last tick of raw windows (B, n, 16), each from a zero state.
+
+    ``classifier``: a torch :class:`copilot.skills.models.SubskillClassifier`.
+    """
+    import torch
+
     with torch.inference_mode():
         return softmax(classifier.last_logits(torch.from_numpy(features(windows))).numpy())
 
@@ -180,10 +221,11 @@ def package_version() -> str:
         return "unknown"
 
 
-def save_bundle(folder: str | Path, classifier: SubskillClassifier, discriminators: dict[str, Discriminator],
-                features: Normaliser, errors: Normaliser, expert: dict[str, ExpertDistribution],
-                training: dict, metrics: dict) -> Path:
-    """Write a bundle folder (created or overwritten) and return its path."""
+def save_bundle(folder: str | Path, classifier, discriminators: dict, features: Normaliser, errors: Normaliser,
+                expert: dict[str, ExpertDistribution], training: dict, metrics: dict) -> Path:
+    """Write a bundle folder (created or overwritten) and return its path; the models are torch modules."""
+    from safetensors.torch import save_file
+
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     if set(discriminators) != set(DISCRIMINATORS):
@@ -270,18 +312,20 @@ def _check_files(folder: Path, manifest: dict) -> None:
             raise BundleError(f"{path}: sha256 does not match the manifest (corrupt or changed file)")
 
 
-def _load_weights(module: torch.nn.Module, path: Path) -> None:
+def _load_weights(path: Path, expected: dict[str, tuple[int, ...]]) -> dict[str, np.ndarray]:
+    """The tensors of a safetensors file as numpy arrays, checked against ``expected`` names and shapes."""
     try:
         tensors = load_file(str(path))
-    except Exception as error:  # safetensors raises its own SafetensorError and OSError variants
+    except (SafetensorError, OSError, ValueError) as error:
         raise BundleError(f"{path}: unreadable safetensors file ({error})") from None
-    expected = {k: tuple(v.shape) for k, v in module.state_dict().items()}
     found = {k: tuple(v.shape) for k, v in tensors.items()}
     if found != expected:
         wrong = sorted(k for k in expected.keys() | found.keys() if expected.get(k) != found.get(k))
         raise BundleError(f"{path}: tensors do not match the model: "
                           + ", ".join(f"{k} {found.get(k)} (expected {expected.get(k)})" for k in wrong))
-    module.load_state_dict(tensors)
+    if not all(v.dtype == np.float32 and np.all(np.isfinite(v)) for v in tensors.values()):
+        raise BundleError(f"{path}: tensors must be finite float32")
+    return tensors
 
 
 def _load_expert(path: Path, tasks: list[str]) -> dict[str, ExpertDistribution]:
@@ -327,13 +371,10 @@ def load_bundle(path: str | Path | None = None) -> Bundle:
         errors = Normaliser.from_dict(norm["errors"], len(ERROR_NAMES))
     except (KeyError, TypeError, ValueError) as error:
         raise BundleError(f"manifest 'normalisation' is malformed ({error})") from None
-    classifier = SubskillClassifier(classifier_shape)
-    _load_weights(classifier, folder / CLASSIFIER_FILE)
-    discriminators = {name: Discriminator(shape) for name, shape in shapes.items()}
-    for name, module in discriminators.items():
-        _load_weights(module, folder / f"{name}.safetensors")
+    weights = {"classifier": _load_weights(folder / CLASSIFIER_FILE, classifier_shape.tensors())}
+    weights |= {name: _load_weights(folder / f"{name}.safetensors", shape.tensors()) for name, shape in shapes.items()}
     tasks = manifest.get("tasks")
     if not isinstance(tasks, list) or not tasks:
         raise BundleError("manifest 'tasks' must list the expert distributions' tasks")
     expert = _load_expert(folder / EXPERT_FILE, tasks)
-    return Bundle(manifest, classifier, discriminators, features, errors, expert)
+    return Bundle(manifest, weights, features, errors, expert)

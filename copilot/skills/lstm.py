@@ -1,4 +1,4 @@
-"""A numpy forward of :class:`copilot.skills.models.SubskillClassifier`, one tick at a time.
+"""A numpy forward of :class:`copilot.skills.models.SubskillClassifier`, one tick at a time, without torch.
 
 At batch 1 or 2 a torch LSTM step costs tens of microseconds of dispatch per call; the same few
 small matrix products in numpy take less (``bench/skills.py`` prints both). The weights are
@@ -17,8 +17,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from copilot.skills.models import SubskillClassifier
 
 __all__ = ["LstmState", "NumpyLstm"]
 
@@ -40,20 +38,21 @@ class LstmState:
 class NumpyLstm:
     """Stacked LSTM plus linear head: ``step`` advances an :class:`LstmState` in place."""
 
-    def __init__(self, classifier: SubskillClassifier):
-        lstm, hidden = classifier.lstm, classifier.shape.hidden
+    def __init__(self, state: dict[str, np.ndarray]):
+        """From the classifier's weights by name (``lstm.weight_ih_l0``, ..., ``head.bias``), as a bundle holds them."""
+        hidden = state["lstm.weight_hh_l0"].shape[1]
         half = np.ones(4 * hidden)
         half[:2 * hidden] = half[3 * hidden:] = 0.5  # i, f and o go through a sigmoid
-        self.hidden, self.inputs = hidden, classifier.shape.inputs
+        self.hidden, self.inputs = hidden, state["lstm.weight_ih_l0"].shape[1]
         self.weights, self.biases = [], []
-        for layer in range(classifier.shape.layers):
-            w_ih, w_hh, b_ih, b_hh = (getattr(lstm, f"{name}_l{layer}").detach().double().numpy()
+        for layer in range(sum(name.startswith("lstm.weight_ih_l") for name in state)):
+            w_ih, w_hh, b_ih, b_hh = (np.asarray(state[f"lstm.{name}_l{layer}"], dtype=np.float64)
                                       for name in ("weight_ih", "weight_hh", "bias_ih", "bias_hh"))
             stacked = np.hstack([w_ih, w_hh]) * half[:, None]  # (4 hidden, in + hidden)
             self.weights.append(np.ascontiguousarray(stacked.T, dtype=np.float32))
             self.biases.append(((b_ih + b_hh) * half).astype(np.float32))
-        self.head_weight = np.ascontiguousarray(classifier.head.weight.detach().numpy().T, dtype=np.float32)
-        self.head_bias = classifier.head.bias.detach().numpy().astype(np.float32)
+        self.head_weight = np.ascontiguousarray(state["head.weight"].T, dtype=np.float32)
+        self.head_bias = np.asarray(state["head.bias"], dtype=np.float32)
 
     def zeros(self, batch: int) -> LstmState:
         """Fresh states for ``batch`` sequences: the zero state the classifier was trained from."""

@@ -2,13 +2,13 @@
 
 A torch call on a (5, 21) batch costs tens of microseconds of dispatch per layer; the same
 four small matrix products in numpy take a few (``bench/skills.py`` prints both). The weights
-are copied out of the trained module; ``tests/test_skill_models.py`` checks the outputs agree.
+are the trained module's, as the bundle holds them; ``tests/test_skill_models.py`` checks the
+outputs agree.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from torch import nn
 
 __all__ = ["NumpyMlp"]
 
@@ -21,9 +21,10 @@ class NumpyMlp:
         self.biases = [np.asarray(b, dtype=np.float64) for b in biases]
 
     @classmethod
-    def from_module(cls, net: nn.Sequential) -> NumpyMlp:
-        linear = [m for m in net if isinstance(m, nn.Linear)]
-        return cls([m.weight.detach().numpy() for m in linear], [m.bias.detach().numpy() for m in linear])
+    def from_state(cls, state: dict[str, np.ndarray]) -> NumpyMlp:
+        """From a discriminator's weights by name (``net.<i>.weight``, ``net.<i>.bias``), as a bundle holds them."""
+        layers = sorted({int(name.split(".")[1]) for name in state})
+        return cls([state[f"net.{i}.weight"] for i in layers], [state[f"net.{i}.bias"] for i in layers])
 
     def __call__(self, inputs: np.ndarray) -> np.ndarray:
         h = inputs

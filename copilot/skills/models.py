@@ -5,53 +5,25 @@ applies the statistics, so a module never sees raw units.
 
 * :class:`SubskillClassifier`, eq. (4)-(5): a unidirectional LSTM over a window of ``[x, u]``
   with a linear head to the sub-skill logits at every tick. Trained on chunks from a zero state
-  and supervised past a burn-in, it is used online on the last ``WINDOW`` ticks from a zero
-  state, so the online window is one of the prefixes it was trained on.
+  and supervised past a burn-in; online it streams (:mod:`copilot.skills.stream`), each answer
+  from 76 to 150 ticks after a zero state, prefixes of the kind it was trained on.
 * :class:`Discriminator`, eq. (6)-(11): an MLP with a sigmoid output on one tick. One class
   covers the three variants by its input sizes: the paper's conditional D (``[x, u]`` plus the
   one-hot sub-skill), the SD-SC D (no condition) and ours, the reference-aware conditional D
   (``[x, u]``, the tracking error and the one-hot sub-skill).
+
+Their sizes (:mod:`copilot.skills.shapes`) are torch-free: the service runs numpy forwards of
+them (:mod:`copilot.skills.lstm`, :mod:`copilot.skills.mlp`) and never imports this module.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-
 import torch
 from torch import nn
 
-from copilot.conventions import FEATURE_DIM, SUBSKILLS
+from copilot.skills.shapes import ClassifierShape, DiscriminatorShape
 
 __all__ = ["ClassifierShape", "DiscriminatorShape", "SubskillClassifier", "Discriminator"]
-
-
-@dataclass(frozen=True)
-class ClassifierShape:
-    """Sizes of the LSTM classifier (paper III.B: 2 x 128 over 16 features, 5 sub-skills)."""
-
-    inputs: int = FEATURE_DIM
-    hidden: int = 128
-    layers: int = 2
-    classes: int = len(SUBSKILLS)
-
-    def as_dict(self) -> dict:
-        return asdict(self)
-
-
-@dataclass(frozen=True)
-class DiscriminatorShape:
-    """Sizes of a discriminator: ``inputs`` continuous features, ``conditions`` one-hot entries (0: none)."""
-
-    inputs: int = FEATURE_DIM
-    conditions: int = len(SUBSKILLS)
-    hidden: tuple[int, ...] = (256, 128, 64)
-
-    def as_dict(self) -> dict:
-        return {**asdict(self), "hidden": list(self.hidden)}
-
-    @classmethod
-    def from_dict(cls, d: dict) -> DiscriminatorShape:
-        return cls(int(d["inputs"]), int(d["conditions"]), tuple(int(h) for h in d["hidden"]))
 
 
 class SubskillClassifier(nn.Module):
