@@ -2,10 +2,10 @@
 
 In fresh processes: ``import torch`` and ``import numpy, scipy`` alone (what a process pays
 before it runs anything); then ``copilot demo`` (sim + proxy + co-pilot, md-sc, task C) with a
-``copilot pilot`` (novice-2) launched beside it, timed from the demo's launch to its banner
-(bundle loaded, API up), to its first decision step (``/health``) and to its first assisted
-tick (``/skills``: alpha < 1; this includes the pilot's take-off and its flight to the task's
-start, about 15 s of flying). The demo's resident memory (VmRSS, and its peak VmHWM) is read
+``copilot pilot`` (novice-2) launched once its banner shows, timed from the demo's launch to its
+banner (bundle loaded, API up), to its first decision step (``/health``) and to its first
+assisted tick (``/skills``: alpha < 1; this includes the pilot's take-off and its flight to the
+task's start, about 15 s of flying). The demo's resident memory (VmRSS, and its peak VmHWM) is read
 once it assists.
 
     .venv/bin/python bench/startup.py [--bundle PATH] [--timeout 240]
@@ -45,15 +45,16 @@ def demo_startup(bundle_path, timeout: float) -> None:
     demo = subprocess.Popen([sys.executable, "-m", "copilot.cli", "demo", "--pilot", f"udpin:127.0.0.1:{port}",
                              "--api", "127.0.0.1:0", "--stats-every", "0", "--progress-db", "off", *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    pilot = subprocess.Popen([sys.executable, "-m", "copilot.cli", "pilot", "--profile", "novice-2", "--task", "C",
-                              "--connect", f"udpout:127.0.0.1:{port}"],
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     marks: dict[str, float] = {}
+    pilot = None
     try:
         while not (match := re.search(r"curl (http://\S+)/skills", line := demo.stdout.readline())):
             if not line:
                 raise SystemExit("copilot demo exited before it printed its banner")
         marks["banner (bundle loaded, API up)"] = time.perf_counter() - start
+        pilot = subprocess.Popen([sys.executable, "-m", "copilot.cli", "pilot", "--profile", "novice-2", "--task",
+                                  "C", "--connect", f"udpout:127.0.0.1:{port}"],
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         url, memory = match.group(1), None
         with httpx.Client(timeout=5) as client:
             while time.perf_counter() - start < timeout and memory is None:
@@ -66,7 +67,7 @@ def demo_startup(bundle_path, timeout: float) -> None:
                     memory = memory_mb(demo.pid)
                 time.sleep(0.02)
     finally:
-        for process in (pilot, demo):
+        for process in (p for p in (pilot, demo) if p is not None):
             process.terminate()
             try:
                 process.wait(20)
