@@ -2,11 +2,11 @@
 
 In fresh processes: ``import torch`` and ``import numpy, scipy`` alone (what a process pays
 before it runs anything); then ``copilot demo`` (sim + proxy + co-pilot, md-sc, task C) with a
-``copilot pilot`` (novice-2) launched once its banner shows, timed from the demo's launch to its
-banner (bundle loaded, API up), to its first decision step (``/health``) and to its first
-assisted tick (``/skills``: alpha < 1; this includes the pilot's take-off and its flight to the
-task's start, about 15 s of flying). The demo's resident memory (VmRSS, and its peak VmHWM) is read
-once it assists.
+``copilot pilot`` (novice-2, starting the session clock through the API as the task begins)
+launched once its banner shows. Timed from the demo's launch: its banner (bundle loaded, API
+up), its first decision step (``/health``) and its first assisted tick (``/skills``: alpha < 1;
+this includes the pilot's take-off and its flight to the task's start, about 15 s of flying).
+The demo's resident memory (VmRSS, and its peak VmHWM) is read once it assists.
 
     .venv/bin/python bench/startup.py [--bundle PATH] [--timeout 240]
 """
@@ -52,10 +52,10 @@ def demo_startup(bundle_path, timeout: float) -> None:
             if not line:
                 raise SystemExit("copilot demo exited before it printed its banner")
         marks["banner (bundle loaded, API up)"] = time.perf_counter() - start
-        pilot = subprocess.Popen([sys.executable, "-m", "copilot.cli", "pilot", "--profile", "novice-2", "--task",
-                                  "C", "--connect", f"udpout:127.0.0.1:{port}"],
-                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         url, memory = match.group(1), None
+        pilot = subprocess.Popen([sys.executable, "-m", "copilot.cli", "pilot", "--profile", "novice-2", "--task",
+                                  "C", "--connect", f"udpout:127.0.0.1:{port}", "--copilot-api", url],
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         with httpx.Client(timeout=5) as client:
             while time.perf_counter() - start < timeout and memory is None:
                 if "first decision step" not in marks and client.get(url + "/health").json()[
