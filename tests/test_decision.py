@@ -23,9 +23,6 @@ HOVER = np.array([0.0, 0.0, 0.0, VEHICLE.mass * VEHICLE.gravity])
 
 @pytest.fixture(scope="module")
 def bundle():
-    import torch
-
-    torch.set_num_threads(1)  # as the service runs it (copilot.service.build_core)
     return load_bundle()
 
 
