@@ -56,10 +56,6 @@ class WindowClassifier:
         self.window = Window(bundle.window)
         self._probs: np.ndarray | None = None
 
-    @property
-    def count(self) -> int:
-        return self.window.count
-
     def push(self, x: np.ndarray, u: np.ndarray) -> np.ndarray | None:
         self.window.push(x, u)
         if len(self.window) < self.min_ticks:
