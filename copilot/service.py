@@ -6,7 +6,7 @@ missing or invalid bundle is a clear error at start-up (``--mode nsc`` runs with
 record, the ground-station announcements, the loop's stall monitor, the API on uvicorn in its own
 thread (``copilot.api``), and for the demo the built-in simulator in a thread of its own with its
 own clock (``sim.endpoint.VehicleThread``; the one place ``copilot`` imports ``sim``). Every first
-call that costs (torch, the MPCs, the database, the Parquet writer) is made while composing,
+call that costs (the bundle, the MPCs, the database, the Parquet writer) is made while composing,
 before the vehicle link opens, so no flight pays for one.
 """
 
@@ -56,16 +56,9 @@ def build_core(options: CopilotOptions, vehicle):
     """The decision core for ``options``; raises ``ValueError`` (``BundleError`` included) saying what is wrong."""
     import dataclasses
 
-    import torch
-
     from copilot.skills.bundle import BundleError, load_bundle
     from copilot.skills.decision import DecisionConfig, DecisionCore
     from copilot.skills.scores import ScoreConfig
-
-    # One tick's LSTM is latency-bound: threads only add hand-offs. The setting is this thread's
-    # (OpenMP's), like the warm-up below: the core ticks on the thread that builds it, as the
-    # service does (another thread's first classify, at two threads, took up to a second here).
-    torch.set_num_threads(1)
 
     config = DecisionConfig(mode=options.mode, authority=options.authority,
                             scores=dataclasses.replace(ScoreConfig(), confidence=options.confidence))
@@ -152,7 +145,7 @@ class Copilot:
         await self.proxy.start()
         self.state.tick()  # the first snapshot, before the API answers
         await self.api.start()
-        # The start-up heap (torch, FastAPI, SQLAlchemy: some 300,000 objects) out of the collector's
+        # The start-up heap (FastAPI, SQLAlchemy, numba, pyarrow: many thousands of objects) out of the collector's
         # sight: a full collection scanning it held every thread 0.4-0.6 s mid-flight, the
         # simulator's included, long enough for the vehicle's offboard failsafe at --speed 2.
         gc.collect()
