@@ -25,16 +25,15 @@ import numpy as np
 from copilot.rotations import euler_from_quaternion, quaternion_from_euler, wrap_angle
 
 from .dialect import msgid_of, spec
-from .errors import SigningKeyError, WrongMessageError
-from .framing import Frame, with_crc
-from .signing import resign
+from .errors import WrongMessageError
+from .framing import Frame
+from .payload import with_payload
 
 __all__ = [
     "SET_ATTITUDE_TARGET",
     "YAW_P_GAIN",
     "decode_attitude_target",
     "encode_attitude_target",
-    "with_payload",
 ]
 
 SET_ATTITUDE_TARGET = msgid_of("SET_ATTITUDE_TARGET")
@@ -100,20 +99,3 @@ def encode_attitude_target(frame: Frame, u, max_thrust: float, yaw: float | None
     else:
         struct.pack_into("<f", p, _THRUST, thrust)
     return with_payload(frame, bytes(p), key)
-
-
-def with_payload(frame: Frame, payload: bytes, key: bytes | None = None) -> bytes:
-    """The bytes of a SET_ATTITUDE_TARGET ``frame`` with ``payload`` in place of its own.
-
-    Header (sequence, source ids) and signature link id and timestamp are kept; the length,
-    the CRC and (with ``key``) the signature are redone.
-    """
-    if frame.signed and key is None:
-        raise SigningKeyError("this SET_ATTITUDE_TARGET is signed; re-encoding it needs the signing key")
-    hl, raw = frame.header_len, frame.raw
-    out = bytearray(raw[:hl]) + payload + bytes(2) + raw[hl + frame.payload_len + 2 :]
-    out[1] = len(payload)
-    with_crc(out, hl, len(payload), _SPEC.crc_extra)
-    if frame.signed:
-        resign(out, key)
-    return bytes(out)

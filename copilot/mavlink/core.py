@@ -43,10 +43,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .attitude import SET_ATTITUDE_TARGET, decode_attitude_target, encode_attitude_target, with_payload
+from .attitude import SET_ATTITUDE_TARGET, decode_attitude_target, encode_attitude_target
 from .dialect import CRC_EXTRA, msgid_of, spec
 from .framing import Frame, FrameDropped, FrameParser, parse_frame, with_crc
 from .guard import check_attitude_target, check_command
+from .payload import with_payload
 from .routing import Router, frame_target
 from .signing import SignatureCheck, Signer, check_key, resign
 from .state import STATE_MSGIDS, StateEstimate

@@ -1,4 +1,4 @@
-"""The command guard: what a SET_ATTITUDE_TARGET must be before it may reach the vehicle. Pure.
+"""The command guard: what a SET_ATTITUDE_TARGET or MANUAL_CONTROL must be before it may reach the vehicle. Pure.
 
 ``check_attitude_target(payload)`` judges one command's payload and says whether it goes out
 as it is, repaired (with the repaired payload), or not at all, and why. ``check_command(u,
@@ -30,6 +30,12 @@ Policy (reasons as counted):
 * repair ``thrust_clamped``: ``thrust`` outside [0, 1], or ``thrust_body`` outside
   [-1, 1] (its z, the multicopter's thrust, outside [-1, 0]), clamped into range.
 
+``check_manual_control(payload)`` judges a pilot's MANUAL_CONTROL: its axes are int16, so
+always finite; an axis outside its range (x, y, r in -1000..1000, z in PX4's 0..1000, the
+enabled extension axes in -1000..1000) drops the frame as ``axis_range``. ``INT16_MAX`` is
+"this axis is invalid" (the MAVLink spec) and passes: the vehicle ignores that axis. Nothing
+is repaired: a stick the pilot did not move there must not be guessed at.
+
 Targets need the router's view and are judged by the core (``bad_target``).
 """
 
@@ -42,8 +48,10 @@ from typing import NamedTuple
 import numpy as np
 
 from .dialect import msgid_of, spec
+from .manual_control import AXIS_RANGES, INVALID
 
-__all__ = ["Verdict", "check_attitude_target", "check_command", "DROPS", "REPAIRS", "UNIT", "NEAR_UNIT"]
+__all__ = ["Verdict", "check_attitude_target", "check_manual_control", "check_command", "DROPS", "REPAIRS", "UNIT",
+           "NEAR_UNIT"]
 
 _SPEC = spec(msgid_of("SET_ATTITUDE_TARGET"))
 _FLOATS = struct.Struct("<4x4f3ff")  # q, body roll/pitch/yaw rate, thrust (after time_boot_ms)
@@ -59,7 +67,7 @@ THRUST_BODY_SET, THROTTLE_IGNORE, ATTITUDE_IGNORE = 32, 64, 128
 UNIT = 1e-5  # |norm - 1| up to this: a unit quaternion, passed as it is
 NEAR_UNIT = 1e-3  # up to this: renormalised; beyond: dropped
 
-DROPS = ("non_finite", "bad_shape", "bad_mask", "quaternion_norm", "bad_target", "cannot_resign")
+DROPS = ("non_finite", "bad_shape", "bad_mask", "quaternion_norm", "axis_range", "bad_target", "cannot_resign")
 REPAIRS = ("quaternion_renormalised", "thrust_clamped")
 
 
@@ -110,6 +118,21 @@ def check_attitude_target(payload: bytes) -> Verdict:
     for offset, data in edits.items():
         out[offset : offset + len(data)] = data
     return Verdict(None, tuple(repairs), bytes(out), attitude)
+
+
+_MANUAL = struct.Struct("<4h5xB10h")  # x, y, z, r; (buttons, target, buttons2) enabled_extensions, s, t, aux1-6
+_MANUAL_LEN = _MANUAL.size
+_EXTENSION_RANGE = (-1000, 1000)
+
+
+def check_manual_control(payload: bytes) -> Verdict:
+    """The guard's verdict on one MANUAL_CONTROL payload (MAVLink 2 truncation allowed)."""
+    x, y, z, r, enabled, *extensions = _MANUAL.unpack_from(payload.ljust(_MANUAL_LEN, b"\0"))
+    checked = [*zip((x, y, z, r), AXIS_RANGES)]
+    checked += [(v, _EXTENSION_RANGE) for bit, v in enumerate(extensions) if enabled & (1 << bit)]
+    if any(v != INVALID and not low <= v <= high for v, (low, high) in checked):
+        return Verdict("axis_range")
+    return _PASS
 
 
 def check_command(u, max_thrust: float) -> tuple[np.ndarray | None, tuple[str, ...]]:
