@@ -2,8 +2,9 @@
 
 ``ProxyCore.receive(endpoint, data, now)`` parses what one endpoint sent, records and routes
 every frame, and returns what to do, in order: ``Transmit(endpoint, data)`` items to send and,
-when a pilot's SET_ATTITUDE_TARGET heads for the vehicle, a ``Tick`` the assist must answer.
-That is the one interception point; every other frame leaves as its original bytes.
+when a pilot's SET_ATTITUDE_TARGET or MANUAL_CONTROL heads for the vehicle, a ``Tick`` the
+assist must answer (``Tick.input`` says which). That is the one interception point; every other
+frame leaves as its original bytes.
 ``timer(now)`` is the fixed-rate (50 Hz) tick: it asks the assist whether to send a command
 from the latest pilot command (zero-order hold) and state, while that command is fresh.
 ``finish(tick, u, now, fallback=None)`` takes the assist's answer (``None``: no change) or the
@@ -29,6 +30,16 @@ place, and the timer stops holding it), a repairable one re-encoded, each counte
 ``guard_counts``. A command must also target the vehicle (system and autopilot component, or
 broadcast) or a system the router has seen behind the vehicle link; others are ``bad_target``.
 
+Sticks. A pilot's MANUAL_CONTROL passes the guard (``check_manual_control``; its ``target``
+must be our vehicle's system or one behind the vehicle link, as PX4 takes only its own), then
+``sticks`` (a ``StickCodec``) reads its axes as u_h with the vehicle's *own* parameters, which
+``params`` learns from the vehicle's PARAM_VALUE frames as they pass, in the stick mode the
+vehicle's heartbeat says it flies. Until all of them are known, in a mode the codec does not
+read, or with an axis ``INT16_MAX`` (invalid), the frame goes out unchanged and the fallback
+says why (``no_stick_params``, ``not_stick_mode``, ``invalid_axis``). The answer u is encoded
+back into the pilot's frame (``with_axes``: buttons and extensions kept), clamped to the
+stick ranges; a u that encodes to the pilot's own axes sends the pilot's bytes.
+
 ``announce(text)`` makes a STATUSTEXT for every pilot link in the autopilot's name (its system
 and component id: MAVProxy shows only its target component's text), numbered into the
 autopilot's stream the same way, so a ground station counts no lost frames.
@@ -39,23 +50,26 @@ from __future__ import annotations
 import math
 from collections import Counter, deque
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
 from .attitude import SET_ATTITUDE_TARGET, decode_attitude_target, encode_attitude_target
+from .manual_control import INVALID, MANUAL_CONTROL, manual_target, read_axes, with_axes
+from .params import PARAM_VALUE, VehicleParams
 from .dialect import CRC_EXTRA, msgid_of, spec
 from .framing import Frame, FrameDropped, FrameParser, parse_frame, with_crc
-from .guard import check_attitude_target, check_command
+from .guard import Verdict, check_attitude_target, check_command, check_manual_control
 from .payload import with_payload
 from .routing import Router, frame_target
 from .signing import SignatureCheck, Signer, check_key, resign
 from .state import STATE_MSGIDS, StateEstimate
 
-__all__ = ["ProxyCore", "Transmit", "Tick", "Fallback", "EndpointCounters"]
+__all__ = ["ProxyCore", "Transmit", "Tick", "Fallback", "EndpointCounters", "StickCodec"]
 
 _STATUSTEXT = spec(msgid_of("STATUSTEXT"))
 MAV_SEVERITY_INFO = 6
+_COMMANDS = frozenset((SET_ATTITUDE_TARGET, MANUAL_CONTROL))  # what the assist may change
 
 
 class Transmit(NamedTuple):  # a tuple: made for every frame forwarded, so it must be cheap
@@ -75,6 +89,8 @@ class Tick:
     x_age: float = float("inf")  # s since the older part of x was updated
     armed: bool = False  # the vehicle's last heartbeat said armed
     custom_mode: int | None = None  # and this mode (PX4: main mode in bits 16-23)
+    input: str = "attitude"  # what the pilot flies: "attitude" (SET_ATTITUDE_TARGET) or "sticks" (MANUAL_CONTROL)
+    stick_mode: str | None = None  # sticks: how the vehicle reads them ("stabilized", "altitude")
 
     # Both triggers come: a 50 Hz pilot gives a pilot tick per frame and timer ticks between
     # them, a 20 Hz one mostly timer ticks. An assist acting once per 20 ms can skip timer
@@ -88,7 +104,23 @@ class Fallback:
     now: float
     trigger: str
     reason: str  # "late", "busy", "raised: ...", "bad_command", "non_finite_pilot", "signed_no_key",
-    # "rate_command" (a body-rate command: the co-pilot blends attitudes), "guard: ..." (its encoding failed the guard)
+    # "rate_command" (a body-rate command: the co-pilot blends attitudes), "guard: ..." (its encoding failed the guard),
+    # sticks: "no_stick_mapping", "no_stick_params", "not_stick_mode", "invalid_axis" (module docstring)
+
+
+class StickCodec(Protocol):
+    """PX4's stick semantics: MANUAL_CONTROL axes <-> u = [roll, pitch, yaw_rate, thrust_N]."""
+
+    params: tuple[str, ...]  # the vehicle parameters the mapping needs
+
+    def stick_mode(self, custom_mode: int | None) -> str | None:
+        """How the vehicle in ``custom_mode`` reads the sticks, or None (not a mode the codec reads)."""
+
+    def decode(self, axes: tuple[int, int, int, int], params: dict[str, float], mode: str) -> np.ndarray:
+        """u_h of the four axes (x, y, z, r), none of them INT16_MAX."""
+
+    def encode(self, u: np.ndarray, params: dict[str, float], mode: str) -> tuple[int, int, int, int]:
+        """The axes that ask for ``u``, inside the stick ranges."""
 
 
 @dataclass(slots=True)
@@ -117,8 +149,11 @@ class ProxyCore:
         require_signing: bool = False,
         unix_offset: float = 0.0,
         record=None,
+        sticks: StickCodec | None = None,
     ):
         """``record(raw)`` is called once per frame received and per frame the core makes.
+
+        ``sticks``: how to read MANUAL_CONTROL; None: sticks pass through (``no_stick_mapping``).
 
         ``unix_offset``: Unix time minus ``now`` (s), the signing timestamps' wall clock.
         """
@@ -138,6 +173,8 @@ class ProxyCore:
         self._record = record
         self.router = Router([*pilots, vehicle])
         self.state = StateEstimate(vehicle_sysid)
+        self.params = VehicleParams(vehicle_sysid)
+        self.sticks = sticks
         self.counters = {e: EndpointCounters() for e in self.router.endpoints}
         self.fallbacks: deque[Fallback] = deque(maxlen=1000)
         self.fallback_counts: Counter[str] = Counter()
@@ -151,6 +188,7 @@ class ProxyCore:
         self._pilot_frame: Frame | None = None  # latest intercepted frame: the timer's template
         self._pilot_u: np.ndarray | None = None
         self._pilot_at = -math.inf
+        self._stick_mode: str | None = None  # how the vehicle reads the held MANUAL_CONTROL
         self._seq_offset: dict[tuple[int, int], int] = {}
         self._last_seq: dict[tuple[int, int], int] = {}
 
@@ -182,13 +220,15 @@ class ProxyCore:
                 self._record(item.raw)
             if from_vehicle and item.msgid in STATE_MSGIDS:
                 self.state.update(item, now)
+            elif from_vehicle and item.msgid == PARAM_VALUE:
+                self.params.update(item)
             destinations = self.router.destinations(endpoint, item)
             if not destinations:
                 counters.drops += 1
             for dest in destinations:
                 if dest == self.vehicle:
                     frame = self._vehicle_signed(item) if self._resign_all and item.signed else item
-                    self._to_vehicle(frame, item.msgid == SET_ATTITUDE_TARGET and self._for_our_vehicle(item, endpoint), now, out)
+                    self._to_vehicle(frame, item.msgid in _COMMANDS and self._for_our_vehicle(item, endpoint), now, out)
                 else:
                     self._send(dest, self._renumbered(item, item.raw) if from_vehicle else item.raw, out)
         return out
@@ -201,7 +241,11 @@ class ProxyCore:
 
     def _for_our_vehicle(self, frame: Frame, endpoint: str) -> bool:
         """A pilot's command to the vehicle whose state we track (not another system on its link)."""
-        return endpoint in self.pilots and frame_target(frame)[0] in (0, self.state.sysid)
+        if endpoint not in self.pilots:
+            return False
+        if frame.msgid == MANUAL_CONTROL:
+            return manual_target(frame.payload) == self.state.sysid
+        return frame_target(frame)[0] in (0, self.state.sysid)
 
     def forget(self, endpoint: str, peer) -> None:
         """A stream peer went away (or a UDP peer expired): drop its half-read bytes."""
@@ -253,6 +297,8 @@ class ProxyCore:
         out: list = []
         changed = fallback is None and u is not None and not np.array_equal(u, tick.u_h)
         raw = self._encode(frame, u, tick, now) if changed else None
+        if raw is frame.raw:  # sticks quantised back to the pilot's own: nothing changed
+            raw = None
         if tick.trigger == "pilot":
             self._emit_to_vehicle(frame, out, raw)
         elif raw is not None:
@@ -278,7 +324,7 @@ class ProxyCore:
 
     def _forward(self, frame: Frame, intercept: bool, now: float, out: list) -> None:
         attitude = True
-        if frame.msgid == SET_ATTITUDE_TARGET:  # every command for the vehicle passes the guard
+        if frame.msgid in _COMMANDS:  # every command for the vehicle passes the guard
             frame, attitude = self._guard(frame)
             if frame is None:
                 if intercept:
@@ -287,17 +333,36 @@ class ProxyCore:
         if not intercept:
             self._emit_to_vehicle(frame, out)
             return
-        yaw = None if (x := self.state.x) is None else x[8]
-        u_h = decode_attitude_target(frame, self.max_thrust, yaw) if attitude else None
-        if u_h is None or not all(map(math.isfinite, u_h)):
+        u_h, stick_mode, reason = self._decode(frame, attitude)
+        if reason is not None:
             self._release_hold()
-            self._fall_back(now, "pilot", "non_finite_pilot" if attitude else "rate_command")
+            self._fall_back(now, "pilot", reason)
             self._emit_to_vehicle(frame, out)
             return
-        self._pilot_frame, self._pilot_u, self._pilot_at = frame, u_h, now
-        self._pending = self._tick(now, u_h, x, 0.0, "pilot")
+        self._pilot_frame, self._pilot_u, self._pilot_at, self._stick_mode = frame, u_h, now, stick_mode
+        self._pending = self._tick(now, u_h, self.state.x, 0.0, "pilot")
         self._pending_frame = frame
         out.append(self._pending)
+
+    def _decode(self, frame: Frame, attitude: bool) -> tuple[np.ndarray | None, str | None, str | None]:
+        """(u_h, stick mode, None) of a pilot's command, or (None, None, why it cannot be read)."""
+        if frame.msgid == SET_ATTITUDE_TARGET:
+            yaw = None if (x := self.state.x) is None else x[8]
+            u_h = decode_attitude_target(frame, self.max_thrust, yaw) if attitude else None
+            if u_h is None or not all(map(math.isfinite, u_h)):
+                return None, None, "non_finite_pilot" if attitude else "rate_command"
+            return u_h, None, None
+        if self.sticks is None:
+            return None, None, "no_stick_mapping"
+        if self.params.missing(self.sticks.params):
+            return None, None, "no_stick_params"
+        mode = self.sticks.stick_mode(self.state.custom_mode)
+        if mode is None:
+            return None, None, "not_stick_mode"
+        axes = read_axes(frame)
+        if INVALID in axes:
+            return None, None, "invalid_axis"
+        return np.asarray(self.sticks.decode(axes, self.params.values, mode), dtype=float), mode, None
 
     def _guard(self, frame: Frame) -> tuple[Frame | None, bool]:
         """A pilot's command as the vehicle may get it (maybe repaired), or ``None``: dropped and counted.
@@ -308,7 +373,7 @@ class ProxyCore:
         if not self._target_ok(frame):
             counts["bad_target"] += 1
             return None, False
-        verdict = check_attitude_target(frame.payload)
+        verdict = self._verdict(frame, frame.payload)
         if verdict.drop is not None:
             counts[verdict.drop] += 1
             return None, False
@@ -323,8 +388,20 @@ class ProxyCore:
             self._record(raw)
         return parse_frame(raw), verdict.attitude
 
+    @staticmethod
+    def _verdict(frame: Frame, payload: bytes) -> Verdict:
+        if frame.msgid == MANUAL_CONTROL:
+            return check_manual_control(payload)
+        return check_attitude_target(payload)
+
     def _target_ok(self, frame: Frame) -> bool:
-        """PX4's rule for our vehicle (its system and autopilot, or 0); another system must live behind the vehicle link."""
+        """PX4's rule for our vehicle (its system and autopilot, or 0); another system must live behind the vehicle link.
+
+        MANUAL_CONTROL names a system only, and PX4 takes it only with its own id (no broadcast).
+        """
+        if frame.msgid == MANUAL_CONTROL:
+            system = manual_target(frame.payload)
+            return system == self.state.sysid or (system != 0 and system in self.router.systems_behind(self.vehicle))
         system, component = frame_target(frame)
         if system in (0, self.state.sysid):
             return component in (0, self.state.compid)
@@ -336,13 +413,22 @@ class ProxyCore:
 
     def _tick(self, now: float, u_h: np.ndarray, x: np.ndarray | None, age: float, trigger: str) -> Tick:
         state = self.state
-        return Tick(now, u_h, x, age, trigger, state.age(now), state.armed, state.custom_mode)
+        sticks = self._pilot_frame.msgid == MANUAL_CONTROL
+        return Tick(now, u_h, x, age, trigger, state.age(now), state.armed, state.custom_mode,
+                    "sticks" if sticks else "attitude", self._stick_mode if sticks else None)
 
     def _encode(self, frame: Frame, u: np.ndarray, tick: Tick, now: float) -> bytes | None:
-        """``u`` encoded into ``frame``; ``None`` (a recorded fallback) if the guard would not send that as it is."""
-        yaw = None if tick.x is None else tick.x[8]
-        raw = encode_attitude_target(frame, u, self.max_thrust, yaw, self.key)
-        verdict = check_attitude_target(raw[frame.header_len : frame.header_len + raw[1]])
+        """``u`` encoded into ``frame``; ``None`` (a recorded fallback) if the guard would not send that as it is.
+
+        Sticks that encode to the pilot's own axes are the pilot's bytes.
+        """
+        if frame.msgid == MANUAL_CONTROL:
+            axes = tuple(self.sticks.encode(u, self.params.values, tick.stick_mode))
+            raw = frame.raw if axes == read_axes(frame) else with_axes(frame, axes, self.key)
+        else:
+            yaw = None if tick.x is None else tick.x[8]
+            raw = encode_attitude_target(frame, u, self.max_thrust, yaw, self.key)
+        verdict = self._verdict(frame, raw[frame.header_len : frame.header_len + raw[1]])
         if verdict.drop is None and not verdict.repairs:
             return raw
         reason = verdict.drop or verdict.repairs[0]
