@@ -105,7 +105,7 @@ class Fallback:
     trigger: str
     reason: str  # "late", "busy", "raised: ...", "bad_command", "non_finite_pilot", "signed_no_key",
     # "rate_command" (a body-rate command: the co-pilot blends attitudes), "guard: ..." (its encoding failed the guard),
-    # sticks: "no_stick_mapping", "no_stick_params", "not_stick_mode", "invalid_axis" (module docstring)
+    # sticks: "no_stick_mapping", "no_stick_params", "bad_stick_params", "not_stick_mode", "invalid_axis" (module docstring)
 
 
 class StickCodec(Protocol):
@@ -362,7 +362,11 @@ class ProxyCore:
         axes = read_axes(frame)
         if INVALID in axes:
             return None, None, "invalid_axis"
-        return np.asarray(self.sticks.decode(axes, self.params.values, mode), dtype=float), mode, None
+        try:
+            u_h = self.sticks.decode(axes, self.params.values, mode)
+        except ValueError:  # parameters the mapping refuses (MPC_THR_HOVER above MPC_THR_MAX, ...)
+            return None, None, "bad_stick_params"
+        return np.asarray(u_h, dtype=float), mode, None
 
     def _guard(self, frame: Frame) -> tuple[Frame | None, bool]:
         """A pilot's command as the vehicle may get it (maybe repaired), or ``None``: dropped and counted.

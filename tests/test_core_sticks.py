@@ -1,0 +1,154 @@
+"""ProxyCore with a pilot's MANUAL_CONTROL: guarded, read with the vehicle's own parameters, blended, re-encoded."""
+
+import struct
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from mavlink_helpers import sender
+from pymavlink.dialects.v20 import common as mavlink2
+
+from copilot.mavlink.core import ProxyCore, Tick, Transmit
+from copilot.mavlink.framing import parse_frame
+from copilot.mavlink.manual_control import read_axes
+from copilot.mavlink.stick_codec import Px4Sticks
+from copilot.mavlink.sticks import PARAM_NAMES, StickParams, decode_stabilized, sticks_from_axes
+
+MAX_THRUST = 29.43
+STABILIZED, ALTCTL, OFFBOARD = 7 << 16, 2 << 16, 6 << 16
+PARAMS = StickParams(thr_hover=0.45)
+
+
+def make_core():
+    return ProxyCore(["pilot"], "vehicle", max_thrust=MAX_THRUST, sticks=Px4Sticks(MAX_THRUST))
+
+
+def sent(out, endpoint="vehicle"):
+    return [item.data for item in out if isinstance(item, Transmit) and item.endpoint == endpoint]
+
+
+def ticks(out):
+    return [item for item in out if isinstance(item, Tick)]
+
+
+def manual(mav, x=100, y=-200, z=550, r=50, buttons=0b1010, target=1, **extensions):
+    raw = mav.manual_control_encode(target, x, y, z, r, buttons, **extensions).pack(mav)
+    mav.seq = (mav.seq + 1) % 256
+    return raw
+
+
+def tell_params(core, vehicle, values=None, names=PARAM_NAMES):
+    values = PARAMS.to_params() if values is None else values
+    for name in names:
+        value, kind = values[name], 9
+        if name == "MPC_THR_CURVE":  # INT32, bytewise
+            value, kind = struct.unpack("<f", struct.pack("<i", int(value)))[0], 6
+        core.receive("vehicle", vehicle.param_value_encode(name.encode(), value, kind, len(names), 0).pack(vehicle), 0.0)
+
+
+def heartbeat(core, vehicle, custom_mode, now=0.0):
+    hb = vehicle.heartbeat_encode(2, 12, mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | 128, custom_mode, 4)
+    core.receive("vehicle", hb.pack(vehicle), now)
+
+
+def flying(custom_mode=STABILIZED):
+    core, pilot, vehicle = make_core(), sender(), sender(2, 1, 1)
+    tell_params(core, vehicle)
+    heartbeat(core, vehicle, custom_mode)
+    return core, pilot, vehicle
+
+
+def test_sticks_pass_unchanged_until_the_vehicle_has_told_its_parameters():
+    core, pilot, vehicle = make_core(), sender(), sender(2, 1, 1)
+    heartbeat(core, vehicle, STABILIZED)
+    tell_params(core, vehicle, names=PARAM_NAMES[:-1])
+    frame = manual(pilot)
+    out = core.receive("pilot", frame, 0.01)
+    assert sent(out) == [frame] and not ticks(out) and core.fallback_counts == {"no_stick_params": 1}
+    tell_params(core, vehicle, names=PARAM_NAMES[-1:])
+    (tick,) = ticks(core.receive("pilot", manual(pilot), 0.02))
+    assert tick.input == "sticks" and tick.stick_mode == "stabilized"
+
+
+def test_a_stick_tick_decodes_with_the_vehicles_parameters_and_alpha_one_is_byte_for_byte():
+    core, pilot, _ = flying()
+    frame = manual(pilot)
+    (tick,) = ticks(core.receive("pilot", frame, 0.01))
+    expected = decode_stabilized(sticks_from_axes(100, -200, 550, 50), PARAMS)
+    np.testing.assert_allclose(tick.u_h, [*expected[:3], expected[3] * MAX_THRUST])
+    assert sent(core.finish(tick, None, 0.011)) == [frame]
+    (tick,) = ticks(core.receive("pilot", frame, 0.02))
+    assert sent(core.finish(tick, tick.u_h.copy(), 0.021)) == [frame]  # the same u: the pilot's bytes
+
+
+def test_a_blended_u_is_encoded_into_the_pilots_frame_with_buttons_and_extensions_kept():
+    core, pilot, _ = flying()
+    frame = manual(pilot, buttons2=7, enabled_extensions=3, s=10, t=-20)
+    (tick,) = ticks(core.receive("pilot", frame, 0.01))
+    u = tick.u_h + [0.05, -0.02, 0.3, 1.0]
+    (raw,) = sent(core.finish(tick, u, 0.011))
+    out, before = mavlink2.MAVLink(None).decode(bytearray(raw)), mavlink2.MAVLink(None).decode(bytearray(frame))
+    for field in ("target", "buttons", "buttons2", "enabled_extensions", "s", "t"):
+        assert getattr(out, field) == getattr(before, field)
+    again = Px4Sticks(MAX_THRUST).decode(read_axes(parse_frame(raw)), PARAMS.to_params(), "stabilized")
+    assert np.all(np.abs(again - u) <= [1e-3, 1e-3, 3e-3, 0.05])  # one count of each axis
+
+
+def test_altitude_mode_reads_the_throttle_as_a_climb_rate():
+    core, pilot, _ = flying(ALTCTL)
+    (tick,) = ticks(core.receive("pilot", manual(pilot, z=1000), 0.01))
+    assert tick.stick_mode == "altitude" and tick.u_h[3] == pytest.approx(PARAMS.climb_max)
+    (raw,) = sent(core.finish(tick, tick.u_h - [0, 0, 0, PARAMS.climb_max], 0.011))
+    assert read_axes(parse_frame(raw))[2] == 500  # zero climb rate: the centred stick
+
+
+def test_sticks_in_another_mode_or_with_an_invalid_axis_pass_with_the_reason():
+    core, pilot, vehicle = flying(OFFBOARD)
+    frame = manual(pilot)
+    assert sent(core.receive("pilot", frame, 0.01)) == [frame]
+    heartbeat(core, vehicle, STABILIZED)
+    invalid = manual(pilot, r=32767)
+    assert sent(core.receive("pilot", invalid, 0.02)) == [invalid]
+    assert core.fallback_counts == {"not_stick_mode": 1, "invalid_axis": 1}
+
+
+def test_the_guard_drops_sticks_out_of_range_and_for_the_wrong_system():
+    core, pilot, _ = flying()
+    assert sent(core.receive("pilot", manual(pilot, z=-10), 0.01)) == []
+    assert sent(core.receive("pilot", manual(pilot, target=0), 0.02)) == []
+    assert sent(core.receive("pilot", manual(pilot, target=9), 0.03)) == []
+    assert core.guard_counts["pilot"] == {"axis_range": 1, "bad_target": 2}
+
+
+def test_a_25_hz_stick_stream_is_held_at_50_hz_in_the_pilots_name():
+    core, pilot, _ = flying()
+    inserted = 0
+    for i in range(10):  # a frame every 40 ms, the timer every 20 ms between them
+        (tick,) = ticks(core.receive("pilot", manual(pilot, z=500 + i), 0.04 * i))
+        core.finish(tick, tick.u_h + [0.02, 0, 0, 0], 0.04 * i + 0.001)
+        (held,) = core.timer(0.04 * i + 0.03)
+        assert held.trigger == "timer" and held.input == "sticks" and held.pilot_age == pytest.approx(0.03)
+        out = sent(core.finish(held, held.u_h + [0.02, 0, 0, 0], 0.04 * i + 0.031))
+        inserted += len(out)
+        assert all(parse_frame(raw).msgid == 69 for raw in out)
+    assert inserted == 10
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(-1000, 1000), st.integers(-1000, 1000), st.integers(0, 1000), st.integers(-1000, 1000),
+       st.sampled_from(["stabilized", "altitude"]))
+def test_sticks_round_trip_through_u_and_stay_in_range(x, y, z, r, mode):
+    codec, values = Px4Sticks(MAX_THRUST), PARAMS.to_params()
+    u = codec.decode((x, y, z, r), values, mode)
+    axes = codec.encode(u, values, mode)
+    assert all(-1000 <= a <= 1000 for a in axes) and 0 <= axes[2] <= 1000
+    if np.hypot(x, y) <= 1000 and (mode == "stabilized" or abs(z - 500) > 50):  # inside the disk, outside the deadzone
+        assert np.abs(np.subtract(axes, (x, y, z, r))).max() <= 1
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(-10, 10), min_size=3, max_size=3), st.floats(-5, 40), st.sampled_from(["stabilized", "altitude"]))
+def test_any_u_encodes_to_sticks_in_range(angles, last, mode):
+    axes = Px4Sticks(MAX_THRUST).encode([*angles, last], PARAMS.to_params(), mode)
+    assert all(-1000 <= a <= 1000 for a in axes) and 0 <= axes[2] <= 1000
