@@ -135,6 +135,8 @@ class CopilotState:
             "session": None if session is None else session.as_dict(),
             "fallback": None if d is None else d.fallback,
             "mpc_status": None if d is None else d.mpc_status,
+            "input": None if d is None else d.input,
+            "vehicle_mode": None if d is None else d.vehicle_mode,
             "note": note,
         }
 

@@ -76,6 +76,8 @@ class SkillsReply(Reply):
     session: SessionView | None
     fallback: str | None
     mpc_status: str | None
+    input: Literal["attitude", "sticks"] | None  # what the pilot flies: SET_ATTITUDE_TARGET or MANUAL_CONTROL
+    vehicle_mode: str | None  # the PX4 main mode the vehicle reported ("offboard", "stabilized", "altctl", ...)
     note: str | None
 
 

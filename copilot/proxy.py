@@ -1,7 +1,8 @@
 """The MAVLink proxy: pilot-side links and one vehicle link around ``ProxyCore``, and the assist seam.
 
-Every frame is forwarded unchanged except a pilot's ``SET_ATTITUDE_TARGET`` to the vehicle,
-which becomes a ``Tick`` for the ``Assist``: it gets the pilot's command u_h, the state
+Every frame is forwarded unchanged except a pilot's ``SET_ATTITUDE_TARGET`` or
+``MANUAL_CONTROL`` (read with PX4's stick semantics, ``Px4Sticks``) to the vehicle, which
+becomes a ``Tick`` for the ``Assist``: it gets the pilot's command u_h, the state
 estimate x and the time, and returns the command to send (or ``None``: the pilot's, untouched).
 A fixed-rate tick (50 Hz) asks the same assist whether to send a command of its own from the
 latest pilot command (zero-order hold) while that command is fresh, because pilots stream at
@@ -39,6 +40,7 @@ import numpy as np
 from copilot.links import PX4_SITL_PEERS, UDP_RECEIVE_BUFFER, Link, open_link
 from copilot.peers import Budget, peer_stats
 from copilot.mavlink.core import ProxyCore, Tick, Transmit
+from copilot.mavlink.stick_codec import Px4Sticks
 from copilot.mavlink.tlog import TlogWriter
 
 __all__ = ["Assist", "PassThroughAssist", "AssistRunner", "ProxyConfig", "Proxy", "Tick", "DEFAULT_PILOTS", "DEFAULT_VEHICLE"]
@@ -196,6 +198,7 @@ class Proxy:
             require_signing=config.require_signing,
             unix_offset=time.time() - time.monotonic(),
             record=self._record if self.tlog else None,
+            sticks=Px4Sticks(config.max_thrust),
         )
         self.urls = dict(zip(pilot_names, config.pilots)) | {"vehicle": config.vehicle}
 

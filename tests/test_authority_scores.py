@@ -160,7 +160,7 @@ def test_a_session_is_ready_at_the_start_and_its_clock_starts_on_departure():
     assert sessions.current.state == "ready"  # the next flight
     x[2] = -4.1
     assert sessions.tick(0.0, x, True, OFFBOARD).k == 101
-    assert sessions.tick(0.0, x, True, 4 << 16) is None and sessions.current.end_reason == "disarmed or left OFFBOARD"
+    assert sessions.tick(0.0, x, True, 4 << 16) is None and sessions.current.end_reason == "disarmed or left the piloted modes"
     sessions.arm("C", immediate=True)
     assert sessions.tick(0.0, x, None, None).k == 0  # offline: at once
     with pytest.raises(ValueError, match="unknown task 'Z'"):

@@ -98,7 +98,7 @@ def test_a_session_is_summarised_once_per_run_whichever_way_it_ends():
     sessions.arm("A", "di", immediate=True)
     fly_ticks(sessions, tracker, 5)
     [landed] = fly_ticks(sessions, tracker, 1, flying=False) or [None]  # only 5 ticks: too short to keep
-    assert landed is None and sessions.current.end_reason == "disarmed or left OFFBOARD"
+    assert landed is None and sessions.current.end_reason == "disarmed or left the piloted modes"
     sessions.arm("A", "ed", immediate=True)
     fly_ticks(sessions, tracker, 12)
     assert (tracker.close().end_reason, tracker.close()) == (SERVICE_STOPPED, None)

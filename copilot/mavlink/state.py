@@ -15,7 +15,7 @@ import numpy as np
 from .dialect import field_reader, msgid_of
 from .framing import Frame
 
-__all__ = ["StateEstimate", "STATE_MSGIDS"]
+__all__ = ["StateEstimate", "STATE_MSGIDS", "PX4_MAIN_MODES", "main_mode_name"]
 
 LOCAL_POSITION_NED = msgid_of("LOCAL_POSITION_NED")
 ATTITUDE = msgid_of("ATTITUDE")
@@ -25,6 +25,14 @@ _X_PARTS = 2  # LOCAL_POSITION_NED and ATTITUDE
 _HEARTBEAT = field_reader(HEARTBEAT, ("custom_mode", "autopilot", "base_mode"))
 MAV_AUTOPILOT_INVALID = 8  # a heartbeat from a component that is not an autopilot (camera, GCS)
 MAV_MODE_FLAG_SAFETY_ARMED = 128
+PX4_MAIN_MODES = {1: "manual", 2: "altctl", 3: "posctl", 4: "auto", 5: "acro", 6: "offboard", 7: "stabilized",
+                  8: "rattitude"}
+"""PX4's main modes (px4_custom_mode.h), as custom_mode bits 16-23 carry them."""
+
+
+def main_mode_name(custom_mode: int | None) -> str | None:
+    """PX4's main mode of a heartbeat's custom_mode, by name (None: unknown or no heartbeat yet)."""
+    return None if custom_mode is None else PX4_MAIN_MODES.get((custom_mode >> 16) & 0xFF)
 
 _READERS = {  # msgid -> (where in x, reader of those fields)
     LOCAL_POSITION_NED: (slice(0, 6), field_reader(LOCAL_POSITION_NED, ("x", "y", "z", "vx", "vy", "vz"))),

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .state import main_mode_name
 from .sticks import (
     PARAM_NAMES,
     Altitude,
@@ -33,7 +34,7 @@ from .sticks import (
 
 __all__ = ["Px4Sticks", "STICK_MODES"]
 
-STICK_MODES = {1: "stabilized", 7: "stabilized", 2: "altitude"}
+STICK_MODES = {"manual": "stabilized", "stabilized": "stabilized", "altctl": "altitude"}
 """PX4 main mode -> how the co-pilot reads the sticks there."""
 
 
@@ -54,7 +55,7 @@ class Px4Sticks:
 
     @staticmethod
     def stick_mode(custom_mode: int | None) -> str | None:
-        return None if custom_mode is None else STICK_MODES.get((custom_mode >> 16) & 0xFF)
+        return STICK_MODES.get(main_mode_name(custom_mode))
 
     def decode(self, axes, values: dict[str, float], mode: str) -> np.ndarray:
         params, sticks = self._stick_params(values), sticks_from_axes(*axes)

@@ -12,6 +12,10 @@ event loop; the step (classifier, discriminators, MPC: a few ms) too, bounded by
 time limit, below the proxy's 10 ms budget. A step over ``budget_s`` still counts as observed,
 but its command is dropped (the runner records "late") and the pilot frames after it go out
 unchanged until a step makes the budget again: a late answer is never used.
+
+Sticks in ALTCTL (``tick.stick_mode == "altitude"``): u_h's last channel is a climb rate. The
+core sees it as the thrust the vehicle's altitude loop would ask for, and the answer's last
+channel is the blended climb rate (``climb.py``).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ import numpy as np
 
 from copilot.conventions import DT
 from copilot.mavlink.core import Tick
+from copilot.skills.climb import as_thrust, blended_climb
 from copilot.skills.decision import Decision, DecisionCore
 
 __all__ = ["CopilotAnswer", "CopilotAssist"]
@@ -50,15 +55,26 @@ class CopilotAssist:
         self._in_time = True  # the last step made the budget
 
     def command(self, tick: Tick) -> CopilotAnswer:
+        climb = tick.stick_mode == "altitude"
+        u_h = as_thrust(tick.u_h, tick.x, self.core.vehicle) if climb else tick.u_h
         if tick.trigger == "pilot":
             if not self._in_time:
                 return CopilotAnswer(None, "late")
-            return CopilotAnswer(*self.core.blend_latest(tick.u_h, tick.x_age))
+            u, fallback = self.core.blend_latest(u_h, tick.x_age)
+            return CopilotAnswer(self._as_climb(u, tick) if climb else u, fallback)
         start = time.perf_counter()
-        decision = self.core.step(tick.now, tick.x, tick.u_h, tick.x_age, tick.armed, tick.custom_mode)
+        decision = self.core.step(tick.now, tick.x, u_h, tick.x_age, tick.armed, tick.custom_mode, tick.input)
         elapsed = time.perf_counter() - start
         self._in_time = elapsed <= self.budget_s or decision.u is None
         if self.on_step is not None:
             self.on_step(decision, elapsed)
         # A fresh pilot frame of this tick went out (blended) already: send nothing more.
-        return CopilotAnswer(None if tick.pilot_age < GAP else decision.u, decision.fallback)
+        u = None if tick.pilot_age < GAP else decision.u
+        return CopilotAnswer(self._as_climb(u, tick) if climb else u, decision.fallback)
+
+    def _as_climb(self, u: np.ndarray | None, tick: Tick) -> np.ndarray | None:
+        """A blended command with its last channel the blended climb rate (ALTCTL)."""
+        last = self.core.last
+        if u is None or last is None or last.u_a is None:
+            return u
+        return np.array([u[0], u[1], u[2], blended_climb(last.alpha, tick.u_h[3], last.u_a, tick.x, self.core.vehicle)])

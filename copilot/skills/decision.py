@@ -52,6 +52,7 @@ import numpy as np
 
 from copilot.assist.mpc import Mpc, MpcConfig
 from copilot.conventions import DT, MODES, SUBSKILLS
+from copilot.mavlink.state import main_mode_name
 from copilot.skills.authority import AUTHORITIES
 from copilot.skills.blend import VehicleSpec, blend
 from copilot.skills.features import tracking_error
@@ -135,6 +136,8 @@ class Decision:
     mpc_status: str | None = None
     fallback: str | None = None
     clipped: bool = False
+    input: str = "attitude"  # what the pilot flies: "attitude" (SET_ATTITUDE_TARGET) or "sticks" (MANUAL_CONTROL)
+    vehicle_mode: str | None = None  # PX4 main mode the vehicle reported (None: offline, or not yet heard)
 
     @property
     def assistance(self) -> float:
@@ -167,6 +170,7 @@ class DecisionCore:
         self.last: Decision | None = None
         self._mode = config.mode
         self._probs: np.ndarray | None = None
+        self._flying: tuple[str, str | None] = ("attitude", None)  # this step's pilot input and vehicle mode
 
     def warm_up(self) -> None:
         """Run the classifier and each MPC once, so the first real ticks do not pay for first calls."""
@@ -205,8 +209,12 @@ class DecisionCore:
 
     # -- the tick ---------------------------------------------------------------------------
     def step(self, now: float, x: np.ndarray | None, u_h: np.ndarray, x_age: float = 0.0,
-             armed: bool | None = None, custom_mode: int | None = None) -> Decision:
-        """One 50 Hz tick (module docstring). ``armed`` None: no vehicle status (offline)."""
+             armed: bool | None = None, custom_mode: int | None = None, pilot_input: str = "attitude") -> Decision:
+        """One 50 Hz tick (module docstring). ``armed`` None: no vehicle status (offline).
+
+        ``pilot_input`` and ``custom_mode`` are recorded in the decision: what and in which mode the pilot flies.
+        """
+        self._flying = (pilot_input, main_mode_name(custom_mode))
         clock = self.counts["ticks"] * DT  # the core's own time, s
         self.counts["ticks"] += 1
         if x is None:
@@ -302,6 +310,7 @@ class DecisionCore:
             confidence=None if z is None else float(self._probs[z]),
             scores=scores, score=score, mode=self._mode,
             k=None if session is None else session.k, mpc_status=mpc_status, fallback=fallback, clipped=clipped,
+            input=self._flying[0], vehicle_mode=self._flying[1],
         )
         self.last = decision
         return decision

@@ -3,7 +3,8 @@
 Columns: ``t`` (proxy clock, s), ``k`` (session tick or null), the state ``pn .. r``, the
 pilot's ``h_*``, the assist's ``a_*`` and the sent ``u_*`` commands (roll, pitch, yaw rate,
 thrust N; null where there was none), ``alpha``, ``subskill``, ``confidence``, ``score``,
-``score_<sub-skill>`` for each of the five, ``mode`` and ``fallback``.
+``score_<sub-skill>`` for each of the five, ``mode``, ``fallback``, ``input`` (what the pilot
+flies: ``attitude`` or ``sticks``) and ``vehicle_mode`` (the PX4 main mode, e.g. ``stabilized``).
 
 Parquet has its index at the end of the file, so a file cut off by a crash is unreadable.
 While flying, rows go to an Arrow IPC stream, ``<name>.arrow``, in a batch whenever the oldest
@@ -41,7 +42,8 @@ def _schema() -> pa.Schema:
     floats = ["t", *STATE, *(f"{p}_{c}" for p in _VECTORS for c in CONTROL), "alpha", "confidence", "score",
               *(f"score_{s}" for s in SUBSKILLS)]
     fields = [pa.field("k", pa.int64())] + [pa.field(name, pa.float64()) for name in floats]
-    return pa.schema(fields + [pa.field(name, pa.string()) for name in ("subskill", "mode", "fallback")])
+    return pa.schema(fields + [pa.field(name, pa.string()) for name in ("subskill", "mode", "fallback", "input",
+                                                                           "vehicle_mode")])
 
 
 def _stream_batches(path: Path) -> pa.Table:
@@ -125,7 +127,8 @@ class DecisionRecorder:
 
     def write(self, d) -> None:
         row = {"t": d.t, "k": d.k, "alpha": d.alpha, "confidence": d.confidence, "score": d.score,
-               "subskill": d.subskill, "mode": d.mode, "fallback": d.fallback}
+               "subskill": d.subskill, "mode": d.mode, "fallback": d.fallback, "input": d.input,
+               "vehicle_mode": d.vehicle_mode}
         row.update(zip(STATE, [None] * len(STATE) if d.x is None else d.x.tolist()))
         for prefix, attr in _VECTORS.items():
             value = getattr(d, attr)

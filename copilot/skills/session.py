@@ -1,19 +1,20 @@
 """Training sessions: which task the trainee flies, and its clock k (sans-IO, one call per tick).
 
 The MPC needs a reference, so assistance needs a session. ``arm(task, trainee)`` (``copilot
-proxy --task C`` or ``POST /session``) arms one. It is **ready** once the vehicle, armed and
-in OFFBOARD, has been within ``start_radius`` of the task's start (the expert distribution's
-first mean) and slower than ``rest_speed`` for ``rest_ticks`` in a row (held there, not
-climbing through it), and **starts** when the vehicle then leaves that sphere: k jumps
-to the reference's own departure, the first tick its mean is ``start_radius`` from the start,
-and from there counts 50 Hz ticks. Starting on arrival instead would run the clock while the
-trainee still holds at the start (``copilot pilot`` holds 3 s after its climb, and a task may
-open with a hover), and the MPC would pull the vehicle seconds ahead of the trainee's plan.
-While ready there is no assistance. It **ends** at the task's end (k reaches T), or when the
-vehicle disarms or leaves OFFBOARD (a landing switches PX4 to LAND). An armed session runs
-once per flight: after it ends it waits for the vehicle to leave OFFBOARD before it can be
-ready again. ``arm(..., immediate=True)`` starts it at k = 0 on the next tick, wherever the
-vehicle is (offline evaluation, where no vehicle reports its mode).
+proxy --task C`` or ``POST /session``) arms one. It is **ready** once the vehicle, armed and in
+a piloted mode (OFFBOARD, or a stick mode: MANUAL, STABILIZED, ALTCTL), has been within
+``start_radius`` of the task's start (the expert distribution's first mean) and slower than
+``rest_speed`` for ``rest_ticks`` in a row (held there, not climbing through it), and
+**starts** when the vehicle then leaves that sphere: k jumps to the reference's own departure,
+the first tick its mean is ``start_radius`` from the start, and from there counts 50 Hz ticks.
+Starting on arrival instead would run the clock while the trainee still holds at the start
+(``copilot pilot`` holds 3 s after its climb, and a task may open with a hover), and the MPC
+would pull the vehicle seconds ahead of the trainee's plan. While ready there is no assistance.
+It **ends** at the task's end (k reaches T), or when the vehicle disarms or leaves the piloted
+modes (a landing switches PX4 to LAND). An armed session runs once per flight: after it ends it
+waits for the vehicle to leave them before it can be ready again. ``arm(..., immediate=True)``
+starts it at k = 0 on the next tick, wherever the vehicle is (offline evaluation, where no
+vehicle reports its mode).
 
 A task is flown from where the vehicle took off, as ``copilot pilot`` flies it (the tasks
 start above the origin; a second flight takes off where the first landed). So ``home`` is the
@@ -31,14 +32,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from copilot.conventions import DT
+from copilot.mavlink.state import main_mode_name
 
-__all__ = ["OFFBOARD_MAIN_MODE", "Session", "Sessions", "is_offboard"]
+__all__ = ["PILOTED_MODES", "Session", "Sessions", "is_piloted"]
 
-OFFBOARD_MAIN_MODE = 6  # PX4 custom main mode (custom_mode bits 16-23)
+PILOTED_MODES = frozenset(("offboard", "manual", "stabilized", "altctl"))
+"""PX4 main modes in which the trainee's commands fly the vehicle: a setpoint stream or the sticks."""
 
 
-def is_offboard(custom_mode: int | None) -> bool:
-    return custom_mode is not None and (custom_mode >> 16) & 0xFF == OFFBOARD_MAIN_MODE
+def is_piloted(custom_mode: int | None) -> bool:
+    return main_mode_name(custom_mode) in PILOTED_MODES
 
 
 @dataclass
@@ -96,7 +99,7 @@ class Sessions:
         if armed and not self._was_armed and x is not None:
             self.home = x[:2].copy()
         self._was_armed = bool(armed)
-        flying = armed is None or (armed and is_offboard(custom_mode))
+        flying = armed is None or (armed and is_piloted(custom_mode))
         if not flying:
             self._left_offboard = True
         s = self.current
@@ -107,7 +110,7 @@ class Sessions:
         elif s.state == "active":
             s.k += 1
             if not flying:
-                self._end(s, now, "disarmed or left OFFBOARD")
+                self._end(s, now, "disarmed or left the piloted modes")
             elif s.k >= s.length:
                 self._end(s, now, "task complete")
         elif x is not None and flying:
@@ -118,7 +121,7 @@ class Sessions:
             elif s.state != "ready" and self._resting >= self.rest_ticks and self._left_offboard:
                 s.state, s.end_reason = "ready", None
         elif s.state == "ready":
-            s.state = "armed"  # it left OFFBOARD (or disarmed) before it left the start
+            s.state = "armed"  # it left the piloted modes (or disarmed) before it left the start
         return s if s.state == "active" else None
 
     def relative(self, x: np.ndarray) -> np.ndarray:

@@ -109,6 +109,7 @@ function render(m) {
   $("score").textContent = fixed(m.score);
   $("mpc").textContent = m.mpc_status ?? "-";
   $("fallback").textContent = m.fallback ?? "none";
+  $("flies").textContent = m.input ? `${m.input === "sticks" ? "sticks" : "attitude targets"} in ${m.vehicle_mode ?? "?"}` : "-";
   showMode(m.mode);
   const session = m.session;
   $("task").textContent = session ? session.task : "no session";
