@@ -116,9 +116,10 @@ def test_sticks_in_another_mode_or_with_an_invalid_axis_pass_with_the_reason():
 def test_the_guard_drops_sticks_out_of_range_and_for_the_wrong_system():
     core, pilot, _ = flying()
     assert sent(core.receive("pilot", manual(pilot, z=-10), 0.01)) == []
-    assert sent(core.receive("pilot", manual(pilot, target=0), 0.02)) == []
     assert sent(core.receive("pilot", manual(pilot, target=9), 0.03)) == []
-    assert core.guard_counts["pilot"] == {"axis_range": 1, "bad_target": 2}
+    assert core.guard_counts["pilot"] == {"axis_range": 1, "bad_target": 1}
+    (tick,) = ticks(core.receive("pilot", manual(pilot, target=0), 0.04))  # PX4 takes target 0 as its own
+    assert tick.input == "sticks"
 
 
 def test_a_25_hz_stick_stream_is_held_at_50_hz_in_the_pilots_name():

@@ -31,7 +31,7 @@ place, and the timer stops holding it), a repairable one re-encoded, each counte
 broadcast) or a system the router has seen behind the vehicle link; others are ``bad_target``.
 
 Sticks. A pilot's MANUAL_CONTROL passes the guard (``check_manual_control``; its ``target``
-must be our vehicle's system or one behind the vehicle link, as PX4 takes only its own), then
+must be our vehicle's system or 0, as PX4 checks, or a system behind the vehicle link), then
 ``sticks`` (a ``StickCodec``) reads its axes as u_h with the vehicle's *own* parameters, which
 ``params`` learns from the vehicle's PARAM_VALUE frames as they pass, in the stick mode the
 vehicle's heartbeat says it flies. Until all of them are known, in a mode the codec does not
@@ -244,7 +244,7 @@ class ProxyCore:
         if endpoint not in self.pilots:
             return False
         if frame.msgid == MANUAL_CONTROL:
-            return manual_target(frame.payload) == self.state.sysid
+            return manual_target(frame.payload) in (0, self.state.sysid)
         return frame_target(frame)[0] in (0, self.state.sysid)
 
     def forget(self, endpoint: str, peer) -> None:
@@ -401,11 +401,11 @@ class ProxyCore:
     def _target_ok(self, frame: Frame) -> bool:
         """PX4's rule for our vehicle (its system and autopilot, or 0); another system must live behind the vehicle link.
 
-        MANUAL_CONTROL names a system only, and PX4 takes it only with its own id (no broadcast).
+        MANUAL_CONTROL names a system only (PX4: its own id or 0).
         """
         if frame.msgid == MANUAL_CONTROL:
             system = manual_target(frame.payload)
-            return system == self.state.sysid or (system != 0 and system in self.router.systems_behind(self.vehicle))
+            return system in (0, self.state.sysid) or system in self.router.systems_behind(self.vehicle)
         system, component = frame_target(frame)
         if system in (0, self.state.sysid):
             return component in (0, self.state.compid)

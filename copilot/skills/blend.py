@@ -27,6 +27,7 @@ class VehicleSpec:
     max_thrust: float = 2.0 * 1.5 * 9.81  # N
     max_tilt: float = math.radians(35.0)  # rad, roll and pitch
     max_yaw_rate: float = math.radians(200.0)  # rad/s
+    climb_gain: float = 2.5  # 1/s, the altitude loop's (m/s^2)/(m/s) in ALTCTL (PX4: MPC_Z_VEL_P_ACC)
 
     def __post_init__(self):
         object.__setattr__(self, "_high", np.array([self.max_tilt, self.max_tilt, self.max_yaw_rate, self.max_thrust]))
