@@ -320,6 +320,9 @@ def _cmd_pilot(sub) -> None:
     parser.add_argument("--trainee", default=None, metavar="NAME",
                         help="the trainee's name for that session, as `copilot progress` lists it "
                         "(default: the profile's name)")
+    parser.add_argument("--input", choices=("attitude", "manual"), default="attitude",
+                        help="attitude: SET_ATTITUDE_TARGET in OFFBOARD at 50 Hz; manual: MANUAL_CONTROL sticks in "
+                        "STABILIZED as QGroundControl's joystick sends them (25 Hz, 1/1000 steps) (default: attitude)")
     parser.set_defaults(func=_pilot)
 
 
@@ -349,7 +352,8 @@ def _pilot(args) -> int:
         profile = get_profile(args.profile, args.profiles or ())
     except ValueError as error:
         return _fail("copilot pilot", error)
-    session = PilotSession(profile, get_task(args.task), seed=args.seed, target_system=args.target_system)
+    session = PilotSession(profile, get_task(args.task), seed=args.seed, target_system=args.target_system,
+                           input=args.input)
     report = asyncio.run(fly_session(session, args.connect, system_id=args.system_id, timeout=args.timeout,
                                      copilot_api=args.copilot_api, trainee=args.trainee))
     print(report.summary())

@@ -25,9 +25,17 @@ The flight, phase by phase:
 5. ``LANDING``: ``MAV_CMD_NAV_LAND``; done once the vehicle reports itself disarmed (PX4
    disarms after landing; the session disarms it itself if it sits landed and armed).
 
+``input="manual"`` flies the same pilot through a gamepad as QGroundControl sends it
+(``sim.joystick``): in ``ARMING`` it asks the vehicle for its stick parameters
+(PARAM_REQUEST_READ, as QGroundControl downloads them on connect) and streams MANUAL_CONTROL
+with the throttle low, switches to STABILIZED (main mode 7) and arms; from then on the
+pilot's command of every telemetry tick is the gamepad position that asks for it in
+Stabilized, sent on every second tick: QGroundControl's 25 Hz, truncated to its 1/1000 steps.
+The weakness model is the same; only the wire differs.
+
 Whatever goes wrong ends in ``FAILED`` with the reason in ``report.error``: a refused
 command, no vehicle within ``CONNECT_TIMEOUT``, telemetry silent for ``TELEMETRY_TIMEOUT``,
-or the vehicle leaving OFFBOARD mid-flight (its failsafe). Messages from other systems are ignored.
+or the vehicle leaving OFFBOARD (STABILIZED) mid-flight (its failsafe). Messages from other systems are ignored.
 """
 
 from __future__ import annotations
@@ -40,8 +48,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from copilot.mavlink.framing import parse_frame
+from copilot.mavlink.params import VehicleParams
+from copilot.mavlink.sticks import PARAM_NAMES, StickParams
 from copilot.rotations import quaternion_from_euler
 from sim.dynamics import DT, MultirotorParams
+from sim.joystick import JOYSTICK_HZ, joystick_axes
 from sim.pilots import PilotProfile, Pilots
 from sim.tasks import SUBSKILLS, Task, takeoff
 from sim.vehicle import IGNORE_PITCH_RATE, IGNORE_ROLL_RATE, FlightMode
@@ -59,6 +71,9 @@ IDLE_SETPOINTS = 10  # setpoints streamed before asking for OFFBOARD (PX4 wants 
 SETPOINT_MASK = IGNORE_ROLL_RATE | IGNORE_PITCH_RATE  # attitude + yaw rate + thrust
 TICK_MS = round(DT * 1000)
 _NOT_VEHICLES = (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER)
+INPUTS = ("attitude", "manual")
+STICK_EVERY = round(1.0 / (JOYSTICK_HZ * DT))  # telemetry ticks per MANUAL_CONTROL (2: 25 Hz at 50 Hz)
+THROTTLE_LOW = (0, 0, 0, 0)  # gamepad centred, throttle down: what arming in Stabilized needs
 
 
 class Phase(enum.Enum):
@@ -118,8 +133,17 @@ class PilotSession:
         seed: int = 0,
         params: MultirotorParams = MultirotorParams(),
         target_system: int | None = None,
+        input: str = "attitude",
     ):
+        if input not in INPUTS:
+            raise ValueError(f"input must be one of {', '.join(INPUTS)}; got {input!r}")
         self.profile, self.task, self.params = profile, task, params
+        self.input = input
+        self.flight_mode = FlightMode.STABILIZED if input == "manual" else FlightMode.OFFBOARD
+        self.vehicle_params = VehicleParams()  # what the vehicle told of its parameters (manual input)
+        self._stick_params: StickParams | None = None
+        self._params_asked_at = -math.inf
+        self._samples = 0  # setpoint opportunities (telemetry ticks) since the flight began
         self.rng = np.random.default_rng(seed)
         self.target: tuple[int, int] | None = (target_system, 0) if target_system else None
         self.phase = Phase.CONNECTING
@@ -159,6 +183,9 @@ class PilotSession:
             self._position = (msg.time_boot_ms, np.array([msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz]))
         elif kind == "COMMAND_ACK":
             self._on_ack(msg)
+        elif kind == "PARAM_VALUE" and self.input == "manual":
+            self.vehicle_params.sysid = self.target[0]
+            self.vehicle_params.update(parse_frame(bytes(msg.get_msgbuf())))
         elif kind == "STATUSTEXT":
             log.info("vehicle: %s", msg.text)
         if kind in ("ATTITUDE", "LOCAL_POSITION_NED"):
@@ -222,8 +249,10 @@ class PilotSession:
             self.fail(f"no vehicle heard within {CONNECT_TIMEOUT:g} s")
             return out
         self._advance_phase(now)
+        if self.phase is Phase.ARMING and self.input == "manual" and self._stick_params is None:
+            out += self._ask_stick_params(now)
         if self._fresh and self.phase in (Phase.ARMING, Phase.TAKEOFF, Phase.TASK):
-            out.append(self._setpoint())
+            out += self._setpoint()
             self._fresh = False
         if self._pending is not None and now - self._pending.sent_at >= COMMAND_RETRY:
             if self._pending.tries >= COMMAND_TRIES:
@@ -236,21 +265,22 @@ class PilotSession:
         return out
 
     def _advance_phase(self, now: float) -> None:
-        offboard = FlightMode.OFFBOARD.custom_mode
+        flying = self.flight_mode.custom_mode
         if self.phase is Phase.CONNECTING and self.target is not None and self._state is not None:
             self.phase = Phase.ARMING
         elif self.phase is Phase.ARMING:
-            if self._idle_sent >= IDLE_SETPOINTS and self._pending is None and not (self.armed and self.mode == offboard):
-                if self.mode != offboard:
-                    self._pending = _Command(mavlink.MAV_CMD_DO_SET_MODE, (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, float(FlightMode.OFFBOARD.value[0])))
+            ready = self._idle_sent >= IDLE_SETPOINTS and (self.input == "attitude" or self._stick_params is not None)
+            if ready and self._pending is None and not (self.armed and self.mode == flying):
+                if self.mode != flying:
+                    self._pending = _Command(mavlink.MAV_CMD_DO_SET_MODE, (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, float(self.flight_mode.value[0])))
                 else:
                     self._pending = _Command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))
-            if self.armed and self.mode == offboard and self._pending is None:
+            if self.armed and self.mode == flying and self._pending is None:
                 self._origin = self._state[:2].copy()
                 self._start(Phase.TAKEOFF, takeoff())
         elif self.phase in (Phase.TAKEOFF, Phase.TASK):
-            if self.mode != offboard or not self.armed:
-                self.fail("the vehicle left OFFBOARD mid-flight (failsafe or another client)")
+            if self.mode != flying or not self.armed:
+                self.fail(f"the vehicle left {self.flight_mode.name} mid-flight (failsafe or another client)")
             elif self._tick >= len(self._plan):
                 if self.phase is Phase.TAKEOFF:
                     self._start(Phase.TASK, self.task)
@@ -271,10 +301,22 @@ class PilotSession:
         self.phase, self._plan, self._tick = phase, plan, 0
         self._pilots = Pilots([self.profile], plan, self.rng, self.params)
 
-    def _setpoint(self):
+    def _ask_stick_params(self, now: float) -> list:
+        """PARAM_REQUEST_READ for each stick parameter not heard yet, once a second."""
+        missing = self.vehicle_params.missing(PARAM_NAMES)
+        if not missing:
+            self._stick_params = StickParams.from_params(self.vehicle_params.values)
+            return []
+        if now - self._params_asked_at < COMMAND_RETRY:
+            return []
+        self._params_asked_at = now
+        return [self._mav.param_request_read_encode(*self.target, name.encode(), -1) for name in missing]
+
+    def _setpoint(self) -> list:
+        """This telemetry tick's command: a SET_ATTITUDE_TARGET, or every STICK_EVERY ticks a MANUAL_CONTROL."""
         state = self._state
+        self._samples += 1
         if self.phase is Phase.ARMING:
-            self._idle_sent += 1
             roll = pitch = yaw_rate = thrust = 0.0
         else:
             relative = state.copy()
@@ -284,11 +326,22 @@ class PilotSession:
             if self.phase is Phase.TASK:
                 self._record(relative, k)
             self._tick += 1
+        if self.input == "manual":
+            if self._samples % STICK_EVERY:
+                return []
+            if self.phase is Phase.ARMING:
+                self._idle_sent += 1
+                axes = THROTTLE_LOW
+            else:
+                axes = joystick_axes((roll, pitch, yaw_rate, thrust), self._stick_params, self.params.max_thrust)
+            return [self._mav.manual_control_encode(self.target[0], *axes, 0)]
+        if self.phase is Phase.ARMING:
+            self._idle_sent += 1
         q = quaternion_from_euler(float(roll), float(pitch), float(state[8]))
-        return self._mav.set_attitude_target_encode(
+        return [self._mav.set_attitude_target_encode(
             self._state_ms, *self.target, SETPOINT_MASK, q, 0.0, 0.0, float(yaw_rate),
             min(max(float(thrust) / self.params.max_thrust, 0.0), 1.0),
-        )
+        )]
 
     def _record(self, state: np.ndarray, k: int) -> None:
         k = self.task.at(k)
