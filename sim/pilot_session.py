@@ -30,7 +30,8 @@ The flight, phase by phase:
 (PARAM_REQUEST_READ, as QGroundControl downloads them on connect) and streams MANUAL_CONTROL
 with the throttle low, switches to STABILIZED (main mode 7) and arms; from then on the
 pilot's command of every telemetry tick is the gamepad position that asks for it in
-Stabilized, sent on every second tick: QGroundControl's 25 Hz, truncated to its 1/1000 steps.
+Stabilized, sent every 40 ms of the vehicle's clock: QGroundControl's 25 Hz, truncated to its
+1/1000 steps.
 The weakness model is the same; only the wire differs.
 
 Whatever goes wrong ends in ``FAILED`` with the reason in ``report.error``: a refused
@@ -72,7 +73,7 @@ SETPOINT_MASK = IGNORE_ROLL_RATE | IGNORE_PITCH_RATE  # attitude + yaw rate + th
 TICK_MS = round(DT * 1000)
 _NOT_VEHICLES = (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER)
 INPUTS = ("attitude", "manual")
-STICK_EVERY = round(1.0 / (JOYSTICK_HZ * DT))  # telemetry ticks per MANUAL_CONTROL (2: 25 Hz at 50 Hz)
+STICK_MS = round(1000 / JOYSTICK_HZ)  # ms of the vehicle's clock between MANUAL_CONTROLs
 THROTTLE_LOW = (0, 0, 0, 0)  # gamepad centred, throttle down: what arming in Stabilized needs
 
 
@@ -143,7 +144,7 @@ class PilotSession:
         self.vehicle_params = VehicleParams()  # what the vehicle told of its parameters (manual input)
         self._stick_params: StickParams | None = None
         self._params_asked_at = -math.inf
-        self._samples = 0  # setpoint opportunities (telemetry ticks) since the flight began
+        self._next_stick_ms = -1  # the vehicle's time_boot_ms from which the next MANUAL_CONTROL is due
         self.rng = np.random.default_rng(seed)
         self.target: tuple[int, int] | None = (target_system, 0) if target_system else None
         self.phase = Phase.CONNECTING
@@ -313,9 +314,8 @@ class PilotSession:
         return [self._mav.param_request_read_encode(*self.target, name.encode(), -1) for name in missing]
 
     def _setpoint(self) -> list:
-        """This telemetry tick's command: a SET_ATTITUDE_TARGET, or every STICK_EVERY ticks a MANUAL_CONTROL."""
+        """This telemetry tick's command: a SET_ATTITUDE_TARGET, or every STICK_MS of the vehicle's clock a MANUAL_CONTROL."""
         state = self._state
-        self._samples += 1
         if self.phase is Phase.ARMING:
             roll = pitch = yaw_rate = thrust = 0.0
         else:
@@ -327,8 +327,9 @@ class PilotSession:
                 self._record(relative, k)
             self._tick += 1
         if self.input == "manual":
-            if self._samples % STICK_EVERY:
+            if self._state_ms < self._next_stick_ms:
                 return []
+            self._next_stick_ms = max(self._next_stick_ms + STICK_MS, self._state_ms)
             if self.phase is Phase.ARMING:
                 self._idle_sent += 1
                 axes = THROTTLE_LOW
