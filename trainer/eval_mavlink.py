@@ -37,7 +37,7 @@ from sim.tasks import get_task
 from trainer.eval_campaign import Job, fly_job
 from trainer.eval_report import by_subskill
 
-__all__ = ["TOLERANCE", "Comparison", "compare_over_mavlink"]
+__all__ = ["TOLERANCE", "Comparison", "compare_over_mavlink", "fly_through_demo"]
 
 TOLERANCE = {"rmse": (0.5, 0.25), "alpha": (0.5, 0.25)}
 """(share of the offline mean, absolute floor) a MAVLink figure may stray from the offline mean."""
@@ -71,19 +71,21 @@ def _free_port(kind: int) -> int:
         return s.getsockname()[1]
 
 
-def _fly(profile: str, task: str, folder: Path, timeout: float) -> Path:
-    """Fly the run over MAVLink; the decision record's Parquet file."""
+def fly_through_demo(profile: str, task: str, folder: Path, timeout: float, pilot_options: tuple[str, ...] = (),
+                     demo_options: tuple[str, ...] = ()) -> tuple[Path, str]:
+    """Fly the run over MAVLink: the decision record's Parquet file and the pilot's output."""
     import socket
 
     udp, api = _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_STREAM)
     copilot = [sys.executable, "-m", "copilot.cli"]
     demo = subprocess.Popen(copilot + ["demo", "--mode", "md-sc", "--task", task, "--pilot", f"udpout:127.0.0.1:{udp}",
-                                       "--api", f"127.0.0.1:{api}", "--record", str(folder), "--stats-every", "0"],
+                                       "--api", f"127.0.0.1:{api}", "--record", str(folder), "--stats-every", "0",
+                                       *demo_options],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         pilot = subprocess.Popen(copilot + ["pilot", "--profile", profile, "--task", task, "--connect",
                                             f"udpin:127.0.0.1:{udp}", "--timeout", str(timeout),
-                                            "--copilot-api", f"http://127.0.0.1:{api}"],
+                                            "--copilot-api", f"http://127.0.0.1:{api}", *pilot_options],
                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         log = list(pilot.stdout)
         pilot.stdout.close()
@@ -95,7 +97,7 @@ def _fly(profile: str, task: str, folder: Path, timeout: float) -> Path:
     records = sorted(folder.glob("decisions-*.parquet"))
     if not records:
         raise RuntimeError("copilot demo wrote no decision record:\n" + demo_log[-2000:])
-    return records[-1]
+    return records[-1], "".join(log)
 
 
 def compare_over_mavlink(profile: str = "uneven-3", task_name: str = "A", runs: int = 5, bundle=None,
@@ -105,7 +107,7 @@ def compare_over_mavlink(profile: str = "uneven-3", task_name: str = "A", runs: 
 
     task = get_task(task_name)
     with tempfile.TemporaryDirectory() as folder:
-        table = pq.read_table(_fly(profile, task_name, Path(folder), timeout)).to_pydict()
+        table = pq.read_table(fly_through_demo(profile, task_name, Path(folder), timeout)[0]).to_pydict()
     k = np.array([v if v is not None else -1 for v in table["k"]])
     flying = k >= 0
     state = np.column_stack([np.array(table[c], dtype=float)[flying] for c in STATE])
