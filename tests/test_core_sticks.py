@@ -153,3 +153,64 @@ def test_sticks_round_trip_through_u_and_stay_in_range(x, y, z, r, mode):
 def test_any_u_encodes_to_sticks_in_range(angles, last, mode):
     axes = Px4Sticks(MAX_THRUST).encode([*angles, last], PARAMS.to_params(), mode)
     assert all(-1000 <= a <= 1000 for a in axes) and 0 <= axes[2] <= 1000
+
+
+@pytest.fixture(scope="module")
+def bundle():
+    import torch
+
+    from copilot.skills.bundle import load_bundle
+
+    torch.set_num_threads(1)  # as the service runs it
+    return load_bundle()
+
+
+@pytest.mark.parametrize("custom_mode, vehicle_mode", [(STABILIZED, "stabilized"), (ALTCTL, "altctl")])
+def test_through_the_co_pilot_alpha_one_sends_the_sticks_as_they_came_and_a_blend_re_encodes_them(
+        bundle, custom_mode, vehicle_mode):
+    """A 25 Hz stick stream through ProxyCore and CopilotAssist (the budget is the runner's, not this test's)."""
+    from copilot.conventions import DT
+    from copilot.skills.assist import CopilotAssist
+    from copilot.skills.decision import DecisionConfig, DecisionCore
+
+    core = DecisionCore(bundle, DecisionConfig(mode="nsc"))
+    assist = CopilotAssist(core, budget_s=1.0)
+    proxy, pilot, vehicle = flying(custom_mode)
+    x = np.zeros(12)
+    x[:3] = core.sessions.starts["C"]
+    telemetry = vehicle.local_position_ned_encode(0, *x[:3], 0, 0, 0).pack(vehicle) + \
+        vehicle.attitude_encode(0, 0, 0, 0, 0, 0, 0).pack(vehicle)
+    sent = []
+
+    def drain(out, now):
+        for item in out:  # the list grows with what each answer releases
+            if isinstance(item, Tick):
+                answer = assist.command(item)
+                out += proxy.finish(item, answer.u, now, answer.fallback)
+            elif item.endpoint == "vehicle":
+                sent.append(item.data)
+
+    def fly(ticks, first=0):
+        frames = []
+        for i in range(first, first + ticks):
+            out = proxy.receive("vehicle", telemetry, i * DT)
+            if i % 2 == 0:  # 25 Hz
+                frames.append(manual(pilot, x=40, y=-30, z=560, r=20))
+                out += proxy.receive("pilot", frames[-1], i * DT)
+            drain(out, i * DT)
+            drain(proxy.timer(i * DT + 0.001), i * DT + 0.001)
+        return frames
+
+    frames = fly(60)
+    assert sent == frames and core.counts["ticks"] == 60  # alpha 1: the very bytes, nothing inserted
+    assert (core.last.input, core.last.vehicle_mode) == ("sticks", vehicle_mode)
+    core.set_mode("fixed:0.5")
+    core.start_session("C", immediate=True)
+    sent.clear()
+    frames = fly(20, first=60)
+    assert core.last.alpha == 0.5 and core.last.k is not None
+    out = [parse_frame(raw) for raw in sent]
+    assert all(f.msgid == 69 for f in out) and len(out) > len(frames)  # the gaps between 25 Hz frames held
+    assert any(read_axes(f) != (40, -30, 560, 20) for f in out)
+    # no stick falls back once the vehicle is known; a solve may hit its time limit on a busy machine
+    assert set(proxy.fallback_counts) <= {"not_stick_mode", "no_stick_params", "mpc_failed"}, proxy.fallback_counts

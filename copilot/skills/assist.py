@@ -3,8 +3,11 @@
 The decision core steps on the proxy's fixed 50 Hz timer tick, exactly once a tick, with the
 latest pilot command (zero-order hold for a slower pilot): so the window has no holes and no
 doubles whatever rate the pilot streams at or whether an answer came late. On that tick it
-sends a command of its own only where the pilot left a gap (``pilot_age`` over 1.25 ticks:
-a 20 Hz MAVSDK app) and the co-pilot assists; a 50 Hz pilot's frames are never duplicated.
+sends a command of its own only where the pilot left a gap and the co-pilot assists: a tick
+period with no pilot frame from a pilot slower than the tick (its frames' mean interval over
+``SLOW`` ticks: a 25 Hz gamepad, a 20 Hz MAVSDK app), whatever the phase of its frames against
+the tick, or a held command older than ``GAP`` (a lost frame). A 50 Hz pilot's frames, which
+jitter across tick boundaries, are never duplicated.
 
 A pilot frame is transformed with the last step's alpha and u_a (``blend_latest``): no solver
 on the pilot's path, so the frame waits microseconds, not an MPC solve. It runs inline on the
@@ -20,6 +23,7 @@ channel is the blended climb rate (``climb.py``).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -34,6 +38,8 @@ from copilot.skills.decision import Decision, DecisionCore
 __all__ = ["CopilotAnswer", "CopilotAssist"]
 
 GAP = 1.25 * DT  # s; a held pilot command older than this is filled in on the timer tick
+SLOW = 1.5  # ticks: a pilot whose frames come further apart than this on average is filled in every empty tick
+RATE_SMOOTHING = 0.2  # weight of each new interval in the pilot's mean interval
 
 
 @dataclass(frozen=True, slots=True)
@@ -53,11 +59,17 @@ class CopilotAssist:
                  budget_s: float = 0.010):
         self.core, self.on_step, self.budget_s = core, on_step, budget_s
         self._in_time = True  # the last step made the budget
+        self._interval = DT  # s, the pilot's mean frame interval (a tick-rate pilot until seen otherwise)
+        self._frame_at: float | None = None  # when the latest pilot frame arrived
+        self._timer_at = -math.inf  # the previous timer tick
 
     def command(self, tick: Tick) -> CopilotAnswer:
         climb = tick.stick_mode == "altitude"
         u_h = as_thrust(tick.u_h, tick.x, self.core.vehicle) if climb else tick.u_h
         if tick.trigger == "pilot":
+            if self._frame_at is not None:
+                self._interval += RATE_SMOOTHING * (tick.now - self._frame_at - self._interval)
+            self._frame_at = tick.now
             if not self._in_time:
                 return CopilotAnswer(None, "late")
             u, fallback = self.core.blend_latest(u_h, tick.x_age)
@@ -69,8 +81,15 @@ class CopilotAssist:
         if self.on_step is not None:
             self.on_step(decision, elapsed)
         # A fresh pilot frame of this tick went out (blended) already: send nothing more.
-        u = None if tick.pilot_age < GAP else decision.u
+        u = decision.u if self._gap(tick) else None
         return CopilotAnswer(self._as_climb(u, tick) if climb else u, decision.fallback)
+
+    def _gap(self, tick: Tick) -> bool:
+        """Whether the pilot left this timer tick's period without a frame of its own (module docstring)."""
+        previous, self._timer_at = self._timer_at, tick.now
+        if tick.pilot_age >= GAP:
+            return True
+        return self._interval > SLOW * DT and tick.now - tick.pilot_age <= previous
 
     def _as_climb(self, u: np.ndarray | None, tick: Tick) -> np.ndarray | None:
         """A blended command with its last channel the blended climb rate (ALTCTL)."""
