@@ -120,6 +120,7 @@ class SessionProgress(Reply):
     bundle: str | None
     end_reason: str
     subskills: dict[Literal[SUBSKILLS], SubskillProgress]
+    inputs: list[str]  # what the trainee flew with: "input/vehicle mode", e.g. "sticks/stabilized"
 
 
 class ProgressReply(Reply):

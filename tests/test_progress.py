@@ -22,6 +22,7 @@ import sqlalchemy as sa
 from copilot.api import ApiServer, CopilotState, make_app
 from copilot.conventions import DT, SUBSKILLS
 from copilot.progress.recorder import ProgressRecorder
+from copilot.progress.report import format_progress
 from copilot.progress.schema import metadata
 from copilot.progress.store import ProgressStore, ProgressStoreError, parse_url
 from copilot.progress.summary import SessionSummary, SubskillSummary, SummaryAccumulator
@@ -120,7 +121,7 @@ def check_round_trip(url):
     first.close()
     again = ProgressStore(url)  # the restart: migrations run again and change nothing
     try:
-        assert again.revision == first.revision == "0001"
+        assert again.revision == first.revision == "0002"
         with again.engine.connect() as c:
             assert compare_metadata(MigrationContext.configure(c), metadata) == []  # migrations build schema.py
         listed = again.trainees()
@@ -145,7 +146,7 @@ def test_the_sqlite_store_survives_a_restart_and_its_migrations_run_from_empty_a
     check_round_trip(str(db))
     assert parse_url(str(db)).database == str(db)
     with sa.create_engine(f"sqlite:///{db}").connect() as c:
-        assert c.execute(sa.text("select version_num from alembic_version")).scalar() == "0001"
+        assert c.execute(sa.text("select version_num from alembic_version")).scalar() == "0002"
 
 
 PG_BIN = Path("/usr/lib/postgresql/15/bin")
@@ -244,7 +245,7 @@ def test_the_api_lists_trainees_and_refuses_a_bad_trainee_id_with_a_404_over_a_r
                             ("9" * 30, "no trainee with id 9999")):
             answer = client.get(f"/trainees/{bad}/progress")
             assert answer.status_code == 404 and reason in answer.json()["detail"], (bad, answer.text)
-        assert client.get("/health").json()["progress"]["revision"] == "0001"
+        assert client.get("/health").json()["progress"]["revision"] == "0002"
         assert 'copilot_progress_writes_total{result="failed"} 0' in client.get("/metrics").text
         page = client.get("/progress")
         assert page.status_code == 200 and "progress.js" in page.text
@@ -399,3 +400,19 @@ def test_the_progress_page_lists_the_trainees_and_draws_their_curves_in_a_real_b
             browser.close()
     recorder.close()
     assert errors == []
+
+
+def test_a_session_keeps_what_the_trainee_flew_with(tmp_path):
+    acc = SummaryAccumulator("cy", "A", T0, np.zeros((40, 7)), bundle="b1")
+    for k in range(10):
+        acc.add(dataclasses.replace(decision(k), input="sticks", vehicle_mode="stabilized" if k < 6 else "altctl"))
+    s = acc.summary("task complete")
+    assert s.inputs == ("sticks/stabilized", "sticks/altctl")
+    store = ProgressStore(str(tmp_path / "p.db"))
+    try:
+        store.add(s)
+        (row,) = store.progress(store.find("cy")["id"])["sessions"]
+        assert row["inputs"] == ["sticks/stabilized", "sticks/altctl"]
+        assert "sticks/stabilized,sticks/altctl" in format_progress(store.progress(store.find("cy")["id"]))
+    finally:
+        store.close()

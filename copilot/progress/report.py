@@ -28,14 +28,16 @@ def format_progress(progress: dict) -> str:
     lines = [f"trainee {name} (id {trainee['id']}): {len(rows)} session{'s' * (len(rows) != 1)}",
              "flown: how far into the task; per sub-skill: mean score (0 novice .. 1 expert) and seconds in it; "
              "assist: mean 1 - alpha; RMSE: position error from the task's expert reference", ""]
-    header = ["#", "started (UTC)", "task", "flown", "time"] + list(SUBSKILLS) + ["assist", "RMSE m", "modes", "ended"]
+    header = ["#", "started (UTC)", "task", "flown", "time", *SUBSKILLS, "assist", "RMSE m", "modes", "flew with",
+              "ended"]
     table = [header]
     for i, s in enumerate(rows, start=1):
         rmse = "-" if s["tracking_rmse_m"] is None else f"{s['tracking_rmse_m']:.2f}"
         table.append([str(i), s["started"][:16].replace("T", " "), s["task"], f"{s['task_fraction']:.0%}",
                       f"{s['duration_s']:.0f}s",
                       *(_cell(s["subskills"].get(k)) for k in SUBSKILLS),
-                      f"{s['mean_assistance']:.2f}", rmse, ",".join(s["modes"]), s["end_reason"]])
+                      f"{s['mean_assistance']:.2f}", rmse, ",".join(s["modes"]), ",".join(s["inputs"]) or "-",
+                      s["end_reason"]])
     widths = [max(len(row[c]) for row in table) for c in range(len(header))]
     lines += ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in table]
     return "\n".join(lines)

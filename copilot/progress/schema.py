@@ -7,7 +7,9 @@ migration fails the suite.
 
     trainees           id, name (unique; "" is the unnamed trainee), created_at
     sessions           id, trainee_id, task, started_at (UTC), duration_s, ticks, task_fraction, mean_assistance,
-                       tracking_rmse_m, modes ("md-sc" or "md-sc,nsc" after a switch), bundle, end_reason
+                       tracking_rmse_m, modes ("md-sc" or "md-sc,nsc" after a switch), bundle, end_reason,
+                       inputs (what the trainee flew with, "input/vehicle mode": "sticks/stabilized",
+                       "attitude/offboard"; "" for sessions stored before it was kept)
     session_subskills  (session_id, subskill), seconds, mean_score, mean_assistance, tracking_rmse_m
 """
 
@@ -42,6 +44,7 @@ sessions = Table(
     Column("modes", String(200), nullable=False),
     Column("bundle", String(64)),  # the scoring bundle's id (GET /health)
     Column("end_reason", String(200), nullable=False),
+    Column("inputs", String(200), nullable=False, server_default=""),
     Index("ix_sessions_trainee_id_started_at", "trainee_id", "started_at"),
 )
 

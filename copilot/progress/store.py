@@ -138,6 +138,7 @@ class ProgressStore:
                 ticks=summary.ticks, task_fraction=summary.task_fraction, mean_assistance=summary.mean_assistance,
                 tracking_rmse_m=summary.tracking_rmse_m,
                 modes=",".join(summary.modes), bundle=summary.bundle, end_reason=summary.end_reason,
+                inputs=",".join(summary.inputs),
             )).inserted_primary_key[0]
             if summary.subskills:
                 c.execute(session_subskills.insert(), [
@@ -198,5 +199,6 @@ class ProgressStore:
              "ticks": r["ticks"], "task_fraction": r["task_fraction"], "mean_assistance": r["mean_assistance"],
              "tracking_rmse_m": r["tracking_rmse_m"],
              "modes": r["modes"].split(","), "bundle": r["bundle"], "end_reason": r["end_reason"],
+             "inputs": r["inputs"].split(",") if r["inputs"] else [],
              "subskills": by_session[r["id"]]}
             for r in rows]}

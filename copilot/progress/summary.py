@@ -11,7 +11,8 @@ None); ``summary(end_reason)`` gives the ``SessionSummary`` the store keeps. Wha
   alpha came from (``decision.score``: the sub-skill's own score under md-sc, the global one under
   sd-sc), the mean assistance (1 - alpha) and the position RMSE;
 - over the session: mean assistance, position RMSE, the modes flown (a mode switched mid-session
-  is listed too) and the bundle that scored it (scores of different bundles do not compare).
+  is listed too), the bundle that scored it (scores of different bundles do not compare), and
+  what the trainee flew with: each input and vehicle mode seen, as "sticks/stabilized".
 
 The tracking error is the evaluation's position error (``trainer/eval_campaign.py``), taken
 online against the bundle's expert reference at the session's tick (``reference_of``: the
@@ -55,6 +56,7 @@ class SessionSummary:
     bundle: str | None
     end_reason: str
     subskills: dict[str, SubskillSummary]  # only the sub-skills flown
+    inputs: tuple[str, ...] = ()  # "input/vehicle mode" in the order first flown ("sticks/stabilized")
 
 
 @dataclass
@@ -93,6 +95,7 @@ class SummaryAccumulator:
     _total: _Sums = field(default_factory=_Sums)
     _by_subskill: dict[str, _Sums] = field(default_factory=lambda: {s: _Sums() for s in SUBSKILLS})
     _modes: dict[str, None] = field(default_factory=dict)  # in the order first flown
+    _inputs: dict[str, None] = field(default_factory=dict)  # likewise
     _last_k: int = -1
 
     @property
@@ -111,6 +114,7 @@ class SummaryAccumulator:
         if decision.subskill is not None:
             self._by_subskill[decision.subskill].add(assistance, decision.score, squared_error)
         self._modes.setdefault(decision.mode)
+        self._inputs.setdefault(f"{decision.input}/{decision.vehicle_mode or '?'}")
         self._last_k = decision.k
 
     def summary(self, end_reason: str) -> SessionSummary:
@@ -124,4 +128,4 @@ class SummaryAccumulator:
             ticks=total.ticks, task_fraction=min(1.0, (self._last_k + 1) / len(self.reference)),
             mean_assistance=total.assistance / total.ticks if total.ticks else 0.0,
             tracking_rmse_m=total.rmse, modes=tuple(self._modes), bundle=self.bundle, end_reason=end_reason,
-            subskills=subskills)
+            subskills=subskills, inputs=tuple(self._inputs))
