@@ -32,6 +32,7 @@ from .payload import with_payload
 __all__ = [
     "SET_ATTITUDE_TARGET",
     "YAW_P_GAIN",
+    "attitude_payload",
     "decode_attitude_target",
     "encode_attitude_target",
 ]
@@ -81,6 +82,11 @@ def encode_attitude_target(frame: Frame, u, max_thrust: float, yaw: float | None
 
     A signed frame needs ``key``; the CRC is recomputed and the signature redone.
     """
+    return with_payload(frame, attitude_payload(frame, u, max_thrust, yaw), key)
+
+
+def attitude_payload(frame: Frame, u, max_thrust: float, yaw: float | None = None) -> bytes:
+    """The payload of ``frame`` with its command replaced by ``u``: every other field kept."""
     if frame.msgid != SET_ATTITUDE_TARGET:
         raise WrongMessageError(f"message id {frame.msgid} is not SET_ATTITUDE_TARGET ({SET_ATTITUDE_TARGET})")
     roll, pitch, yaw_rate, thrust_n = (float(v) for v in u)
@@ -98,4 +104,5 @@ def encode_attitude_target(frame: Frame, u, max_thrust: float, yaw: float | None
         struct.pack_into("<f", p, _THRUST_BODY_Z, -thrust)
     else:
         struct.pack_into("<f", p, _THRUST, thrust)
-    return with_payload(frame, bytes(p), key)
+    return bytes(p)
+

@@ -22,7 +22,7 @@ from .errors import WrongMessageError
 from .framing import Frame
 from .payload import with_payload
 
-__all__ = ["MANUAL_CONTROL", "INVALID", "AXIS_RANGES", "read_axes", "manual_target", "with_axes"]
+__all__ = ["MANUAL_CONTROL", "INVALID", "AXIS_RANGES", "read_axes", "manual_target", "axes_payload", "with_axes"]
 
 MANUAL_CONTROL = msgid_of("MANUAL_CONTROL")
 _SPEC = spec(MANUAL_CONTROL)
@@ -51,13 +51,17 @@ def manual_target(payload: bytes) -> int:
     return payload[_TARGET] if len(payload) > _TARGET else 0
 
 
+def axes_payload(frame: Frame, axes) -> bytes:
+    """The payload of ``frame`` with its four axes replaced by ``axes`` (ints, clamped to int16)."""
+    _check(frame)
+    payload = bytearray(frame.payload.ljust(_BASE_LEN, b"\0"))
+    _AXES.pack_into(payload, 0, *(max(-32768, min(32767, int(v))) for v in axes))
+    return bytes(payload)
+
+
 def with_axes(frame: Frame, axes, key: bytes | None = None) -> bytes:
-    """The bytes of ``frame`` with its four axes replaced by ``axes`` (ints, clamped to int16).
+    """The bytes of ``frame`` with its four axes replaced (``axes_payload``).
 
     A signed frame needs ``key``: the CRC is recomputed and the signature redone.
     """
-    _check(frame)
-    values = [max(-32768, min(32767, int(v))) for v in axes]
-    payload = bytearray(frame.payload.ljust(_BASE_LEN, b"\0"))
-    _AXES.pack_into(payload, 0, *values)
-    return with_payload(frame, bytes(payload), key)
+    return with_payload(frame, axes_payload(frame, axes), key)
