@@ -44,18 +44,27 @@ def _value(rng: random.Random, ftype: str, count: int):
     return [one() for _ in range(count)] if count else one()
 
 
+_GUARDED = ("SET_ATTITUDE_TARGET", "MANUAL_CONTROL")
+
+
 def random_frame(rng: random.Random, mav, targets: tuple[int, ...] = (0,), message: str | None = None) -> bytes:
     """A valid frame of a random message type the sender's protocol version can carry.
 
     A ``target_system`` field, where the message has one, is drawn from ``targets``;
-    ``message`` (e.g. "SET_ATTITUDE_TARGET") fixes the type instead. A SET_ATTITUDE_TARGET
-    comes only when asked for, and then as a command the guard passes as it is.
+    ``message`` (e.g. "SET_ATTITUDE_TARGET") fixes the type instead. The commands the guard
+    judges (SET_ATTITUDE_TARGET, MANUAL_CONTROL) come only when asked for, and then as commands
+    it passes as they are.
     """
     if message == "SET_ATTITUDE_TARGET":
         return valid_attitude_target(rng, mav, rng.choice(targets))
+    if message == "MANUAL_CONTROL":
+        raw = mav.manual_control_encode(rng.choice(targets), *(rng.randint(-1000, 1000) for _ in range(2)),
+                                        rng.randint(0, 1000), rng.randint(-1000, 1000), rng.getrandbits(16)).pack(mav)
+        mav.seq = (mav.seq + 1) % 256
+        return raw
     classes = _V2 if isinstance(mav, mavlink2.MAVLink) else _V1
     if message is None:
-        cls = rng.choice([c for c in classes if c.msgname != "SET_ATTITUDE_TARGET"])
+        cls = rng.choice([c for c in classes if c.msgname not in _GUARDED])
     else:
         cls = next(c for c in classes if c.msgname == message)
     values = []
