@@ -65,7 +65,12 @@ def test_sticks_pass_unchanged_until_the_vehicle_has_told_its_parameters():
     tell_params(core, vehicle, names=PARAM_NAMES[:-1])
     frame = manual(pilot)
     out = core.receive("pilot", frame, 0.01)
-    assert sent(out) == [frame] and not ticks(out) and core.fallback_counts == {"no_stick_params": 1}
+    (passed, asked) = sent(out)  # the sticks as they came, and the co-pilot's own question for what it lacks
+    assert passed == frame and not ticks(out) and core.fallback_counts == {"no_stick_params": 1}
+    request = mavlink2.MAVLink(None).decode(bytearray(asked))
+    assert request.get_type() == "PARAM_REQUEST_READ" and request.param_id == PARAM_NAMES[-1]
+    assert (request.get_srcSystem(), request.get_srcComponent(), request.param_index) == (1, 191, -1)
+    assert sent(core.receive("pilot", frame, 0.5)) == [frame]  # asked again only a second later
     tell_params(core, vehicle, names=PARAM_NAMES[-1:])
     (tick,) = ticks(core.receive("pilot", manual(pilot), 0.02))
     assert tick.input == "sticks" and tick.stick_mode == "stabilized"

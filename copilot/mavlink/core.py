@@ -36,8 +36,9 @@ Sticks. A pilot's MANUAL_CONTROL passes the guard (``check_manual_control``; its
 must be our vehicle's system or 0, as PX4 checks, or a system behind the vehicle link), then
 ``sticks`` (a ``StickCodec``) reads its axes as u_h with the vehicle's *own* parameters, which
 ``params`` learns from the vehicle's PARAM_VALUE frames as they pass, in the stick mode the
-vehicle's heartbeat says it flies. Until all of them are known, in a mode the codec does not
-read, or with an axis ``INT16_MAX`` (invalid), the frame goes out unchanged and the fallback
+vehicle's heartbeat says it flies. Those it has not heard the co-pilot asks for itself, as its
+own component (PARAM_REQUEST_READ, at most once every ``PARAM_RETRY`` s while sticks come).
+Until all of them are known, in a mode the codec does not read, or with an axis ``INT16_MAX`` (invalid), the frame goes out unchanged and the fallback
 says why (``no_stick_params``, ``not_stick_mode``, ``invalid_axis``). The answer u is encoded
 back into the pilot's frame (``axes_payload``: buttons and extensions kept), clamped to the
 stick ranges; a u that encodes to the pilot's own axes sends the pilot's bytes. The timer's
@@ -60,7 +61,7 @@ from .component import Component
 from .framing import Frame, FrameDropped, FrameParser, parse_frame
 from .guard import Verdict, check_attitude_target, check_command, check_manual_control
 from .manual_control import INVALID, MANUAL_CONTROL, axes_payload, manual_target, read_axes
-from .params import PARAM_VALUE, VehicleParams
+from .params import PARAM_REQUEST_READ, PARAM_VALUE, VehicleParams, request_read
 from .payload import with_payload
 from .routing import Router, frame_target
 from .signing import SignatureCheck, check_key, resign
@@ -71,6 +72,7 @@ __all__ = ["ProxyCore", "Transmit", "Tick", "Fallback", "EndpointCounters", "Sti
 MAV_SEVERITY_INFO = 6
 HEARTBEAT_PERIOD = 1.0  # s, the co-pilot's HEARTBEAT to the pilot links
 _COMMANDS = frozenset((SET_ATTITUDE_TARGET, MANUAL_CONTROL))  # what the assist may change
+PARAM_RETRY = 1.0  # s between the co-pilot's requests for the stick parameters it lacks
 
 
 class Transmit(NamedTuple):  # a tuple: made for every frame forwarded, so it must be cheap
@@ -195,6 +197,7 @@ class ProxyCore:
         self._pilot_u: np.ndarray | None = None
         self._pilot_at = -math.inf
         self._stick_mode: str | None = None  # how the vehicle reads the held MANUAL_CONTROL
+        self._params_asked_at = -math.inf
 
     # -- input ---------------------------------------------------------------------------
     def receive(self, endpoint: str, data: bytes, now: float, peer=None, stream: bool = False) -> list:
@@ -336,11 +339,23 @@ class ProxyCore:
             self._release_hold()
             self._fall_back(now, "pilot", reason)
             self._emit_to_vehicle(frame, out)
+            if reason == "no_stick_params":
+                self._ask_params(now, out)
             return
         self._pilot_frame, self._pilot_u, self._pilot_at, self._stick_mode = frame, u_h, now, stick_mode
         self._pending = self._tick(now, u_h, self.state.x, 0.0, "pilot")
         self._pending_frame = frame
         out.append(self._pending)
+
+    def _ask_params(self, now: float, out: list) -> None:
+        """PARAM_REQUEST_READ, as the co-pilot's own component, for each stick parameter not heard yet."""
+        if now - self._params_asked_at < PARAM_RETRY:
+            return
+        self._params_asked_at = now
+        target = (self.state.sysid, self.state.compid)
+        for name in self.params.missing(self.sticks.params):
+            raw = self._own["vehicle"].frame(PARAM_REQUEST_READ, request_read(name, target), now + self.unix_offset)
+            self._send(self.vehicle, self._recorded(raw), out)
 
     def _decode(self, frame: Frame, attitude: bool) -> tuple[np.ndarray | None, str | None, str | None]:
         """(u_h, stick mode, None) of a pilot's command, or (None, None, why it cannot be read)."""
