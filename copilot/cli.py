@@ -295,8 +295,9 @@ def _cmd_pilot(sub) -> None:
         help="fly a task as a synthetic pilot over MAVLink (through the proxy or straight at the sim)",
         description="Fly task A, B or C as one of the synthetic pilot profiles over MAVLink: arm, switch "
         "to OFFBOARD, take off to the task's start, stream SET_ATTITUDE_TARGET at the vehicle's "
-        "telemetry rate (50 Hz), then land and disarm. Prints the tracking error; exits 1 if the "
-        "flight failed.",
+        "telemetry rate (50 Hz), then land and disarm; with --input manual, the same pilot on a "
+        "gamepad as QGroundControl sends it: MANUAL_CONTROL at 25 Hz in STABILIZED. Prints the "
+        "tracking error; exits 1 if the flight failed.",
     )
     parser.add_argument("--profile", default="novice-2",
                         help="pilot profile: expert-1..6, novice-1..6, progressive-1..10, uneven-1..3, or one of "

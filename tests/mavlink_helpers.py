@@ -169,3 +169,18 @@ class ProxyThread:
             self._thread.join(10)
         if self.error:
             raise self.error
+
+
+def drain(out: list, now: float, assist, proxy) -> list[bytes]:
+    """Answer every tick in ``out`` with ``assist`` through the sans-IO ``proxy`` core, as the proxy's loop does;
+    the bytes that went to the vehicle, in order (``out`` grows with what each answer releases)."""
+    from copilot.mavlink.core import Tick
+
+    to_vehicle = []
+    for item in out:
+        if isinstance(item, Tick):
+            answer = assist.command(item)
+            out += proxy.finish(item, answer.u, now, answer.fallback)
+        elif item.endpoint == "vehicle":
+            to_vehicle.append(item.data)
+    return to_vehicle

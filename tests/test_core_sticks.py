@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from mavlink_helpers import sender
+from mavlink_helpers import drain, sender
 from pymavlink.dialects.v20 import common as mavlink2
 
 from copilot.mavlink.core import ProxyCore, Tick, Transmit
@@ -187,14 +187,6 @@ def test_through_the_co_pilot_alpha_one_sends_the_sticks_as_they_came_and_a_blen
         vehicle.attitude_encode(0, 0, 0, 0, 0, 0, 0).pack(vehicle)
     sent = []
 
-    def drain(out, now):
-        for item in out:  # the list grows with what each answer releases
-            if isinstance(item, Tick):
-                answer = assist.command(item)
-                out += proxy.finish(item, answer.u, now, answer.fallback)
-            elif item.endpoint == "vehicle":
-                sent.append(item.data)
-
     def fly(ticks, first=0):
         frames = []
         for i in range(first, first + ticks):
@@ -202,8 +194,8 @@ def test_through_the_co_pilot_alpha_one_sends_the_sticks_as_they_came_and_a_blen
             if i % 2 == 0:  # 25 Hz
                 frames.append(manual(pilot, x=40, y=-30, z=560, r=20))
                 out += proxy.receive("pilot", frames[-1], i * DT)
-            drain(out, i * DT)
-            drain(proxy.timer(i * DT + 0.001), i * DT + 0.001)
+            sent.extend(drain(out, i * DT, assist, proxy))
+            sent.extend(drain(proxy.timer(i * DT + 0.001), i * DT + 0.001, assist, proxy))
         return frames
 
     frames = fly(60)

@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 from bundles import trained_on_the_tasks
-from mavlink_helpers import sender
+from mavlink_helpers import drain, sender
 
 from copilot.conventions import DT, SUBSKILLS
 from copilot.mavlink.core import ProxyCore, Tick
@@ -186,17 +186,10 @@ def test_through_the_proxy_core_alpha_one_sends_the_pilot_bytes_and_a_blend_re_e
         vehicle.heartbeat_encode(2, 12, 129, 6 << 16, 4).pack(vehicle)  # armed, OFFBOARD
     sent = []
 
-    def drain(out, now):
-        for item in out:  # the list grows with what each answer releases
-            if isinstance(item, Tick):
-                answer = assist.command(item)
-                out += proxy.finish(item, answer.u, now, answer.fallback)
-            elif item.endpoint == "vehicle":
-                sent.append(item.data)
-
     def exchange(now, frame):
-        drain(proxy.receive("vehicle", telemetry, now) + proxy.receive("pilot", frame, now), now)
-        drain(proxy.timer(now), now)
+        sent.extend(drain(proxy.receive("vehicle", telemetry, now) + proxy.receive("pilot", frame, now), now, assist,
+                          proxy))
+        sent.extend(drain(proxy.timer(now), now, assist, proxy))
 
     commands = []
     for i in range(60):
