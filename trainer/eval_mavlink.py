@@ -71,6 +71,21 @@ def _free_port(kind: int) -> int:
         return s.getsockname()[1]
 
 
+def _wait_until_up(demo: subprocess.Popen, health: str, limit: float = 120.0) -> None:
+    """Until the service's API answers: the pilot's 10 s to find a vehicle start once the demo runs."""
+    import time
+    import urllib.request
+
+    deadline = time.monotonic() + limit
+    while demo.poll() is None and time.monotonic() < deadline:
+        try:
+            urllib.request.urlopen(health, timeout=1.0).read()
+            return
+        except OSError:
+            time.sleep(0.2)
+    raise RuntimeError(f"copilot demo did not start (exit status {demo.poll()})")
+
+
 def fly_through_demo(profile: str, task: str, folder: Path, timeout: float, pilot_options: tuple[str, ...] = (),
                      demo_options: tuple[str, ...] = ()) -> tuple[Path, str]:
     """Fly the run over MAVLink: the decision record's Parquet file and the pilot's output."""
@@ -83,6 +98,7 @@ def fly_through_demo(profile: str, task: str, folder: Path, timeout: float, pilo
                                        *demo_options],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
+        _wait_until_up(demo, f"http://127.0.0.1:{api}/health")
         pilot = subprocess.Popen(copilot + ["pilot", "--profile", profile, "--task", task, "--connect",
                                             f"udpin:127.0.0.1:{udp}", "--timeout", str(timeout),
                                             "--copilot-api", f"http://127.0.0.1:{api}", *pilot_options],
