@@ -1,0 +1,29 @@
+"""A novice through sticks is assisted as well as the same novice through attitude targets (trainer.eval_sticks)."""
+
+import pytest
+from bundles import trained_on_the_tasks
+
+from trainer.eval_sticks import TARGET, fly_lockstep
+
+
+@pytest.fixture(scope="module")
+def bundle():
+    import torch
+
+    from copilot.skills.bundle import load_bundle
+
+    torch.set_num_threads(1)  # as the service runs it
+    return load_bundle()
+
+
+@trained_on_the_tasks
+def test_a_novice_through_sticks_is_assisted_within_25_percent_of_the_same_novice_through_attitude_targets(bundle):
+    """Task A, novice-2, seed 0, md-sc: the vehicle, the proxy core and the co-pilot in lockstep (~30 s)."""
+    attitude = fly_lockstep("novice-2", "A", 0, "attitude", bundle)
+    sticks = fly_lockstep("novice-2", "A", 0, "manual", bundle)
+    print(f"\nattitude {attitude}\nsticks   {sticks}")
+    assert (attitude.inputs_seen, attitude.vehicle_modes) == (("attitude",), ("offboard",))
+    assert (sticks.inputs_seen, sticks.vehicle_modes) == (("sticks",), ("stabilized",))
+    assert sticks.session_ticks == attitude.session_ticks > 2000
+    assert sticks.mean_alpha < 0.7 and attitude.mean_alpha < 0.7  # both assisted
+    assert abs(sticks.rmse / attitude.rmse - 1) <= TARGET, (sticks.rmse, attitude.rmse)
