@@ -13,7 +13,8 @@ still refuses is a 400.
     GET  /session           the session (or null); POST|PUT {"task", "trainee", "start"} arms one; DELETE ends it
     GET  /mode              the mode; PUT {"mode": "sd-sc"} changes it
     GET  /health            links (receive buffers, per-peer counters), telemetry age and refused (non-finite)
-                            telemetry, fallbacks, guard drops/repairs and signing drops by reason, bundle id
+                            telemetry, fallbacks, guard drops/repairs and signing drops by reason, bundle id,
+                            the vehicle parameters the co-pilot still lacks to read sticks
     GET  /metrics           Prometheus text: ticks, fallbacks, guard, signing drops, decision latency, frames per
                             link, per-peer traffic
     WS   /stream            /skills at 20 Hz
@@ -149,7 +150,7 @@ class CopilotState:
 
     def health(self) -> dict:
         now = self.clock()
-        links, fallbacks, guard, age, signing, telemetry = {}, {}, {}, None, None, None
+        links, fallbacks, guard, age, signing, telemetry, sticks = {}, {}, {}, None, None, None, None
         if self.proxy is not None:
             core = self.proxy.core
             links_by_name = getattr(self.proxy, "links", {})  # UDP links keep per-peer counters
@@ -160,6 +161,8 @@ class CopilotState:
                                "receive_buffer": getattr(links_by_name.get(name), "receive_buffer", None),
                                "peers": peers.get(name, {}), **link_limits(links_by_name.get(name))}
             fallbacks = dict(core.fallback_counts)
+            if core.sticks is not None:  # what the co-pilot still lacks to read MANUAL_CONTROL
+                sticks = {"missing_params": core.params.missing(core.sticks.params)}
             guard = {source: dict(counts) for source, counts in core.guard_counts.items()}
             age = core.state.age(now)
             telemetry = {"refused": dict(core.state.refused), "refusing": core.state.refusing}
@@ -175,6 +178,7 @@ class CopilotState:
             "fallbacks": fallbacks,
             "guard": guard,
             "signing": signing,
+            "sticks": sticks,
             "decision_counts": dict(self.core.counts),
             "bundle": self.bundle,
             "mode": self.core.mode,

@@ -211,3 +211,26 @@ def test_through_the_co_pilot_alpha_one_sends_the_sticks_as_they_came_and_a_blen
     assert any(read_axes(f) != (40, -30, 560, 20) for f in out)
     # no stick falls back once the vehicle is known; a solve may hit its time limit on a busy machine
     assert set(proxy.fallback_counts) <= {"not_stick_mode", "no_stick_params", "mpc_failed"}, proxy.fallback_counts
+
+
+def test_health_says_which_stick_parameters_the_co_pilot_still_lacks():
+    from copilot.api import CopilotState
+    from copilot.skills.decision import DecisionConfig, DecisionCore
+
+    class Proxy:  # what CopilotState reads of a proxy
+        core, urls = make_core(), {}
+
+    state = CopilotState(DecisionCore(None, DecisionConfig(mode="nsc")), proxy=Proxy)
+    heartbeat(Proxy.core, sender(2, 1, 1), STABILIZED)
+    Proxy.core.receive("pilot", manual(sender()), 0.01)
+    health = state.health()
+    assert health["sticks"] == {"missing_params": list(PARAM_NAMES)} and health["fallbacks"] == {"no_stick_params": 1}
+    tell_params(Proxy.core, sender(2, 1, 1))
+    assert state.health()["sticks"] == {"missing_params": []}
+
+
+def test_sessions_run_in_the_stick_modes_and_end_when_the_vehicle_leaves_them():
+    from copilot.skills.session import is_piloted
+
+    assert all(is_piloted(m << 16) for m in (1, 2, 6, 7))  # MANUAL, ALTCTL, OFFBOARD, STABILIZED
+    assert not any(is_piloted(m) for m in (None, 3 << 16, 4 << 16 | 6 << 24))  # POSCTL, AUTO.LAND
