@@ -46,8 +46,9 @@ def main() -> None:
         else:
             flights = {i: fly_lockstep(profile, args.task, args.seed, i, bundle) for i in ("attitude", "manual")}
         ratio = flights["manual"].rmse / flights["attitude"].rmse
+        verdict = f"{ratio:.2f} ({'within' if abs(ratio - 1) <= TARGET else 'OUTSIDE'} {TARGET:.0%})"
         for name, f in flights.items():
-            cell = f"{ratio:.2f} ({'within' if abs(ratio - 1) <= TARGET else 'OUTSIDE'} {TARGET:.0%})" if name == "manual" else ""
+            cell = verdict if name == "manual" else ""
             print(f"| {profile} | {name} ({'/'.join(f.inputs_seen)} in {'/'.join(f.vehicle_modes)}) | {f.rmse:.3f} "
                   f"| {f.mean_alpha:.2f} | {f.session_ticks} | {cell} |")
 

@@ -273,7 +273,8 @@ class PilotSession:
             ready = self._idle_sent >= IDLE_SETPOINTS and (self.input == "attitude" or self._stick_params is not None)
             if ready and self._pending is None and not (self.armed and self.mode == flying):
                 if self.mode != flying:
-                    self._pending = _Command(mavlink.MAV_CMD_DO_SET_MODE, (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, float(self.flight_mode.value[0])))
+                    main_mode = float(self.flight_mode.value[0])
+                    self._pending = _Command(mavlink.MAV_CMD_DO_SET_MODE, (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main_mode))
                 else:
                     self._pending = _Command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))
             if self.armed and self.mode == flying and self._pending is None:
@@ -314,7 +315,7 @@ class PilotSession:
         return [self._mav.param_request_read_encode(*self.target, name.encode(), -1) for name in missing]
 
     def _setpoint(self) -> list:
-        """This telemetry tick's command: a SET_ATTITUDE_TARGET, or every STICK_MS of the vehicle's clock a MANUAL_CONTROL."""
+        """This telemetry tick's command: a SET_ATTITUDE_TARGET, or a MANUAL_CONTROL every STICK_MS of the vehicle's clock."""
         state = self._state
         if self.phase is Phase.ARMING:
             roll = pitch = yaw_rate = thrust = 0.0

@@ -8,7 +8,7 @@ from bundles import trained_on_the_tasks
 from mavlink_helpers import drain, sender
 
 from copilot.conventions import DT, SUBSKILLS
-from copilot.mavlink.core import ProxyCore, Tick
+from copilot.mavlink.core import ProxyCore
 from copilot.rotations import quaternion_from_euler
 from copilot.skills.assist import CopilotAssist
 from copilot.skills.blend import VehicleSpec

@@ -38,8 +38,9 @@ must be our vehicle's system or 0, as PX4 checks, or a system behind the vehicle
 ``params`` learns from the vehicle's PARAM_VALUE frames as they pass, in the stick mode the
 vehicle's heartbeat says it flies. Those it has not heard the co-pilot asks for itself, as its
 own component (PARAM_REQUEST_READ, at most once every ``PARAM_RETRY`` s while sticks come).
-Until all of them are known, in a mode the codec does not read, or with an axis ``INT16_MAX`` (invalid), the frame goes out unchanged and the fallback
-says why (``no_stick_params``, ``not_stick_mode``, ``invalid_axis``). The answer u is encoded
+Until all of them are known, in a mode the codec does not read, or with an axis ``INT16_MAX``
+(invalid), the frame goes out unchanged and the fallback says why (``no_stick_params``,
+``not_stick_mode``, ``invalid_axis``). The answer u is encoded
 back into the pilot's frame (``axes_payload``: buttons and extensions kept), clamped to the
 stick ranges; a u that encodes to the pilot's own axes sends the pilot's bytes. The timer's
 held sticks are the co-pilot's own MANUAL_CONTROL, like its held attitude targets.
@@ -108,7 +109,8 @@ class Fallback:
     trigger: str
     reason: str  # "late", "busy", "raised: ...", "bad_command", "non_finite_pilot", "signed_no_key",
     # "rate_command" (a body-rate command: the co-pilot blends attitudes), "guard: ..." (its encoding failed the guard),
-    # sticks: "no_stick_mapping", "no_stick_params", "bad_stick_params", "not_stick_mode", "invalid_axis" (module docstring)
+    # sticks: "no_stick_mapping", "no_stick_params", "bad_stick_params", "not_stick_mode", "invalid_axis"
+    # (module docstring)
 
 
 class StickCodec(Protocol):
