@@ -9,12 +9,13 @@ memory is the hold points of ALTCTL and POSCTL, kept in a ``ManualController`` t
 * Stabilized (MANUAL, STABILIZED): ``copilot.mavlink.sticks.decode_stabilized``, thrust in newtons.
 * Altitude (ALTCTL): tilt and yaw rate as in Stabilized; the throttle stick is a climb-rate
   demand (``climb_rate_from_throttle``). A zero demand brakes to a stop and holds the altitude
-  where it stopped. The thrust is what that vertical acceleration needs at the commanded tilt, within
-  MPC_THR_MIN..MPC_THR_MAX.
-* Position (POSCTL): the roll/pitch sticks, through MPC_HOLD_DZ and MPC_XY_MAN_EXPO, demand a
-  horizontal velocity up to MPC_VEL_MANUAL in the vehicle's heading frame (the stick vector
-  limited to unit length, as PX4's ``Sticks::limitStickUnitLengthXY``); centred sticks brake
-  and hold the position where the vehicle stopped. Vertical and yaw as in ALTCTL.
+  where it stopped. The thrust is what that vertical acceleration needs at the commanded tilt,
+  within MPC_THR_MIN..MPC_THR_MAX.
+* Position (POSCTL), PX4's "direct velocity" variant (MPC_POS_MODE 0): the roll/pitch sticks,
+  through MPC_HOLD_DZ and MPC_XY_MAN_EXPO, demand a horizontal velocity up to MPC_VEL_MANUAL in
+  the vehicle's heading frame (the stick vector limited to unit length, as PX4's
+  ``Sticks::limitStickUnitLengthXY``); centred sticks brake and hold the position where the
+  vehicle stopped. Vertical and yaw as in ALTCTL.
 
 On the ground in ALTCTL and POSCTL the motors idle until the throttle demands a climb (PX4's
 land detector keeps the vehicle landed until then).
@@ -28,10 +29,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from copilot.assist.thrust_map import attitude_from_accel
-from copilot.mavlink.sticks import StickParams, Sticks, climb_rate_from_throttle, decode_stabilized, expo_deadzone
+from copilot.mavlink.sticks import (
+    StickParams,
+    Sticks,
+    climb_rate_from_throttle,
+    decode_stabilized,
+    expo_deadzone,
+)
 from sim.dynamics import MultirotorParams
 
-__all__ = ["MAX_SPEED_XY", "POS_GAIN", "VEL_GAIN", "ManualController", "PositionLimits", "track_velocity"]
+__all__ = [
+    "MAX_SPEED_XY", "POS_GAIN", "VEL_GAIN", "ManualController", "PositionLimits", "hold_velocity", "track_velocity",
+]
 
 POS_GAIN = 1.0  # 1/s, position error -> velocity setpoint
 VEL_GAIN = 2.5  # 1/s, velocity error -> acceleration
@@ -79,21 +88,19 @@ class ManualController:
 
     def altitude(self, sticks: Sticks, stick_params: StickParams, limits: PositionLimits, x: np.ndarray,
                  landed: bool, params: MultirotorParams) -> np.ndarray:
-        climb = climb_rate_from_throttle(sticks.throttle, stick_params)
-        if landed and climb <= 0.0:
-            self.reset()
+        climb = self._climb_or_idle(sticks, stick_params, landed)
+        if climb is None:
             return np.zeros(4)
         roll, pitch, yaw_rate, _ = decode_stabilized(sticks, stick_params)
-        accel_up = VEL_GAIN * (self._vertical_velocity(climb, x) - x[5])  # of v_d, so +down
-        thrust = params.mass * (params.gravity - accel_up) / (math.cos(roll) * math.cos(pitch))
+        accel_down = VEL_GAIN * (self._vertical_velocity(climb, x) - x[5])
+        thrust = params.mass * (params.gravity - accel_down) / (math.cos(roll) * math.cos(pitch))
         low, high = limits.thr_min * params.max_thrust, limits.thr_max * params.max_thrust
         return np.array([roll, pitch, yaw_rate, min(max(thrust, low), high)])
 
     def position(self, sticks: Sticks, stick_params: StickParams, limits: PositionLimits, x: np.ndarray,
                  landed: bool, params: MultirotorParams) -> np.ndarray:
-        climb = climb_rate_from_throttle(sticks.throttle, stick_params)
-        if landed and climb <= 0.0:
-            self.reset()
+        climb = self._climb_or_idle(sticks, stick_params, landed)
+        if climb is None:
             return np.zeros(4)
         forward = expo_deadzone(sticks.pitch, limits.xy_expo, stick_params.deadzone)
         right = expo_deadzone(sticks.roll, limits.xy_expo, stick_params.deadzone)
@@ -113,6 +120,14 @@ class ManualController:
         roll, pitch, thrust = track_velocity(v_ref, x, params)
         yaw_rate = sticks.yaw * stick_params.yaw_rate_max
         return np.array([roll, pitch, yaw_rate, min(thrust, limits.thr_max * params.max_thrust)])
+
+    def _climb_or_idle(self, sticks: Sticks, stick_params: StickParams, landed: bool) -> float | None:
+        """The climb-rate demand, or None on the ground while no climb is asked (motors idle, holds dropped)."""
+        climb = climb_rate_from_throttle(sticks.throttle, stick_params)
+        if landed and climb <= 0.0:
+            self.reset()
+            return None
+        return climb
 
     def _vertical_velocity(self, climb: float, x: np.ndarray) -> float:
         """v_d setpoint: the demand; at zero demand brake, then hold the altitude where it stopped."""
