@@ -16,7 +16,7 @@ still refuses is a 400.
                             telemetry, fallbacks, guard drops/repairs and signing drops by reason, bundle id,
                             the vehicle parameters the co-pilot still lacks to read sticks
     GET  /metrics           Prometheus text: ticks, fallbacks, guard, signing drops, decision latency, frames per
-                            link, per-peer traffic
+                            link, per-peer traffic, peer evictions and refused TCP clients per link
     WS   /stream            /skills at 20 Hz
     GET  /trainees          trainees with stored sessions (``--progress-db``)
     GET  /trainees/{id}/progress   a trainee's sessions: per-sub-skill score, time, assistance, tracking error
