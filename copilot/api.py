@@ -18,7 +18,7 @@ still refuses is a 400.
     GET  /mode              the mode; PUT {"mode": "sd-sc"} changes it
     GET  /health            links (receive buffers, per-peer counters), telemetry age and refused (non-finite)
                             telemetry, fallbacks, guard drops/repairs and signing drops by reason, bundle id
-                            and metrics, loop stalls
+                            and metrics, loop stalls, the vehicle parameters the co-pilot still lacks to read sticks
     GET  /metrics           Prometheus text: ticks, fallbacks, guard, signing drops, decision latency, loop
                             stalls, frames per link, per-peer traffic, peer evictions and refused TCP clients
     WS   /stream            /skills at 20 Hz
@@ -198,6 +198,8 @@ class CopilotState:
             "session": None if session is None else session.as_dict(),
             "fallback": None if d is None else d.fallback,
             "mpc_status": None if d is None else d.mpc_status,
+            "input": None if d is None else d.input,
+            "vehicle_mode": None if d is None else d.vehicle_mode,
             "note": note,
             "vehicle": self.vehicle(),
         }
@@ -230,7 +232,7 @@ class CopilotState:
 
     def health(self) -> dict:
         now = self.clock()
-        links, fallbacks, guard, age, signing, telemetry = {}, {}, {}, None, None, None
+        links, fallbacks, guard, age, signing, telemetry, sticks = {}, {}, {}, None, None, None, None
         if self.proxy is not None:
             core = self.proxy.core
             links_by_name = getattr(self.proxy, "links", {})  # UDP links keep per-peer counters
@@ -241,6 +243,8 @@ class CopilotState:
                                "receive_buffer": getattr(links_by_name.get(name), "receive_buffer", None),
                                "peers": peers.get(name, {}), **link_limits(links_by_name.get(name))}
             fallbacks = dict(core.fallback_counts)
+            if core.sticks is not None:  # what the co-pilot still lacks to read MANUAL_CONTROL
+                sticks = {"missing_params": core.params.missing(core.sticks.params)}
             guard = {source: dict(counts) for source, counts in core.guard_counts.items()}
             age = core.state.age(now)
             telemetry = {"refused": dict(core.state.refused), "refusing": core.state.refusing}
@@ -256,6 +260,7 @@ class CopilotState:
             "fallbacks": fallbacks,
             "guard": guard,
             "signing": signing,
+            "sticks": sticks,
             "decision_counts": dict(self.core.counts),
             "bundle": self.bundle,
             "mode": self.core.mode,

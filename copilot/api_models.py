@@ -85,6 +85,8 @@ class SkillsReply(Reply):
     session: SessionView | None
     fallback: str | None
     mpc_status: str | None
+    input: Literal["attitude", "sticks"] | None  # what the pilot flies: SET_ATTITUDE_TARGET or MANUAL_CONTROL
+    vehicle_mode: str | None  # the PX4 main mode the vehicle reported ("offboard", "stabilized", "altctl", ...)
     note: str | None
     vehicle: VehicleView | None  # None before the vehicle's position and attitude are known
 
@@ -142,6 +144,7 @@ class SessionProgress(Reply):
     bundle: str | None
     end_reason: str
     subskills: dict[Literal[SUBSKILLS], SubskillProgress]
+    inputs: list[str]  # what the trainee flew with: "input/vehicle mode", e.g. "sticks/stabilized"
 
 
 class ProgressReply(Reply):

@@ -295,8 +295,9 @@ def _cmd_pilot(sub) -> None:
         help="fly a task as a synthetic pilot over MAVLink (through the proxy or straight at the sim)",
         description="Fly task A, B or C as one of the synthetic pilot profiles over MAVLink: arm, switch "
         "to OFFBOARD, take off to the task's start, stream SET_ATTITUDE_TARGET at the vehicle's "
-        "telemetry rate (50 Hz), then land and disarm. Prints the tracking error; exits 1 if the "
-        "flight failed.",
+        "telemetry rate (50 Hz), then land and disarm; with --input manual, the same pilot on a "
+        "gamepad as QGroundControl sends it: MANUAL_CONTROL at 25 Hz in STABILIZED. Prints the "
+        "tracking error; exits 1 if the flight failed.",
     )
     parser.add_argument("--profile", default="novice-2",
                         help="pilot profile: expert-1..6, novice-1..6, progressive-1..10, uneven-1..3, or one of "
@@ -320,6 +321,9 @@ def _cmd_pilot(sub) -> None:
     parser.add_argument("--trainee", default=None, metavar="NAME",
                         help="the trainee's name for that session, as `copilot progress` lists it "
                         "(default: the profile's name)")
+    parser.add_argument("--input", choices=("attitude", "manual"), default="attitude",
+                        help="attitude: SET_ATTITUDE_TARGET in OFFBOARD at 50 Hz; manual: MANUAL_CONTROL sticks in "
+                        "STABILIZED as QGroundControl's joystick sends them (25 Hz, 1/1000 steps) (default: attitude)")
     parser.add_argument("--key", metavar="FILE", default=None,
                         help="sign every frame with this MAVLink 2 signing key file (64 hex digits or 32 raw bytes, "
                         "owner-only), for a co-pilot started with --pilot-key (and --require-signing)")
@@ -354,7 +358,8 @@ def _pilot(args) -> int:
         key = load_key(args.key) if args.key else None
     except ValueError as error:  # an unknown profile, a key file not to use
         return _fail("copilot pilot", error)
-    session = PilotSession(profile, get_task(args.task), seed=args.seed, target_system=args.target_system)
+    session = PilotSession(profile, get_task(args.task), seed=args.seed, target_system=args.target_system,
+                           input=args.input)
     report = asyncio.run(fly_session(session, args.connect, system_id=args.system_id, timeout=args.timeout,
                                      copilot_api=args.copilot_api, trainee=args.trainee, key=key))
     print(report.summary())

@@ -2,8 +2,9 @@
 
 ``ProxyCore.receive(endpoint, data, now)`` parses what one endpoint sent, records and routes
 every frame, and returns what to do, in order: ``Transmit(endpoint, data)`` items to send and,
-when a pilot's SET_ATTITUDE_TARGET heads for the vehicle, a ``Tick`` the assist must answer.
-That is the one interception point; every other frame leaves as its original bytes.
+when a pilot's SET_ATTITUDE_TARGET or MANUAL_CONTROL heads for the vehicle, a ``Tick`` the
+assist must answer (``Tick.input`` says which). That is the one interception point; every other
+frame leaves as its original bytes.
 ``timer(now)`` is the fixed-rate (50 Hz) tick: it asks the assist whether to send a command
 from the latest pilot command (zero-order hold) and state, while that command is fresh, and
 (with ``heartbeat``) sends the co-pilot's HEARTBEAT to the pilot links once a second.
@@ -31,6 +32,19 @@ place, and the timer stops holding it), a repairable one re-encoded, each counte
 ``guard_counts``. A command must also target the vehicle (system and autopilot component, or
 broadcast) or a system the router has seen behind the vehicle link; others are ``bad_target``.
 
+Sticks. A pilot's MANUAL_CONTROL passes the guard (``check_manual_control``; its ``target``
+must be our vehicle's system or 0, as PX4 checks, or a system behind the vehicle link), then
+``sticks`` (a ``StickCodec``) reads its axes as u_h with the vehicle's *own* parameters, which
+``params`` learns from the vehicle's PARAM_VALUE frames as they pass, in the stick mode the
+vehicle's heartbeat says it flies. Those it has not heard the co-pilot asks for itself, as its
+own component (PARAM_REQUEST_READ, at most once every ``PARAM_RETRY`` s while sticks come).
+Until all of them are known, in a mode the codec does not read, or with an axis ``INT16_MAX``
+(invalid), the frame goes out unchanged and the fallback says why (``no_stick_params``,
+``not_stick_mode``, ``invalid_axis``). The answer u is encoded
+back into the pilot's frame (``axes_payload``: buttons and extensions kept), clamped to the
+stick ranges; a u that encodes to the pilot's own axes sends the pilot's bytes. The timer's
+held sticks are the co-pilot's own MANUAL_CONTROL, like its held attitude targets.
+
 ``announce(text, now)`` makes a STATUSTEXT from the co-pilot's component for every pilot link.
 """
 
@@ -39,22 +53,27 @@ from __future__ import annotations
 import math
 from collections import Counter, deque
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from .attitude import SET_ATTITUDE_TARGET, attitude_payload, decode_attitude_target, with_payload
+from .attitude import SET_ATTITUDE_TARGET, attitude_payload, decode_attitude_target
 from .component import Component
 from .framing import Frame, FrameDropped, FrameParser, parse_frame
-from .guard import check_attitude_target, check_command
+from .guard import Verdict, check_attitude_target, check_command, check_manual_control
+from .manual_control import INVALID, MANUAL_CONTROL, axes_payload, manual_target, read_axes
+from .params import PARAM_REQUEST_READ, PARAM_VALUE, VehicleParams, request_read
+from .payload import with_payload
 from .routing import Router, frame_target
 from .signing import SignatureCheck, check_key, resign
 from .state import STATE_MSGIDS, StateEstimate
 
-__all__ = ["ProxyCore", "Transmit", "Tick", "Fallback", "EndpointCounters"]
+__all__ = ["ProxyCore", "Transmit", "Tick", "Fallback", "EndpointCounters", "StickCodec"]
 
 MAV_SEVERITY_INFO = 6
 HEARTBEAT_PERIOD = 1.0  # s, the co-pilot's HEARTBEAT to the pilot links
+_COMMANDS = frozenset((SET_ATTITUDE_TARGET, MANUAL_CONTROL))  # what the assist may change
+PARAM_RETRY = 1.0  # s between the co-pilot's requests for the stick parameters it lacks
 
 
 class Transmit(NamedTuple):  # a tuple: made for every frame forwarded, so it must be cheap
@@ -74,6 +93,8 @@ class Tick:
     x_age: float = float("inf")  # s since the older part of x was updated
     armed: bool = False  # the vehicle's last heartbeat said armed
     custom_mode: int | None = None  # and this mode (PX4: main mode in bits 16-23)
+    input: str = "attitude"  # what the pilot flies: "attitude" (SET_ATTITUDE_TARGET) or "sticks" (MANUAL_CONTROL)
+    stick_mode: str | None = None  # sticks: how the vehicle reads them ("stabilized", "altitude")
 
     # Both triggers come: a 50 Hz pilot gives a pilot tick per frame and timer ticks between
     # them, a 20 Hz one mostly timer ticks. An assist acting once per 20 ms can skip timer
@@ -87,7 +108,24 @@ class Fallback:
     now: float
     trigger: str
     reason: str  # "late", "busy", "raised: ...", "bad_command", "non_finite_pilot", "signed_no_key",
-    # "rate_command" (a body-rate command: the co-pilot blends attitudes), "guard: ..." (its encoding failed the guard)
+    # "rate_command" (a body-rate command: the co-pilot blends attitudes), "guard: ..." (its encoding failed the guard),
+    # sticks: "no_stick_mapping", "no_stick_params", "bad_stick_params", "not_stick_mode", "invalid_axis"
+    # (module docstring)
+
+
+class StickCodec(Protocol):
+    """PX4's stick semantics: MANUAL_CONTROL axes <-> u = [roll, pitch, yaw_rate, thrust_N]."""
+
+    params: tuple[str, ...]  # the vehicle parameters the mapping needs
+
+    def stick_mode(self, custom_mode: int | None) -> str | None:
+        """How the vehicle in ``custom_mode`` reads the sticks, or None (not a mode the codec reads)."""
+
+    def decode(self, axes: tuple[int, int, int, int], params: dict[str, float], mode: str) -> np.ndarray:
+        """u_h of the four axes (x, y, z, r), none of them INT16_MAX."""
+
+    def encode(self, u: np.ndarray, params: dict[str, float], mode: str) -> tuple[int, int, int, int]:
+        """The axes that ask for ``u``, inside the stick ranges."""
 
 
 @dataclass(slots=True)
@@ -117,8 +155,11 @@ class ProxyCore:
         unix_offset: float = 0.0,
         heartbeat: bool = False,
         record=None,
+        sticks: StickCodec | None = None,
     ):
         """``record(raw)`` is called once per frame received and per frame the core makes.
+
+        ``sticks``: how to read MANUAL_CONTROL; None: sticks pass through (``no_stick_mapping``).
 
         ``unix_offset``: Unix time minus ``now`` (s), the signing timestamps' wall clock.
         ``heartbeat``: the co-pilot heartbeats (a proxy with a co-pilot; a bare one adds nothing).
@@ -142,6 +183,8 @@ class ProxyCore:
         self._record = record
         self.router = Router([*pilots, vehicle])
         self.state = StateEstimate(vehicle_sysid)
+        self.params = VehicleParams(vehicle_sysid)
+        self.sticks = sticks
         self.counters = {e: EndpointCounters() for e in self.router.endpoints}
         self.fallbacks: deque[Fallback] = deque(maxlen=1000)
         self.fallback_counts: Counter[str] = Counter()
@@ -155,6 +198,8 @@ class ProxyCore:
         self._pilot_frame: Frame | None = None  # latest intercepted frame: the timer's template
         self._pilot_u: np.ndarray | None = None
         self._pilot_at = -math.inf
+        self._stick_mode: str | None = None  # how the vehicle reads the held MANUAL_CONTROL
+        self._params_asked_at = -math.inf
 
     # -- input ---------------------------------------------------------------------------
     def receive(self, endpoint: str, data: bytes, now: float, peer=None, stream: bool = False) -> list:
@@ -184,13 +229,15 @@ class ProxyCore:
                 self._record(item.raw)
             if from_vehicle and item.msgid in STATE_MSGIDS:
                 self.state.update(item, now)
+            elif from_vehicle and item.msgid == PARAM_VALUE:
+                self.params.update(item)
             destinations = self.router.destinations(endpoint, item)
             if not destinations:
                 counters.drops += 1
             for dest in destinations:
                 if dest == self.vehicle:
                     frame = self._vehicle_signed(item) if self._resign_all and item.signed else item
-                    self._to_vehicle(frame, item.msgid == SET_ATTITUDE_TARGET and self._for_our_vehicle(item, endpoint), now, out)
+                    self._to_vehicle(frame, item.msgid in _COMMANDS and self._for_our_vehicle(item, endpoint), now, out)
                 else:
                     self._send(dest, item.raw, out)
         return out
@@ -203,7 +250,11 @@ class ProxyCore:
 
     def _for_our_vehicle(self, frame: Frame, endpoint: str) -> bool:
         """A pilot's command to the vehicle whose state we track (not another system on its link)."""
-        return endpoint in self.pilots and frame_target(frame)[0] in (0, self.state.sysid)
+        if endpoint not in self.pilots:
+            return False
+        if frame.msgid == MANUAL_CONTROL:
+            return manual_target(frame.payload) in (0, self.state.sysid)
+        return frame_target(frame)[0] in (0, self.state.sysid)
 
     def forget(self, endpoint: str, peer) -> None:
         """A stream peer went away (or a UDP peer expired): drop its half-read bytes."""
@@ -254,7 +305,7 @@ class ProxyCore:
         if tick.trigger == "pilot":
             self._emit_to_vehicle(frame, out, None if payload is None else with_payload(frame, payload, self.key))
         elif payload is not None:
-            self._insert(payload, now, out)
+            self._insert(frame.msgid, payload, now, out)
         while self._held and not self._blocks(self._held[0][1]):
             self._forward(*self._held.popleft(), now, out)
         return out
@@ -276,7 +327,7 @@ class ProxyCore:
 
     def _forward(self, frame: Frame, intercept: bool, now: float, out: list) -> None:
         attitude = True
-        if frame.msgid == SET_ATTITUDE_TARGET:  # every command for the vehicle passes the guard
+        if frame.msgid in _COMMANDS:  # every command for the vehicle passes the guard
             frame, attitude = self._guard(frame)
             if frame is None:
                 if intercept:
@@ -285,17 +336,52 @@ class ProxyCore:
         if not intercept:
             self._emit_to_vehicle(frame, out)
             return
-        yaw = None if (x := self.state.x) is None else x[8]
-        u_h = decode_attitude_target(frame, self.max_thrust, yaw) if attitude else None
-        if u_h is None or not all(map(math.isfinite, u_h)):
+        u_h, stick_mode, reason = self._decode(frame, attitude)
+        if reason is not None:
             self._release_hold()
-            self._fall_back(now, "pilot", "non_finite_pilot" if attitude else "rate_command")
+            self._fall_back(now, "pilot", reason)
             self._emit_to_vehicle(frame, out)
+            if reason == "no_stick_params":
+                self._ask_params(now, out)
             return
-        self._pilot_frame, self._pilot_u, self._pilot_at = frame, u_h, now
-        self._pending = self._tick(now, u_h, x, 0.0, "pilot")
+        self._pilot_frame, self._pilot_u, self._pilot_at, self._stick_mode = frame, u_h, now, stick_mode
+        self._pending = self._tick(now, u_h, self.state.x, 0.0, "pilot")
         self._pending_frame = frame
         out.append(self._pending)
+
+    def _ask_params(self, now: float, out: list) -> None:
+        """PARAM_REQUEST_READ, as the co-pilot's own component, for each stick parameter not heard yet."""
+        if now - self._params_asked_at < PARAM_RETRY:
+            return
+        self._params_asked_at = now
+        target = (self.state.sysid, self.state.compid)
+        for name in self.params.missing(self.sticks.params):
+            raw = self._own["vehicle"].frame(PARAM_REQUEST_READ, request_read(name, target), now + self.unix_offset)
+            self._send(self.vehicle, self._recorded(raw), out)
+
+    def _decode(self, frame: Frame, attitude: bool) -> tuple[np.ndarray | None, str | None, str | None]:
+        """(u_h, stick mode, None) of a pilot's command, or (None, None, why it cannot be read)."""
+        if frame.msgid == SET_ATTITUDE_TARGET:
+            yaw = None if (x := self.state.x) is None else x[8]
+            u_h = decode_attitude_target(frame, self.max_thrust, yaw) if attitude else None
+            if u_h is None or not all(map(math.isfinite, u_h)):
+                return None, None, "non_finite_pilot" if attitude else "rate_command"
+            return u_h, None, None
+        if self.sticks is None:
+            return None, None, "no_stick_mapping"
+        if self.params.missing(self.sticks.params):
+            return None, None, "no_stick_params"
+        mode = self.sticks.stick_mode(self.state.custom_mode)
+        if mode is None:
+            return None, None, "not_stick_mode"
+        axes = read_axes(frame)
+        if INVALID in axes:
+            return None, None, "invalid_axis"
+        try:
+            u_h = self.sticks.decode(axes, self.params.values, mode)
+        except ValueError:  # parameters the mapping refuses (MPC_THR_HOVER above MPC_THR_MAX, ...)
+            return None, None, "bad_stick_params"
+        return np.asarray(u_h, dtype=float), mode, None
 
     def _guard(self, frame: Frame) -> tuple[Frame | None, bool]:
         """A pilot's command as the vehicle may get it (maybe repaired), or ``None``: dropped and counted.
@@ -306,7 +392,7 @@ class ProxyCore:
         if not self._target_ok(frame):
             counts["bad_target"] += 1
             return None, False
-        verdict = check_attitude_target(frame.payload)
+        verdict = self._verdict(frame.msgid, frame.payload)
         if verdict.drop is not None:
             counts[verdict.drop] += 1
             return None, False
@@ -319,8 +405,18 @@ class ProxyCore:
         raw = self._recorded(with_payload(frame, verdict.payload, self.key))
         return parse_frame(raw), verdict.attitude
 
+    @staticmethod
+    def _verdict(msgid: int, payload: bytes) -> Verdict:
+        return check_manual_control(payload) if msgid == MANUAL_CONTROL else check_attitude_target(payload)
+
     def _target_ok(self, frame: Frame) -> bool:
-        """PX4's rule for our vehicle (its system and autopilot, or 0); another system must live behind the vehicle link."""
+        """PX4's rule for our vehicle (its system and autopilot, or 0); another system must live behind the vehicle link.
+
+        MANUAL_CONTROL names a system only (PX4: its own id or 0).
+        """
+        if frame.msgid == MANUAL_CONTROL:
+            system = manual_target(frame.payload)
+            return system in (0, self.state.sysid) or system in self.router.systems_behind(self.vehicle)
         system, component = frame_target(frame)
         if system in (0, self.state.sysid):
             return component in (0, self.state.compid)
@@ -332,13 +428,24 @@ class ProxyCore:
 
     def _tick(self, now: float, u_h: np.ndarray, x: np.ndarray | None, age: float, trigger: str) -> Tick:
         state = self.state
-        return Tick(now, u_h, x, age, trigger, state.age(now), state.armed, state.custom_mode)
+        sticks = self._pilot_frame.msgid == MANUAL_CONTROL
+        return Tick(now, u_h, x, age, trigger, state.age(now), state.armed, state.custom_mode,
+                    "sticks" if sticks else "attitude", self._stick_mode if sticks else None)
 
     def _encode(self, frame: Frame, u: np.ndarray, tick: Tick, now: float) -> bytes | None:
-        """``frame``'s payload with ``u`` encoded in; ``None`` (a recorded fallback) if the guard would not send that as it is."""
-        yaw = None if tick.x is None else tick.x[8]
-        payload = attitude_payload(frame, u, self.max_thrust, yaw)
-        verdict = check_attitude_target(payload)
+        """``frame``'s payload with ``u`` encoded in; ``None`` (a recorded fallback) if the guard would not send that as it is.
+
+        Sticks that encode to the pilot's own axes are ``None`` too: nothing changed.
+        """
+        if frame.msgid == MANUAL_CONTROL:
+            axes = tuple(self.sticks.encode(u, self.params.values, tick.stick_mode))
+            if axes == read_axes(frame):
+                return None
+            payload = axes_payload(frame, axes)
+        else:
+            yaw = None if tick.x is None else tick.x[8]
+            payload = attitude_payload(frame, u, self.max_thrust, yaw)
+        verdict = self._verdict(frame.msgid, payload)
         if verdict.drop is None and not verdict.repairs:
             return payload
         reason = verdict.drop or verdict.repairs[0]
@@ -356,9 +463,9 @@ class ProxyCore:
         """Send a pilot-side frame on as it came, or its re-encoding ``raw`` (recorded: the tlog)."""
         self._send(self.vehicle, frame.raw if raw is None else self._recorded(raw), out)
 
-    def _insert(self, payload: bytes, now: float, out: list) -> None:
+    def _insert(self, msgid: int, payload: bytes, now: float, out: list) -> None:
         """A command from the timer, as the co-pilot's own frame (its ids, sequence and signing stream)."""
-        raw = self._own["vehicle"].frame(SET_ATTITUDE_TARGET, payload, now + self.unix_offset)
+        raw = self._own["vehicle"].frame(msgid, payload, now + self.unix_offset)
         self._send(self.vehicle, self._recorded(raw), out)
 
     def _to_pilots(self, raw: bytes) -> list:
