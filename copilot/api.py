@@ -11,6 +11,7 @@ still refuses is a 400.
 
     GET  /skills            sub-skill, confidence, scores, alpha, assistance, session, t
     GET  /session           the session (or null); POST|PUT {"task", "trainee", "start"} arms one; DELETE ends it
+    POST /session/start     the instructor's "go": the armed session's task starts now (409 if none waits)
     GET  /mode              the mode; PUT {"mode": "sd-sc"} changes it
     GET  /health            links (receive buffers, per-peer counters), telemetry age, fallbacks, guard
                             drops/repairs and signing drops by reason, bundle id and metrics
@@ -42,7 +43,7 @@ from bisect import bisect_left
 from fastapi import FastAPI, WebSocket, WebSocketDisconnect
 from fastapi.responses import JSONResponse, PlainTextResponse
 
-from copilot.api_models import (MAX_BODY, MAX_MESSAGE, NO_TRAINEE, REFUSALS, ModeReply, ModeRequest, ProgressReply,
+from copilot.api_models import (MAX_BODY, MAX_MESSAGE, NO_TRAINEE, NOTHING_TO_START, REFUSALS, ModeReply, ModeRequest, ProgressReply,
                                 SessionReply, SessionRequest, SkillsReply, TraineesReply)
 from copilot.api_security import BearerAuth, BodyLimit, check_api_token, cut_stalled_writers, document_bearer
 from copilot.conventions import SUBSKILLS
@@ -89,8 +90,9 @@ class LatencyHistogram:
 
 NOTES = {  # what /skills says of the assistance, by session state
     None: "no session: scoring only, no assistance (POST /session arms one)",
-    "armed": "session armed: no assistance until the vehicle is at the task's start in OFFBOARD",
-    "ready": "session ready: the clock starts when the vehicle leaves the task's start",
+    "armed": "session armed: no assistance until the vehicle flies in OFFBOARD",
+    "guiding": "session guiding: the co-pilot holds the task's start; the countdown begins once held there",
+    "countdown": "session counting down: the task starts at the task's start",
     "active": None,
     "ended": "session ended: scoring only, no assistance",
 }
@@ -259,6 +261,13 @@ class CopilotState:
         except (ValueError, KeyError) as error:
             raise ApiError(400, str(error)) from None
 
+    def go(self) -> dict:
+        """Start the armed session's task now (the dashboard's go button)."""
+        try:
+            return self.core.go().as_dict()
+        except ValueError as error:
+            raise ApiError(409, str(error)) from None
+
     def stop_session(self) -> dict | None:
         ended = self.session()
         self.core.stop_session()
@@ -299,6 +308,10 @@ def make_app(state: CopilotState, token: str | None = None):
     @app.put("/session", status_code=201, response_model=SessionReply, responses=REFUSALS)
     async def start_session(body: SessionRequest) -> dict:
         return {"session": state.start_session(body.task, body.trainee, body.start)}
+
+    @app.post("/session/start", response_model=SessionReply, responses=NOTHING_TO_START)
+    async def go() -> dict:
+        return {"session": state.go()}
 
     @app.delete("/session", response_model=SessionReply)
     async def stop_session() -> dict:

@@ -14,7 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from copilot.conventions import MODES, SUBSKILLS, TASKS
 from copilot.skills.decision import REFERENCE_MODE
 
-__all__ = ["MAX_BODY", "MAX_MESSAGE", "NO_TRAINEE", "REFUSALS", "ModeReply", "ModeRequest", "ProgressReply",
+__all__ = ["MAX_BODY", "MAX_MESSAGE", "NO_TRAINEE", "NOTHING_TO_START", "REFUSALS", "ModeReply", "ModeRequest", "ProgressReply",
            "SessionReply", "SessionRequest", "SessionView", "SkillsReply", "TraineesReply"]
 
 MAX_BODY = 16 * 1024  # bytes of a request body; the largest valid one is under 200
@@ -48,11 +48,12 @@ class Reply(BaseModel):
 class SessionView(Reply):
     task: Literal[TASKS]
     trainee: str
-    state: Literal["armed", "ready", "active", "ended"]
+    state: Literal["armed", "guiding", "countdown", "active", "ended"]
     k: int | None  # ticks since the task's start
     length: int  # ticks of the task
     t: float | None  # s since the task's start
     end_reason: str | None
+    countdown_s: float | None  # s left before the task starts, while counting down
 
 
 class SessionReply(Reply):
@@ -84,6 +85,7 @@ REFUSALS = {  # what a change may answer besides 2xx, for the OpenAPI schema
     413: {"description": f"body over {MAX_BODY} bytes"},
     422: {"description": "not JSON, or not the schema: unknown fields, wrong types, values outside it"},
 }
+NOTHING_TO_START = {409: {"description": "no session waits to start (none armed, or it is active or ended)"}}
 
 
 class TraineeView(Reply):

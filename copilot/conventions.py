@@ -33,3 +33,13 @@ TASKS = ("A", "B", "C")
 
 MODES = ("nsc", "sd-sc", "md-sc")
 """Co-pilot modes: no shared control, single-dimensional (unconditioned D), multidimensional."""
+
+
+def guide_text(task: str) -> str:
+    """What the co-pilot tells a trainee whose session it guides to the task's start (a STATUSTEXT)."""
+    return f"co-pilot: task {task}: fly to the start and hold"
+
+
+def go_text(task: str) -> str:
+    """What it says when the task's clock starts: ``copilot pilot`` waits for this after its guide text."""
+    return f"co-pilot: task {task}: go"

@@ -3,8 +3,10 @@
 ``build_core`` loads the bundle and makes the decision core, before any socket opens, so a
 missing or invalid bundle is a clear error at start-up (``--mode nsc`` runs without one).
 ``Copilot`` composes the rest: the ``Proxy`` with the co-pilot in its assist seam, the API on
-uvicorn in the same loop, the decision record, the ground-station announcements, and for the
-demo the built-in simulator (the one place ``copilot`` imports ``sim``).
+uvicorn in the same loop, the decision record, the ground-station announcements (sub-skill and
+assistance, and the session's own: guidance, countdown, go, end), the pilot-silence watch that
+ends a session no tick would end (no pilot command, no tick), and for the demo the built-in
+simulator (the one place ``copilot`` imports ``sim``).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,6 +25,7 @@ __all__ = ["Copilot", "CopilotOptions", "build_core", "serve", "banner"]
 log = logging.getLogger(__name__)
 
 DEFAULT_API = "127.0.0.1:8000"
+SILENCE_CHECK_S = 0.1  # how often the pilot's silence is looked at
 
 
 @dataclass
@@ -121,6 +125,7 @@ class Copilot:
         self.api = ApiServer(make_app(self.state, options.api_token), host, port)
         self._host = host
         self._sim: asyncio.Task | None = None
+        self._watch: asyncio.Task | None = None
 
     def _on_step(self, decision, seconds: float) -> None:
         self.state.latency.observe(seconds)
@@ -130,6 +135,23 @@ class Copilot:
             self.progress.on_decision(decision, self.core.sessions.current)
         if (text := self.announcer.update(decision)) is not None:
             self.proxy.announce(text)
+        self._announce_session()
+
+    def _announce_session(self) -> None:
+        for text in self.core.sessions.take():
+            self.proxy.announce(text)
+
+    async def _watch_silence(self) -> None:
+        """End the session of a pilot who stopped sending (its summary stored), every ``SILENCE_CHECK_S``."""
+        while True:
+            await asyncio.sleep(SILENCE_CHECK_S)
+            now = time.monotonic()
+            ended = self.core.pilot_silent(now, self.proxy.core.pilot_silence(now))
+            if ended is not None:
+                log.info("session on task %s ended: %s", ended.task, ended.end_reason)
+                if self.progress is not None:
+                    self.progress.on_session_end(ended)
+                self._announce_session()
 
     @property
     def api_url(self) -> str:
@@ -138,6 +160,7 @@ class Copilot:
     async def start(self) -> None:
         await self.proxy.start()
         await self.api.start()
+        self._watch = asyncio.create_task(self._watch_silence())
         if self.params is not None:
             from sim.endpoint import run_vehicle
 
@@ -152,10 +175,11 @@ class Copilot:
 
     async def close(self) -> None:
         """Stop everything; safe to call again."""
-        if self._sim is not None:
-            self._sim.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._sim
+        for task in (self._sim, self._watch):
+            if task is not None:
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await task
         await self.api.stop()
         self.proxy.close()
         if self.recorder is not None:
@@ -186,14 +210,21 @@ def banner(config: ProxyConfig, options: CopilotOptions, api_url: str, builtin_v
              "Pilot links:"]
     lines += [f"  {url}" for url in config.pilots]
     if list(config.pilots) == list(DEFAULT_PILOTS):
+        # With a session armed, the co-pilot guides the pilot to the start and says go; without,
+        # the pilot arms and starts one itself through the API.
+        pilot = f"copilot pilot --profile novice-2 --task {options.task or 'C'}"
+        pilot += "" if options.task else f" --copilot-api {api_url}"
         lines += [
             "Connect with:",
-            "  a synthetic pilot  copilot pilot --profile novice-2 --task C",
+            f"  a synthetic pilot  {pilot}",
             "  QGroundControl     just start it (it listens on UDP 14550)",
             "  MAVProxy           mavproxy.py --master=udpin:127.0.0.1:14550",
             '  MAVSDK-Python      await Mavsdk(config).add_any_connection("udpin://0.0.0.0:14540")  (mavsdk.asyncio)',
             '  pymavlink          mavutil.mavlink_connection("udpin:0.0.0.0:14540")',
         ]
+    if options.task:
+        lines.append(f"A session is one flight: arm the next with curl -X POST {api_url}/session "
+                     f"-H 'content-type: application/json' -d '{{\"task\": \"{options.task}\"}}'")
     if config.pilot_key is not None:
         lines.append("MAVLink 2 signing: pilot frames checked, badly signed or replayed ones dropped"
                      + (", unsigned ones too" if config.require_signing else "; unsigned ones pass"))

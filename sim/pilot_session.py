@@ -17,7 +17,10 @@ The flight, phase by phase:
    ``MAV_CMD_COMPONENT_ARM_DISARM``, each repeated every second until accepted (a temporary
    refusal is tried again; five unanswered tries or a denial fail the flight).
 3. ``TAKEOFF``: the pilot flies ``sim.tasks.takeoff()`` from where the vehicle stands up to
-   the task's start (the task is flown relative to that horizontal spot).
+   the task's start (the task is flown relative to that horizontal spot). A co-pilot that
+   guides it there says so (STATUSTEXT ``copilot.conventions.guide_text``); the pilot then
+   holds at the start, as a trainee is told to, until the co-pilot's go (``go_text``, after
+   its countdown), for at most ``GO_TIMEOUT``. A go heard earlier starts the task at once.
 4. ``TASK``: one SET_ATTITUDE_TARGET per telemetry tick (ATTITUDE + LOCAL_POSITION_NED of
    the same ``time_boot_ms``): roll and pitch in the quaternion, ``body_yaw_rate``, thrust
    normalised by ``max_thrust``. The task's tick follows the vehicle's clock, so a lost
@@ -40,6 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from copilot.conventions import go_text, guide_text
 from copilot.rotations import quaternion_from_euler
 from sim.dynamics import DT, MultirotorParams
 from sim.pilots import PilotProfile, Pilots
@@ -55,6 +59,7 @@ COMMAND_RETRY = 1.0  # s between repeats of an unacknowledged command
 COMMAND_TRIES = 5
 TELEMETRY_TIMEOUT = 3.0  # s without a state sample before the flight is given up
 CONNECT_TIMEOUT = 10.0  # s to hear a vehicle's heartbeat and telemetry at all
+GO_TIMEOUT = 30.0  # s a guided pilot holds at the start for the co-pilot's go
 IDLE_SETPOINTS = 10  # setpoints streamed before asking for OFFBOARD (PX4 wants a live stream)
 SETPOINT_MASK = IGNORE_ROLL_RATE | IGNORE_PITCH_RATE  # attitude + yaw rate + thrust
 TICK_MS = round(DT * 1000)
@@ -142,12 +147,18 @@ class PilotSession:
         self._plan: Task | None = None
         self._tick = 0
         self._landed_since: float | None = None
+        self.guided = False  # a co-pilot guides this flight to the start: its go starts the task
+        self._go = False
+        self._holding_since: float | None = None
 
     # ------------------------------------------------------------------ input
 
     def receive(self, msg, now: float) -> None:
         """Take one decoded message from the vehicle."""
         kind = msg.get_type()
+        if kind == "STATUSTEXT" and self.target is not None and msg.get_srcSystem() == self.target[0]:
+            self._on_text(msg.text)  # the vehicle's or another of its components' (its co-pilot's)
+            return
         if kind == "BAD_DATA" or not self._from_vehicle(msg):
             return
         if kind == "HEARTBEAT":
@@ -159,8 +170,6 @@ class PilotSession:
             self._position = (msg.time_boot_ms, np.array([msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz]))
         elif kind == "COMMAND_ACK":
             self._on_ack(msg)
-        elif kind == "STATUSTEXT":
-            log.info("vehicle: %s", msg.text)
         if kind in ("ATTITUDE", "LOCAL_POSITION_NED"):
             self._take_sample(now)
 
@@ -172,6 +181,13 @@ class PilotSession:
             self.target = source
             log.info("vehicle %d/%d found", *source)
         return source == self.target
+
+    def _on_text(self, text: str) -> None:
+        log.info("vehicle: %s", text)
+        if text == guide_text(self.task.name):
+            self.guided = True
+        elif text == go_text(self.task.name) and self.phase in (Phase.ARMING, Phase.TAKEOFF):
+            self._go = True
 
     def _take_sample(self, now: float) -> None:
         if self._attitude is None or self._position is None or self._attitude[0] != self._position[0]:
@@ -251,9 +267,13 @@ class PilotSession:
         elif self.phase in (Phase.TAKEOFF, Phase.TASK):
             if self.mode != offboard or not self.armed:
                 self.fail("the vehicle left OFFBOARD mid-flight (failsafe or another client)")
+            elif self.phase is Phase.TAKEOFF and (self._go or self._tick >= len(self._plan) and not self.guided):
+                self._start(Phase.TASK, self.task)
             elif self._tick >= len(self._plan):
-                if self.phase is Phase.TAKEOFF:
-                    self._start(Phase.TASK, self.task)
+                if self.phase is Phase.TAKEOFF:  # held at the start (the plan's last tick) for the go
+                    self._holding_since = now if self._holding_since is None else self._holding_since
+                    if now - self._holding_since > GO_TIMEOUT:
+                        self.fail(f"no go from the co-pilot within {GO_TIMEOUT:g} s at the start")
                 else:
                     self.phase = Phase.LANDING
                     self._pending = _Command(mavlink.MAV_CMD_NAV_LAND, ())

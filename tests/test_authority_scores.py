@@ -130,41 +130,81 @@ def path(ticks=300):
     return p
 
 
-def test_a_session_is_ready_at_the_start_and_its_clock_starts_on_departure():
-    sessions = Sessions({"C": path()}, rest_ticks=3)
-    assert sessions.departures["C"] == 101  # 1 m above the start after 1 s of hover and 1 s of climb
+def test_a_session_guides_the_trainee_to_the_start_counts_down_and_starts_at_k_0():
+    sessions = Sessions({"C": path()}, rest_ticks=3, countdown_ticks=100)
     x = np.zeros(12)
     assert sessions.tick(0.0, x, True, OFFBOARD) is None  # nothing armed
     sessions.arm("C", "ann")
-    assert sessions.tick(0.0, x, True, OFFBOARD) is None and sessions.current.state == "armed"  # 3 m away
-    x[2] = -2.5
     assert sessions.tick(0.0, x, False, OFFBOARD) is None and sessions.current.state == "armed"  # disarmed
-    x[5] = -1.0  # climbing through the start: not ready
+    assert sessions.tick(0.0, x, True, OFFBOARD) is None and sessions.current.state == "guiding"  # flying: guided
+    assert sessions.guiding and sessions.take() == ["co-pilot: task C: fly to the start and hold"]
+    x[2], x[5] = -2.5, -1.0  # climbing through the start: not resting there
     assert [sessions.tick(0.0, x, True, OFFBOARD) for _ in range(5)] == [None] * 5
-    assert sessions.current.state == "armed"
+    assert sessions.current.state == "guiding"
     x[5] = 0.0
     assert [sessions.tick(0.0, x, True, OFFBOARD) for _ in range(3)] == [None] * 3  # held there 3 ticks
-    assert sessions.current.state == "ready"
-    x[2] = -3.0
-    assert sessions.tick(0.0, x, True, OFFBOARD) is None  # holding at the start: no clock yet
-    x[2] = -4.1
-    assert [sessions.tick(0.0, x, True, OFFBOARD).k for _ in range(3)] == [101, 102, 103]
-    for _ in range(300 - 104):
+    assert sessions.current.state == "countdown" and sessions.guiding
+    x[2] = -5.0  # drifting off while counting down: the count goes on (the MPC holds the start)
+    assert [sessions.tick(0.0, x, True, OFFBOARD) for _ in range(98)] == [None] * 98
+    assert sessions.take() == ["co-pilot: task C in 2", "co-pilot: task C in 1"]  # said each second
+    assert [sessions.tick(1.0, x, True, OFFBOARD).k for _ in range(3)] == [0, 1, 2]
+    assert sessions.take() == ["co-pilot: task C: go"] and sessions.current.started_at == 1.0
+    for _ in range(300 - 3):
         sessions.tick(0.0, x, True, OFFBOARD)
     assert sessions.tick(0.0, x, True, OFFBOARD) is None and sessions.current.end_reason == "task complete"
+    assert sessions.take()[-1] == "co-pilot: task C ended: task complete"
+
+
+def test_an_ended_session_stays_ended_on_the_next_flight():
+    """After a failsafe (the vehicle left OFFBOARD), the next OFFBOARD flight starts nothing by itself."""
+    sessions = Sessions({"C": path()}, rest_ticks=1, countdown_ticks=1)
+    sessions.arm("C")
+    x = np.zeros(12)
     x[2] = -3.0
-    assert sessions.tick(0.0, x, True, OFFBOARD) is None and sessions.current.state == "ended"  # once a flight
-    sessions.tick(0.0, x, True, 4 << 16 | 6 << 24)  # LAND
     for _ in range(3):
         sessions.tick(0.0, x, True, OFFBOARD)
-    assert sessions.current.state == "ready"  # the next flight
-    x[2] = -4.1
-    assert sessions.tick(0.0, x, True, OFFBOARD).k == 101
-    assert sessions.tick(0.0, x, True, 4 << 16) is None and sessions.current.end_reason == "disarmed or left OFFBOARD"
+    assert sessions.current.state == "active"
+    assert sessions.tick(0.0, x, True, 3 << 16 | 4 << 24) is None  # HOLD: the offboard failsafe
+    assert sessions.current.end_reason == "disarmed or left OFFBOARD"
+    for _ in range(200):  # flown again, held at the start
+        assert sessions.tick(0.0, x, True, OFFBOARD) is None
+    assert sessions.current.state == "ended" and not sessions.guiding
+    sessions.arm("C")  # a new arm flies again
+    assert [sessions.tick(0.0, x, True, OFFBOARD) for _ in range(2)][-1].k == 0
+
+
+def test_a_guided_session_that_leaves_offboard_waits_again_and_go_starts_it_at_once():
+    sessions = Sessions({"C": path()}, rest_ticks=1)
+    with pytest.raises(ValueError, match="none armed"):
+        sessions.go()
+    sessions.arm("C")
+    x = np.zeros(12)
+    sessions.tick(0.0, x, True, OFFBOARD)
+    assert sessions.current.state == "guiding"
+    sessions.tick(0.0, x, True, 4 << 16 | 6 << 24)  # LAND before the start
+    assert sessions.current.state == "armed" and not sessions.guiding
+    sessions.go()  # the instructor's go: k = 0 on the next tick, wherever the vehicle is
+    assert sessions.tick(0.0, x, True, OFFBOARD).k == 0
+    with pytest.raises(ValueError, match="it is active"):
+        sessions.go()
     sessions.arm("C", immediate=True)
     assert sessions.tick(0.0, x, None, None).k == 0  # offline: at once
     with pytest.raises(ValueError, match="unknown task 'Z'"):
         sessions.arm("Z")
+
+
+def test_a_silent_pilot_ends_an_active_session_and_sends_a_guided_one_back_to_armed():
+    sessions = Sessions({"C": path()}, rest_ticks=1)
+    x = np.zeros(12)
+    sessions.arm("C")
+    sessions.tick(0.0, x, True, OFFBOARD)
+    assert sessions.silence(5.0, 2.5) is None and sessions.current.state == "armed"
+    sessions.arm("C", immediate=True)
+    sessions.tick(0.0, x, True, OFFBOARD)
+    assert sessions.silence(5.0, 1.9) is None and sessions.current.state == "active"  # not silent long enough
+    ended = sessions.silence(5.0, 2.0)
+    assert ended is sessions.current and ended.state == "ended" and ended.end_reason == "pilot silent for 2 s"
+    assert sessions.silence(6.0, 3.0) is None  # ended once
 
 
 def test_a_task_is_flown_from_where_the_vehicle_took_off():
@@ -177,7 +217,8 @@ def test_a_task_is_flown_from_where_the_vehicle_took_off():
     assert sessions.home.tolist() == [30.0, -4.0]
     x[2] = -3.0
     sessions.tick(0.0, x, True, OFFBOARD)
-    assert sessions.current.state == "ready" and sessions.relative(x)[:3].tolist() == [0.0, 0.0, -3.0]
+    sessions.tick(0.0, x, True, OFFBOARD)
+    assert sessions.current.state == "countdown" and sessions.relative(x)[:3].tolist() == [0.0, 0.0, -3.0]
 
 
 def test_blend_is_eq_12_inside_the_limits_and_reports_a_clip():

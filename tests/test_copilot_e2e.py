@@ -93,9 +93,9 @@ def options(**kw):
 
 
 def scripted(mode: str, seconds: float = 3.0, pilot_every: int = 1, mpcs=None, meanwhile=contextlib.nullcontext):
-    """A socket vehicle (50 Hz telemetry, armed, OFFBOARD: at rest at task C's start for 1.2 s, then
-    1.5 m above it, so the session is ready, then starts) and a socket pilot (a command every ``pilot_every`` ticks)
-    around a co-pilot, ``meanwhile(api_url)`` entered while it runs; returns (sent, got, fallbacks, session)."""
+    """A socket vehicle (50 Hz telemetry, armed, OFFBOARD: at rest at task C's start) and a socket pilot (a command every ``pilot_every`` ticks) around a co-pilot whose session
+    the instructor starts 0.2 s in (``POST /session/start``), ``meanwhile(api_url)`` entered while it runs;
+    returns (sent, got, fallbacks, session)."""
     import socket
 
     vehicle, pilot = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
@@ -113,10 +113,11 @@ def scripted(mode: str, seconds: float = 3.0, pilot_every: int = 1, mpcs=None, m
         to_proxy = ("127.0.0.1", service.port("vehicle"))
         sent, got, parser = [], [], FrameParser(datagram=True)
         for i in range(int(seconds * 50)):
-            p = start if i < 60 else start - [0.0, 0.0, 1.5]
-            vehicle.sendto(car.local_position_ned_encode(i * 20, *p, 0, 0, 0).pack(car)
+            vehicle.sendto(car.local_position_ned_encode(i * 20, *start, 0, 0, 0).pack(car)
                            + car.attitude_encode(i * 20, 0, 0, 0, 0, 0, 0).pack(car)
                            + car.heartbeat_encode(2, 12, 129, OFFBOARD, 4).pack(car), to_proxy)
+            if i == 10:
+                assert httpx.post(service.api + "/session/start").status_code == 200
             if i % pilot_every == 0:
                 sent.append(mav.set_attitude_target_encode(i * 20, 1, 1, 0, quaternion_from_euler(0.05, 0, 0), 0, 0,
                                                            0.1, 0.52).pack(mav))

@@ -206,6 +206,10 @@ class ProxyCore:
         """A stream peer went away (or a UDP peer expired): drop its half-read bytes."""
         self._parsers.pop((endpoint, peer), None)
 
+    def pilot_silence(self, now: float) -> float:
+        """Seconds since a pilot's last command for the vehicle arrived (inf before the first)."""
+        return now - self._pilot_at
+
     def send_failed(self, endpoint: str) -> None:
         self.counters[endpoint].drops += 1
 

@@ -37,6 +37,12 @@ class ProgressRecorder:
         if summary is not None:
             self._write(summary)
 
+    def on_session_end(self, session) -> None:
+        """A session that ended between ticks (the pilot went silent)."""
+        summary = self.tracker.ended(session)
+        if summary is not None:
+            self._write(summary)
+
     async def call(self, method, *args):
         """``method(*args)`` of the store on its worker thread; its database errors as ProgressStoreError."""
         try:

@@ -3,10 +3,10 @@
 A session (``copilot/skills/session.py``) runs while it is active; its run ends at the task's
 end or when the vehicle disarms or leaves OFFBOARD (the session's state turns ``ended``, its
 ``end_reason`` says why), on ``DELETE /session`` (the session is cleared), or when a new session
-is armed over it. An ended session may run again on the vehicle's next flight: each run is a
-summary of its own. ``SessionTracker.observe(decision, session)`` takes every decision with the
+is armed over it. ``SessionTracker.observe(decision, session)`` takes every decision with the
 session current after it, and returns a run's summary on the tick that shows it finished;
-``close()`` ends the run still open when the service stops. A run shorter than ``min_ticks``
+``ended(session)`` does the same between ticks (a session the pilot's silence ended: no tick
+comes then); ``close()`` ends the run still open when the service stops. A run shorter than ``min_ticks``
 (an arm undone at once) is not kept.
 """
 
@@ -36,15 +36,7 @@ class SessionTracker:
         self._open: SummaryAccumulator | None = None
 
     def observe(self, decision, session) -> SessionSummary | None:
-        finished = None
-        if self._open is not None and (session is not self._session or session.state != "active"):
-            if session is None:
-                reason = STOPPED
-            elif session is not self._session:
-                reason = REPLACED
-            else:
-                reason = session.end_reason or session.state
-            finished = self._finish(reason)
+        finished = self.ended(session)
         if session is not None and session.state == "active" and decision.k is not None:
             if self._open is None:
                 self._session = session
@@ -52,6 +44,18 @@ class SessionTracker:
                                                 self.references[session.task], self.bundle)
             self._open.add(decision)
         return finished
+
+    def ended(self, session) -> SessionSummary | None:
+        """The open run's summary if ``session`` (the current one) shows it is over, else None."""
+        if self._open is None or (session is self._session and session.state == "active"):
+            return None
+        if session is None:
+            reason = STOPPED
+        elif session is not self._session:
+            reason = REPLACED
+        else:
+            reason = session.end_reason or session.state
+        return self._finish(reason)
 
     def close(self) -> SessionSummary | None:
         """The open run's summary, if any (the service is stopping)."""

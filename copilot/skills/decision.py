@@ -7,7 +7,9 @@ in real time, at a sped-up simulator's rate or replaying a dataset; ``now`` only
 ``Decision``. Per tick, ``step(now, x, u_h)``:
 
 1. push ``[x, u_h]`` into the window (the pilot's own command, ``window.py``);
-2. the session clock advances (``session.py``); without an active session alpha is 1;
+2. the session clock advances (``session.py``); without an active session alpha is 1, but
+   while the session guides the trainee to the task's start the MPC holds the start (k = 0)
+   at the authority its scores give (4-5);
 3. once the window holds ``min_window`` ticks (1 s), the classifier gives p(z | window) and
    z = argmax, every ``classify_every`` ticks (the LSTM over 150 ticks is most of a step's
    cost; z is held between); before that there is no z and no MD-SC score, so alpha stays 1;
@@ -100,7 +102,7 @@ class DecisionConfig:
     stale_after_s: float = 0.2
     """s; older telemetry means pass-through."""
     start_radius: float = 1.0
-    """m: a session is ready within this of the task's start, and starts on leaving it."""
+    """m: a guided session counts down to its start once held within this of the task's start."""
     mpc: MpcConfig = MpcConfig(time_limit=0.006)
     """The MPC's tuning; its time limit stays below the proxy's 10 ms per-tick budget."""
     discriminator: str | None = None
@@ -199,6 +201,14 @@ class DecisionCore:
         self.authority.reset()
         return session
 
+    def go(self) -> Session:
+        """Start the armed session's clock on the next step (an instructor's "go"); ValueError if none waits."""
+        return self.sessions.go()
+
+    def pilot_silent(self, now: float, silent_for: float) -> Session | None:
+        """The pilot has sent no command for ``silent_for`` s (no step runs then): the session it ends, if any."""
+        return self.sessions.silence(now, silent_for)
+
     def stop_session(self) -> None:
         self.sessions.clear()
         self.authority.reset()
@@ -217,7 +227,13 @@ class DecisionCore:
         z, score, scores = self._score(clock, x, u_h, session)
         judged = dict(z=z, score=score, session=session, scores=scores)
         mode = self._mode
-        if session is None or mode == "nsc":
+        if session is not None:
+            task, k = session.task, session.k
+        elif self.sessions.guiding:
+            task, k = self.sessions.current.task, 0  # hold the task's start
+        else:
+            task = k = None
+        if task is None or mode == "nsc":
             alpha = 1.0
         elif mode.startswith("fixed:"):
             alpha = float(mode[6:])
@@ -227,7 +243,7 @@ class DecisionCore:
             return self._decide(now, x, u_h, 1.0, **judged)
         if x_age > self.config.stale_after_s:
             return self._decide(now, x, u_h, alpha, fallback="stale_telemetry", **judged)
-        result = self.mpcs[session.task].solve(x, session.k)
+        result = self.mpcs[task].solve(x, k)
         u_a = np.asarray(result.command, dtype=float)
         if not result.ok:
             return self._decide(now, x, u_h, alpha, u_a=u_a, mpc_status=result.status,

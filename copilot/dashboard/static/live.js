@@ -72,6 +72,16 @@ for (const mode of modes) {
   $("modes").append(button);
 }
 
+// The instructor's go: the armed session's task starts now (POST /session/start).
+$("go").addEventListener("click", async () => {
+  $("go-error").textContent = "";
+  try {
+    await request("POST", "/session/start");
+  } catch (error) {
+    $("go-error").textContent = error.message;
+  }
+});
+
 function showMode(mode) {
   $("mode").textContent = mode;
   for (const button of $("modes").children) button.setAttribute("aria-pressed", String(button.dataset.mode === mode));
@@ -113,7 +123,9 @@ function render(m) {
   const session = m.session;
   $("task").textContent = session ? session.task : "no session";
   $("trainee").textContent = session ? session.trainee || "-" : "-";
-  $("session-state").textContent = session ? session.state + (session.end_reason ? ` (${session.end_reason})` : "") : "-";
+  $("session-state").textContent = session ? session.state + (session.end_reason ? ` (${session.end_reason})` : "")
+    + (known(session.countdown_s) ? ` ${Math.ceil(session.countdown_s)} s` : "") : "-";
+  $("go").disabled = !session || ["active", "ended"].includes(session.state);
   $("elapsed").textContent = session && known(session.t) ? `${clock(session.t)} of ${clock(session.length * tick)}` : "-";
   timeline.push(m);
 }

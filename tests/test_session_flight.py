@@ -1,0 +1,47 @@
+"""A session that starts for a person: guided to the task's start, started by the countdown, ended by silence.
+
+Real parts: ``copilot demo``'s service (simulator, proxy, co-pilot, uvicorn API) in a thread, and
+``copilot pilot`` as a subprocess over UDP. No script calls the API.
+"""
+
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from bundles import trained_on_the_tasks
+from test_copilot_e2e import CopilotThread, options
+
+from copilot.proxy import ProxyConfig
+
+
+def pilot(service, profile: str, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "copilot.cli", "pilot", "--profile", profile, "--task", "C", "--seed", "1",
+         "--connect", f"udpout:127.0.0.1:{service.port('pilot0')}", "--timeout", "150", *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+@pytest.mark.slow
+@trained_on_the_tasks
+def test_a_novice_is_guided_to_the_start_counted_in_and_assisted_with_no_api_call():
+    """What ``make demo`` prints, flown as printed: a session armed on task C at start-up, novice-2."""
+    config = ProxyConfig(pilots=["udpin:127.0.0.1:0"], stats_every_s=0)
+    with CopilotThread(config, options(mode="md-sc", task="C", trainee="sam"), builtin_vehicle=True,
+                       speed=2.0) as service:
+        with pilot(service, "novice-2") as flight:
+            output = flight.communicate()[0]
+        session = service.copilot.core.sessions.current
+        decisions = list(service.decisions)
+    assert flight.returncode == 0, output
+    said = [line.split("vehicle: ", 1)[1].strip() for line in output.splitlines() if "vehicle: co-pilot: task" in line]
+    assert said[:5] == ["co-pilot: task C: fly to the start and hold", "co-pilot: task C in 3", "co-pilot: task C in 2",
+                        "co-pilot: task C in 1", "co-pilot: task C: go"], said
+    guided = [d for d in decisions if d.k is None and d.u is not None]
+    assert len(guided) > 100, "the co-pilot held the start before the task"
+    flown = [d for d in decisions if d.k is not None]
+    assert len(flown) > 3900 and session.state == "ended" and session.end_reason == "task complete"
+    mean_alpha = float(np.mean([d.alpha for d in flown]))
+    assert mean_alpha < 0.7, mean_alpha
+    print(output.splitlines()[-1], f"mean alpha {mean_alpha:.2f}")
