@@ -45,3 +45,47 @@ def test_a_novice_is_guided_to_the_start_counted_in_and_assisted_with_no_api_cal
     mean_alpha = float(np.mean([d.alpha for d in flown]))
     assert mean_alpha < 0.7, mean_alpha
     print(output.splitlines()[-1], f"mean alpha {mean_alpha:.2f}")
+
+
+def test_a_pilot_that_goes_silent_mid_task_ends_its_session_and_the_summary_is_stored(tmp_path):
+    """A socket vehicle stays armed in OFFBOARD at task C's start (no failsafe of its own); a socket
+    pilot streams 3 s into a started session, then stops. 2 s later the session has ended and is stored."""
+    import socket
+
+    from mavlink_helpers import sender
+
+    from copilot.rotations import quaternion_from_euler
+    from test_copilot_e2e import OFFBOARD
+
+    vehicle, pilot_socket = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+    for s in (vehicle, pilot_socket):
+        s.bind(("127.0.0.1", 0))
+    config = ProxyConfig(vehicle=f"udpout:127.0.0.1:{vehicle.getsockname()[1]}", pilots=["udpin:127.0.0.1:0"],
+                         stats_every_s=0)
+    db = tmp_path / "progress.db"
+    with vehicle, pilot_socket, CopilotThread(config, options(mode="md-sc", task="C", trainee="sam",
+                                                              progress_db=str(db))) as service:
+        core, progress = service.copilot.core, service.copilot.progress
+        core.sessions.current.immediate = True  # started at once (the countdown is the other test's)
+        start = core.sessions.starts["C"]
+        car, mav = sender(2, 1, 1), sender()
+        last_command = quiet = None
+        for i in range(300):  # 6 s of telemetry; the pilot speaks for the first 3 s
+            vehicle.sendto(car.local_position_ned_encode(i * 20, *start, 0, 0, 0).pack(car)
+                           + car.attitude_encode(i * 20, 0, 0, 0, 0, 0, 0).pack(car)
+                           + car.heartbeat_encode(2, 12, 129, OFFBOARD, 4).pack(car),
+                           ("127.0.0.1", service.port("vehicle")))
+            if i < 150:
+                pilot_socket.sendto(mav.set_attitude_target_encode(i * 20, 1, 1, 0, quaternion_from_euler(0, 0, 0),
+                                                                   0, 0, 0, 0.5).pack(mav),
+                                    ("127.0.0.1", service.port("pilot0")))
+                last_command = time.monotonic()
+            elif quiet is None:
+                quiet = core.sessions.current.state
+
+            time.sleep(0.02)
+        session = core.sessions.current
+        stored = progress.counts["stored"]
+    assert quiet == "active" and session.state == "ended" and session.end_reason == "pilot silent for 2 s", session
+    assert 2.0 <= session.ended_at - last_command < 2.3
+    assert stored == 1
