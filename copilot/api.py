@@ -14,7 +14,7 @@ still refuses is a 400.
     POST /session/start     the instructor's "go": the armed session's task starts now (409 if none waits)
     GET  /mode              the mode; PUT {"mode": "sd-sc"} changes it
     GET  /health            links (receive buffers, per-peer counters), telemetry age, fallbacks, guard
-                            drops/repairs and signing drops by reason, bundle id and metrics
+                            drops/repairs and signing drops by reason, bundle id and metrics, the task-path upload
     GET  /metrics           Prometheus text: ticks, fallbacks, guard, signing drops, decision latency, frames per
                             link, per-peer traffic
     WS   /stream            /skills at 20 Hz
@@ -113,6 +113,7 @@ class CopilotState:
         self.core, self.proxy, self.clock = core, proxy, clock
         self.latency = latency or LatencyHistogram()
         self.progress = None  # the service's ProgressRecorder, where sessions are stored
+        self.mission = None  # the service's TaskMission: the task's path on the vehicle
         manifest = None if core.bundle is None else core.bundle.manifest
         self.bundle = {"id": bundle_id(manifest), "metrics": None if manifest is None else manifest.get("metrics")}
 
@@ -177,6 +178,7 @@ class CopilotState:
             "bundle": self.bundle,
             "mode": self.core.mode,
             "progress": None if self.progress is None else self.progress.health(),
+            "mission": None if self.mission is None else self.mission.health(),
         }
 
     def metrics(self) -> str:

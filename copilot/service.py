@@ -4,7 +4,8 @@
 missing or invalid bundle is a clear error at start-up (``--mode nsc`` runs without one).
 ``Copilot`` composes the rest: the ``Proxy`` with the co-pilot in its assist seam, the API on
 uvicorn in the same loop, the decision record, the ground-station announcements (sub-skill and
-assistance, and the session's own: guidance, countdown, go, end), the pilot-silence watch that
+assistance, and the session's own: guidance, countdown, go, end), the task's path as the
+vehicle's mission for the ground stations to draw (``TaskMission``), the pilot-silence watch that
 ends a session no tick would end (no pilot command, no tick), and for the demo the built-in
 simulator (the one place ``copilot`` imports ``sim``).
 """
@@ -94,6 +95,7 @@ class Copilot:
         from copilot.skills.announce import Announcer
         from copilot.skills.assist import CopilotAssist
         from copilot.skills.blend import VehicleSpec
+        from copilot.skills.task_mission import TaskMission
 
         host, port = parse_api_address(options.api, options.api_token)
         self.config, self.options, self.speed, self.params = config, options, speed, None
@@ -122,6 +124,7 @@ class Copilot:
             self.recorder = DecisionRecorder(options.record)
         self.proxy = Proxy(config, CopilotAssist(self.core, self._on_step, config.budget_s))
         self.state.proxy = self.proxy
+        self.proxy.core.companion = self.state.mission = TaskMission(self.core.sessions, config.vehicle_sysid)
         self.api = ApiServer(make_app(self.state, options.api_token), host, port)
         self._host = host
         self._sim: asyncio.Task | None = None

@@ -138,8 +138,13 @@ def test_qgroundcontrols_connect_sequence_is_answered_as_px4_answers_it(demo):
     assert sorted(names) == list(range(first.param_count))  # every index: QGC re-requests none
     assert {"SYS_AUTOSTART", "MAV_SYS_ID", "COM_OF_LOSS_T"} <= set(names.values())
 
-    for mission_type in (mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE,
-                         mavlink.MAV_MISSION_TYPE_RALLY):
+    # The demo arms a session on task C: its path is the mission once the co-pilot has seen the
+    # vehicle's home (HOME_POSITION, every 2 s) and uploaded it; a download before that finds none.
+    deadline = time.monotonic() + 5.0
+    while (count := qgc.download(mavlink.MAV_MISSION_TYPE_MISSION)[0]).count == 0 and time.monotonic() < deadline:
+        time.sleep(0.5)
+    assert count.count > 40 and (count.target_system, count.target_component) == QGC  # task C, a waypoint a metre
+    for mission_type in (mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY):
         count, _ = qgc.download(mission_type)
         assert count.count == 0 and (count.target_system, count.target_component) == QGC
 

@@ -1,4 +1,5 @@
-"""A session that starts for a person: guided to the task's start, started by the countdown, ended by silence.
+"""A session that starts for a person: guided to the task's start, started by the countdown, ended by
+silence; and its task's path in the vehicle's mission, downloaded as QGroundControl downloads it.
 
 Real parts: ``copilot demo``'s service (simulator, proxy, co-pilot, uvicorn API) in a thread, and
 ``copilot pilot`` as a subprocess over UDP. No script calls the API.
@@ -8,12 +9,19 @@ import subprocess
 import sys
 import time
 
+import httpx
 import numpy as np
 import pytest
 from bundles import trained_on_the_tasks
+from ports import free_udp_port
 from test_copilot_e2e import CopilotThread, options
+from test_qgc_connect import Qgc
 
+from copilot.mavlink.mission import waypoints
 from copilot.proxy import ProxyConfig
+from sim.vehicle import Home
+
+MISSION = 0
 
 
 def pilot(service, profile: str, *extra: str) -> subprocess.Popen:
@@ -89,3 +97,41 @@ def test_a_pilot_that_goes_silent_mid_task_ends_its_session_and_the_summary_is_s
     assert quiet == "active" and session.state == "ended" and session.end_reason == "pilot silent for 2 s", session
     assert 2.0 <= session.ended_at - last_command < 2.3
     assert stored == 1
+
+
+def wait_for(condition, seconds: float) -> bool:
+    deadline = time.monotonic() + seconds
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.05)
+    return True
+
+
+def test_while_a_session_is_armed_the_mission_download_returns_the_tasks_path():
+    """``copilot demo``'s service with a session armed on task C; a ground station listening as QGC does
+    downloads the mission: the task's path, a waypoint per metre, geodetic from the simulator's home."""
+    port = free_udp_port()
+    config = ProxyConfig(pilots=[f"udpout:127.0.0.1:{port}"], stats_every_s=0)
+    with CopilotThread(config, options(mode="md-sc", task="C"), builtin_vehicle=True) as service:
+        mission, qgc = service.copilot.state.mission, Qgc(port)
+        try:
+            assert wait_for(lambda: mission.health()["state"] == "done", 10), mission.health()
+            assert qgc.wait("HEARTBEAT") is not None  # QGC answers whoever sent to it
+            qgc.heartbeat()
+            count, items = qgc.download(MISSION)
+            assert httpx.delete(service.api + "/session").status_code == 200  # no session: the list is cleared
+            assert wait_for(lambda: mission.health() == {"state": "done", "waypoints": 0, "task": None}, 5)
+            cleared, _ = qgc.download(MISSION)
+        finally:
+            qgc.close()
+        path = service.copilot.core.sessions.paths["C"]
+    home = Home()
+    expected = [(round(lat * 1e7), round(lon * 1e7), alt - home.alt)
+                for lat, lon, alt in (home.geodetic(*p) for p in waypoints(path))]
+    assert count.count == len(items) == len(expected) and 40 < len(items) < 80  # task C: 49 m of travel
+    assert [(lat, lon) for lat, lon, _ in items] == [(lat, lon) for lat, lon, _ in expected]
+    np.testing.assert_allclose([alt for *_, alt in items], [alt for *_, alt in expected], atol=1e-4)
+    steps = np.linalg.norm(np.diff(waypoints(path), axis=0), axis=1)
+    assert steps[:-1].min() >= 1.0 and steps.max() < 1.2  # one per metre of travel
+    assert cleared.count == 0

@@ -29,6 +29,12 @@ place, and the timer stops holding it), a repairable one re-encoded, each counte
 ``guard_counts``. A command must also target the vehicle (system and autopilot component, or
 broadcast) or a system the router has seen behind the vehicle link; others are ``bad_target``.
 
+``companion`` (None, or an object with ``msgids``, ``address``, ``receive(frame, now)`` and
+``timer(now)``) is a part of the co-pilot that speaks to the vehicle as its own component
+(``copilot.skills.task_mission``): it sees the vehicle's frames of ``msgids``, and those
+addressed to ``address`` go to it alone; the frames it returns, from ``receive`` and from
+``timer`` on each fixed-rate tick, go to the vehicle as they are.
+
 ``announce(text)`` makes a STATUSTEXT for every pilot link in the autopilot's name (its system
 and component id: MAVProxy shows only its target component's text), numbered into the
 autopilot's stream the same way, so a ground station counts no lost frames.
@@ -152,6 +158,7 @@ class ProxyCore:
         self._pilot_at = -math.inf
         self._seq_offset: dict[tuple[int, int], int] = {}
         self._last_seq: dict[tuple[int, int], int] = {}
+        self.companion = None
 
     # -- input ---------------------------------------------------------------------------
     def receive(self, endpoint: str, data: bytes, now: float, peer=None, stream: bool = False) -> list:
@@ -181,6 +188,10 @@ class ProxyCore:
                 self._record(item.raw)
             if from_vehicle and item.msgid in STATE_MSGIDS:
                 self.state.update(item, now)
+            if from_vehicle and self.companion is not None and item.msgid in self.companion.msgids:
+                self._send_own(self.companion.receive(item, now), out)
+                if frame_target(item) == self.companion.address:
+                    continue
             destinations = self.router.destinations(endpoint, item)
             if not destinations:
                 counters.drops += 1
@@ -227,16 +238,20 @@ class ProxyCore:
         return out
 
     def timer(self, now: float) -> list:
-        """The fixed-rate tick: a ``Tick`` for the assist, or nothing."""
+        """The fixed-rate tick: a ``Tick`` for the assist, or nothing (and the companion's frames)."""
+        out: list = []
+        if self.companion is not None:
+            self._send_own(self.companion.timer(now), out)
         if self._pilot_u is None or self._pending is not None:
-            return []
+            return out
         age = now - self._pilot_at
         if age > self.stale_after:
             self.ticks["stale"] += 1
-            return []
+            return out
         self._pending = self._tick(now, self._pilot_u, self.state.x, age, "timer")
         self._pending_frame = self._pilot_frame
-        return [self._pending]
+        out.append(self._pending)
+        return out
 
     def finish(self, tick: Tick, u, now: float, fallback: str | None = None) -> list:
         """The assist's answer to ``tick``: a command ``u`` (4,), ``None`` for none, or why not."""
@@ -352,6 +367,13 @@ class ProxyCore:
         self.guard_counts["assist"][reason] += 1
         self._fall_back(now, tick.trigger, f"guard: {reason}")
         return None
+
+    def _send_own(self, frames: list[bytes], out: list) -> None:
+        """The companion's frames, in its own name and numbering, to the vehicle."""
+        for raw in frames:
+            if self._record is not None:
+                self._record(raw)
+            self._send(self.vehicle, raw, out)
 
     def _send(self, endpoint: str, raw: bytes, out: list) -> None:
         counters = self.counters[endpoint]
