@@ -13,11 +13,11 @@ with a sped-up or lockstep simulator; the timer only drives heartbeats, command 
 the telemetry watchdog.
 
 ``copilot_api`` (``--copilot-api URL``): when the task begins, the pilot tells the co-pilot's
-REST API to start its session clock now (``POST /session {"task", "trainee", "start": "now"}``),
-so the co-pilot's tick k is the pilot's; ``trainee`` names the session (default: the profile's
-name), so one trainee's sessions flown as several profiles are one progress record. A pilot holding still at the start would start it
-anyway; a novice drifting there would not. An API that does not answer is a warning: the
-flight goes on.
+REST API to arm a session and start its clock now (``POST /session {"task", "trainee", "start":
+"now"}``), so the co-pilot's tick k is the pilot's; ``trainee`` names the session (default: the
+profile's name), so one trainee's sessions flown as several profiles are one progress record.
+A co-pilot whose armed session guided the pilot and said go has started it already: the pilot
+then asks nothing. An API that does not answer is a warning: the flight goes on.
 """
 
 from __future__ import annotations
@@ -94,8 +94,9 @@ async def fly_session(session: PilotSession, connect: str, system_id: int = GCS_
                 break
             if not told and session.phase is Phase.TASK:
                 told = True
-                asyncio.get_running_loop().run_in_executor(
-                    None, start_copilot_session, copilot_api, session.task.name, trainee or session.profile.name)
+                if not session.guided:  # a guided flight's session started with the co-pilot's go
+                    asyncio.get_running_loop().run_in_executor(
+                        None, start_copilot_session, copilot_api, session.task.name, trainee or session.profile.name)
             pilot.flush()
             await asyncio.sleep(TIMER)
     finally:
