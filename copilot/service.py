@@ -5,9 +5,9 @@ missing or invalid bundle is a clear error at start-up (``--mode nsc`` runs with
 ``Copilot`` composes the rest: the ``Proxy`` with the co-pilot in its assist seam, the API on
 uvicorn in the same loop, the decision record, the ground-station announcements (sub-skill and
 assistance, and the session's own: guidance, countdown, go, end), the task's path as the
-vehicle's mission for the ground stations to draw (``TaskMission``), the pilot-silence watch that
-ends a session no tick would end (no pilot command, no tick), and for the demo the built-in
-simulator (the one place ``copilot`` imports ``sim``).
+vehicle's mission for the ground stations to draw (``TaskMission``), the pilot watch (the
+gamepad's go button; the silence that ends a session no tick would end: no pilot command, no
+tick), and for the demo the built-in simulator (the one place ``copilot`` imports ``sim``).
 """
 
 from __future__ import annotations
@@ -26,7 +26,8 @@ __all__ = ["Copilot", "CopilotOptions", "build_core", "serve", "banner"]
 log = logging.getLogger(__name__)
 
 DEFAULT_API = "127.0.0.1:8000"
-SILENCE_CHECK_S = 0.1  # how often the pilot's silence is looked at
+WATCH_S = 0.1  # how often the pilot's silence and go button are looked at
+GO_BUTTON = 1  # MANUAL_CONTROL buttons bit 0, the gamepad's button 1: starts the armed session's task
 
 
 @dataclass
@@ -144,10 +145,14 @@ class Copilot:
         for text in self.core.sessions.take():
             self.proxy.announce(text)
 
-    async def _watch_silence(self) -> None:
-        """End the session of a pilot who stopped sending (its summary stored), every ``SILENCE_CHECK_S``."""
+    async def _watch_pilot(self) -> None:
+        """Every ``WATCH_S``: start the armed session on the gamepad's go button; end the session of a
+        pilot who stopped sending (its summary stored)."""
         while True:
-            await asyncio.sleep(SILENCE_CHECK_S)
+            await asyncio.sleep(WATCH_S)
+            if self.proxy.core.take_pressed() & GO_BUTTON:
+                with contextlib.suppress(ValueError):  # nothing waits to start: the button does nothing
+                    self.core.go()
             now = time.monotonic()
             ended = self.core.pilot_silent(now, self.proxy.core.pilot_silence(now))
             if ended is not None:
@@ -163,7 +168,7 @@ class Copilot:
     async def start(self) -> None:
         await self.proxy.start()
         await self.api.start()
-        self._watch = asyncio.create_task(self._watch_silence())
+        self._watch = asyncio.create_task(self._watch_pilot())
         if self.params is not None:
             from sim.endpoint import run_vehicle
 

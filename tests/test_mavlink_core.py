@@ -153,3 +153,14 @@ def test_announce_speaks_in_the_autopilots_name_and_renumbers_its_stream_after()
     after = core.receive("vehicle", vehicle.attitude_encode(0, 0, 0, 0, 0, 0, 0).pack(vehicle), 0.1)
     assert {parse_frame(item.data).seq for item in after} == {43}  # the GCS sees 41, 42, 43: nothing lost
     assert len(core.announce("x" * 80)[0].data) == 10 + 51 + 2
+
+
+def test_a_gamepad_button_going_down_is_kept_until_taken_and_the_frame_passes_as_it_came():
+    core, gcs = make_core(), sender()
+    frames = [gcs.manual_control_encode(target, 0, 0, 500, 0, buttons).pack(gcs)
+              for target, buttons in ((1, 0b01), (1, 0b01), (1, 0b11), (7, 0b100), (0, 0b10))]
+    out = [core.receive("pilot", raw, 0.0) for raw in frames]
+    assert [sent(o) for o in out] == [[raw] for raw in frames]  # untouched (no stick mapping here)
+    assert core.take_pressed() == 0b11 and core.take_pressed() == 0  # another system's (7) does not count
+    core.receive("pilot", gcs.manual_control_encode(1, 0, 0, 500, 0, 0b11).pack(gcs), 0.0)
+    assert core.take_pressed() == 0b01  # button 1 went down again; button 2 was held

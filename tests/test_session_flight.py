@@ -5,6 +5,7 @@ Real parts: ``copilot demo``'s service (simulator, proxy, co-pilot, uvicorn API)
 ``copilot pilot`` as a subprocess over UDP. No script calls the API.
 """
 
+import socket
 import subprocess
 import sys
 import time
@@ -14,7 +15,8 @@ import numpy as np
 import pytest
 from bundles import trained_on_the_tasks
 from ports import free_udp_port
-from test_copilot_e2e import CopilotThread, options
+from mavlink_helpers import sender
+from test_copilot_e2e import OFFBOARD, CopilotThread, options
 from test_qgc_connect import Qgc
 
 from copilot.mavlink.mission import waypoints
@@ -55,48 +57,77 @@ def test_a_novice_is_guided_to_the_start_counted_in_and_assisted_with_no_api_cal
     print(output.splitlines()[-1], f"mean alpha {mean_alpha:.2f}")
 
 
+class SocketRig:
+    """A socket vehicle (armed, OFFBOARD, at rest at task C's start, no failsafe of its own) and a socket
+    pilot around a co-pilot service with a session armed on task C."""
+
+    def __init__(self, **option):
+        self.vehicle, self.pilot = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+        for s in (self.vehicle, self.pilot):
+            s.bind(("127.0.0.1", 0))
+        config = ProxyConfig(vehicle=f"udpout:127.0.0.1:{self.vehicle.getsockname()[1]}",
+                             pilots=["udpin:127.0.0.1:0"], stats_every_s=0)
+        self.service = CopilotThread(config, options(mode="md-sc", task="C", **option))
+        self.car, self.mav = sender(2, 1, 1), sender()
+
+    def __enter__(self):
+        self.service.__enter__()
+        self.core = self.service.copilot.core
+        return self
+
+    def __exit__(self, *exc):
+        self.service.__exit__(*exc)
+        self.vehicle.close()
+        self.pilot.close()
+
+    def telemetry(self, i: int) -> None:
+        car, start = self.car, self.core.sessions.starts["C"]
+        self.vehicle.sendto(car.local_position_ned_encode(i * 20, *start, 0, 0, 0).pack(car)
+                            + car.attitude_encode(i * 20, 0, 0, 0, 0, 0, 0).pack(car)
+                            + car.heartbeat_encode(2, 12, 129, OFFBOARD, 4).pack(car),
+                            ("127.0.0.1", self.service.port("vehicle")))
+
+    def send(self, msg) -> None:
+        self.pilot.sendto(msg.pack(self.mav), ("127.0.0.1", self.service.port("pilot0")))
+
+    def hover(self, i: int) -> None:
+        self.send(self.mav.set_attitude_target_encode(i * 20, 1, 1, 0, [1, 0, 0, 0], 0, 0, 0, 0.5))
+
+
 def test_a_pilot_that_goes_silent_mid_task_ends_its_session_and_the_summary_is_stored(tmp_path):
-    """A socket vehicle stays armed in OFFBOARD at task C's start (no failsafe of its own); a socket
-    pilot streams 3 s into a started session, then stops. 2 s later the session has ended and is stored."""
-    import socket
-
-    from mavlink_helpers import sender
-
-    from copilot.rotations import quaternion_from_euler
-    from test_copilot_e2e import OFFBOARD
-
-    vehicle, pilot_socket = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
-    for s in (vehicle, pilot_socket):
-        s.bind(("127.0.0.1", 0))
-    config = ProxyConfig(vehicle=f"udpout:127.0.0.1:{vehicle.getsockname()[1]}", pilots=["udpin:127.0.0.1:0"],
-                         stats_every_s=0)
-    db = tmp_path / "progress.db"
-    with vehicle, pilot_socket, CopilotThread(config, options(mode="md-sc", task="C", trainee="sam",
-                                                              progress_db=str(db))) as service:
-        core, progress = service.copilot.core, service.copilot.progress
-        core.sessions.current.immediate = True  # started at once (the countdown is the other test's)
-        start = core.sessions.starts["C"]
-        car, mav = sender(2, 1, 1), sender()
+    """The pilot streams 3 s into a started session, then stops. 2 s later the session has ended and is stored."""
+    with SocketRig(trainee="sam", progress_db=str(tmp_path / "progress.db")) as rig:
+        rig.core.sessions.current.immediate = True  # started at once (the countdown is the other test's)
         last_command = quiet = None
         for i in range(300):  # 6 s of telemetry; the pilot speaks for the first 3 s
-            vehicle.sendto(car.local_position_ned_encode(i * 20, *start, 0, 0, 0).pack(car)
-                           + car.attitude_encode(i * 20, 0, 0, 0, 0, 0, 0).pack(car)
-                           + car.heartbeat_encode(2, 12, 129, OFFBOARD, 4).pack(car),
-                           ("127.0.0.1", service.port("vehicle")))
+            rig.telemetry(i)
             if i < 150:
-                pilot_socket.sendto(mav.set_attitude_target_encode(i * 20, 1, 1, 0, quaternion_from_euler(0, 0, 0),
-                                                                   0, 0, 0, 0.5).pack(mav),
-                                    ("127.0.0.1", service.port("pilot0")))
+                rig.hover(i)
                 last_command = time.monotonic()
             elif quiet is None:
-                quiet = core.sessions.current.state
-
+                quiet = rig.core.sessions.current.state
             time.sleep(0.02)
-        session = core.sessions.current
-        stored = progress.counts["stored"]
+        session = rig.core.sessions.current
+        stored = rig.service.copilot.progress.counts["stored"]
     assert quiet == "active" and session.state == "ended" and session.end_reason == "pilot silent for 2 s", session
     assert 2.0 <= session.ended_at - last_command < 2.3
     assert stored == 1
+
+
+def test_the_gamepads_button_1_starts_the_armed_session_and_other_buttons_do_not():
+    """A ground station's MANUAL_CONTROL (its joystick's buttons) beside the pilot's commands."""
+    states = []
+    with SocketRig() as rig:
+        for i in range(100):
+            rig.telemetry(i)
+            rig.hover(i)
+            if i % 2 == 0:  # QGroundControl's 25 Hz; button 2 held from 0.4 s, button 1 pressed at 1.2 s
+                buttons = (0b10 if i >= 20 else 0) | (0b1 if 60 <= i < 70 else 0)
+                rig.send(rig.mav.manual_control_encode(1, 0, 0, 500, 0, buttons))
+            time.sleep(0.02)
+            states.append(rig.core.sessions.current.state)
+    assert "active" not in states[:60] and states[-1] == "active", states  # the countdown needs 4 s
+    assert rig.core.sessions.current.k > 20
 
 
 def wait_for(condition, seconds: float) -> bool:

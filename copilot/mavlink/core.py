@@ -35,6 +35,10 @@ broadcast) or a system the router has seen behind the vehicle link; others are `
 addressed to ``address`` go to it alone; the frames it returns, from ``receive`` and from
 ``timer`` on each fixed-rate tick, go to the vehicle as they are.
 
+Gamepad buttons: the ``buttons`` of every pilot MANUAL_CONTROL for our vehicle are read (the
+frame goes on as it came), and a button going down is kept in ``pressed`` until
+``take_pressed()`` (the co-pilot's "go" button, ``copilot.service``).
+
 ``announce(text)`` makes a STATUSTEXT for every pilot link in the autopilot's name (its system
 and component id: MAVProxy shows only its target component's text), numbered into the
 autopilot's stream the same way, so a ground station counts no lost frames.
@@ -50,7 +54,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .attitude import SET_ATTITUDE_TARGET, decode_attitude_target, encode_attitude_target, with_payload
-from .dialect import CRC_EXTRA, msgid_of, spec
+from .dialect import CRC_EXTRA, field_reader, msgid_of, spec
 from .framing import Frame, FrameDropped, FrameParser, parse_frame, with_crc
 from .guard import check_attitude_target, check_command
 from .routing import Router, frame_target
@@ -60,6 +64,8 @@ from .state import STATE_MSGIDS, StateEstimate
 __all__ = ["ProxyCore", "Transmit", "Tick", "Fallback", "EndpointCounters"]
 
 _STATUSTEXT = spec(msgid_of("STATUSTEXT"))
+MANUAL_CONTROL = msgid_of("MANUAL_CONTROL")
+_BUTTONS = field_reader(MANUAL_CONTROL, ("buttons", "target"))
 MAV_SEVERITY_INFO = 6
 
 
@@ -159,6 +165,8 @@ class ProxyCore:
         self._seq_offset: dict[tuple[int, int], int] = {}
         self._last_seq: dict[tuple[int, int], int] = {}
         self.companion = None
+        self.pressed = 0  # buttons (bits) that went down since the last take_pressed()
+        self._buttons = 0  # the latest MANUAL_CONTROL buttons
 
     # -- input ---------------------------------------------------------------------------
     def receive(self, endpoint: str, data: bytes, now: float, peer=None, stream: bool = False) -> list:
@@ -188,6 +196,8 @@ class ProxyCore:
                 self._record(item.raw)
             if from_vehicle and item.msgid in STATE_MSGIDS:
                 self.state.update(item, now)
+            elif item.msgid == MANUAL_CONTROL and endpoint in self.pilots:
+                self._read_buttons(item)
             if from_vehicle and self.companion is not None and item.msgid in self.companion.msgids:
                 self._send_own(self.companion.receive(item, now), out)
                 if frame_target(item) == self.companion.address:
@@ -216,6 +226,11 @@ class ProxyCore:
     def forget(self, endpoint: str, peer) -> None:
         """A stream peer went away (or a UDP peer expired): drop its half-read bytes."""
         self._parsers.pop((endpoint, peer), None)
+
+    def take_pressed(self) -> int:
+        """The buttons pressed since the last call (bit i: button i + 1), then none."""
+        pressed, self.pressed = self.pressed, 0
+        return pressed
 
     def pilot_silence(self, now: float) -> float:
         """Seconds since a pilot's last command for the vehicle arrived (inf before the first)."""
@@ -340,6 +355,12 @@ class ProxyCore:
         if self._record is not None:
             self._record(raw)
         return parse_frame(raw), verdict.attitude
+
+    def _read_buttons(self, frame: Frame) -> None:
+        buttons, target = _BUTTONS(frame.payload)
+        if target in (0, self.state.sysid):
+            self.pressed |= buttons & ~self._buttons
+            self._buttons = buttons
 
     def _target_ok(self, frame: Frame) -> bool:
         """PX4's rule for our vehicle (its system and autopilot, or 0); another system must live behind the vehicle link."""
