@@ -92,7 +92,7 @@ NOTES = {  # what /skills says of the assistance, by session state
     None: "no session: scoring only, no assistance (POST /session arms one)",
     "armed": "session armed: no assistance until the vehicle flies in OFFBOARD",
     "guiding": "session guiding: the co-pilot holds the task's start; the countdown begins once held there",
-    "countdown": "session counting down: the task starts at the task's start",
+    "countdown": "session counting down: the task starts at 0 s (hold at the task's start)",
     "active": None,
     "ended": "session ended: scoring only, no assistance",
 }
