@@ -80,11 +80,11 @@ class SocketRig:
         self.vehicle.close()
         self.pilot.close()
 
-    def telemetry(self, i: int) -> None:
+    def telemetry(self, i: int, mode: int = OFFBOARD) -> None:
         car, start = self.car, self.core.sessions.starts["C"]
         self.vehicle.sendto(car.local_position_ned_encode(i * 20, *start, 0, 0, 0).pack(car)
                             + car.attitude_encode(i * 20, 0, 0, 0, 0, 0, 0).pack(car)
-                            + car.heartbeat_encode(2, 12, 129, OFFBOARD, 4).pack(car),
+                            + car.heartbeat_encode(2, 12, 129, mode, 4).pack(car),
                             ("127.0.0.1", self.service.port("vehicle")))
 
     def send(self, msg) -> None:
@@ -112,6 +112,28 @@ def test_a_pilot_that_goes_silent_mid_task_ends_its_session_and_the_summary_is_s
     assert quiet == "active" and session.state == "ended" and session.end_reason == "pilot silent for 2 s", session
     assert 2.0 <= session.ended_at - last_command < 2.3
     assert stored == 1
+
+
+def test_after_a_failsafe_the_next_offboard_flight_is_not_a_session_until_one_is_armed():
+    """The vehicle falls to HOLD mid-task (its offboard failsafe), then flies OFFBOARD again, held at the start."""
+    hold = 3 << 16 | 3 << 24  # AUTO.LOITER, PX4's HOLD
+    with SocketRig() as rig:
+        rig.core.sessions.current.immediate = True
+        for i in range(400):  # 1 s flying the task, 0.4 s in HOLD, then 6.6 s in OFFBOARD at the start
+            rig.telemetry(i, hold if 50 <= i < 70 else OFFBOARD)
+            rig.hover(i)
+            time.sleep(0.02)
+        session = rig.core.sessions.current
+        decisions = [d for d in rig.service.decisions if d.t > rig.service.decisions[-1].t - 5.0]
+        assert session.state == "ended" and session.end_reason == "disarmed or left OFFBOARD", session
+        assert all(d.k is None and d.u is None for d in decisions)  # the last 5 s: no session, no assistance
+        assert httpx.post(rig.service.api + "/session", json={"task": "C"}).status_code == 201  # a new arm
+        for i in range(400, 450):
+            rig.telemetry(i)
+            rig.hover(i)
+            time.sleep(0.02)
+        again = rig.core.sessions.current.state
+    assert again in ("guiding", "countdown")  # flown again: guided to its start
 
 
 def test_the_gamepads_button_1_starts_the_armed_session_and_other_buttons_do_not():
