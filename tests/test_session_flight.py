@@ -44,7 +44,7 @@ def test_a_novice_is_guided_to_the_start_counted_in_and_assisted_with_no_api_cal
             output = flight.communicate()[0]
         session = service.copilot.core.sessions.current
         decisions = list(service.decisions)
-    assert flight.returncode == 0, output
+    assert flight.returncode == 0, "\n".join(output.splitlines()[-15:])
     said = [line.split("vehicle: ", 1)[1].strip() for line in output.splitlines() if "vehicle: co-pilot: task" in line]
     assert said[:5] == ["co-pilot: task C: fly to the start and hold", "co-pilot: task C in 3", "co-pilot: task C in 2",
                         "co-pilot: task C in 1", "co-pilot: task C: go"], said
