@@ -51,7 +51,9 @@ def test_a_novice_is_guided_to_the_start_counted_in_and_assisted_with_no_api_cal
     guided = [d for d in decisions if d.k is None and d.u is not None]
     assert len(guided) > 100, "the co-pilot held the start before the task"
     flown = [d for d in decisions if d.k is not None]
-    assert len(flown) > 3900 and session.state == "ended" and session.end_reason == "task complete"
+    # The whole task: the pilot's clock starts on hearing the go, a tick or two from the co-pilot's,
+    # so its landing may end the session a tick before the co-pilot's clock does.
+    assert len(flown) > 4000 and session.state == "ended" and flown[-1].k >= session.length - 5, session
     mean_alpha = float(np.mean([d.alpha for d in flown]))
     assert mean_alpha < 0.7, mean_alpha
     print(output.splitlines()[-1], f"mean alpha {mean_alpha:.2f}")
@@ -127,6 +129,8 @@ def test_after_a_failsafe_the_next_offboard_flight_is_not_a_session_until_one_is
         decisions = [d for d in rig.service.decisions if d.t > rig.service.decisions[-1].t - 5.0]
         assert session.state == "ended" and session.end_reason == "disarmed or left OFFBOARD", session
         assert all(d.k is None and d.u is None for d in decisions)  # the last 5 s: no session, no assistance
+        refused = httpx.post(rig.service.api + "/session/start")  # the instructor's go cannot revive it
+        assert refused.status_code == 409 and refused.json()["detail"] == "no session waiting to start: it is ended"
         assert httpx.post(rig.service.api + "/session", json={"task": "C"}).status_code == 201  # a new arm
         for i in range(400, 450):
             rig.telemetry(i)
