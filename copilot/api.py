@@ -15,10 +15,12 @@ still refuses is a 400.
 
     GET  /skills            sub-skill, confidence, scores, alpha, assistance, session, vehicle, t
     GET  /session           the session (or null); POST|PUT {"task", "trainee", "start"} arms one; DELETE ends it
+    POST /session/start     the instructor's "go": the armed session's task starts now (409 if none waits)
     GET  /mode              the mode; PUT {"mode": "sd-sc"} changes it
     GET  /health            links (receive buffers, per-peer counters), telemetry age and refused (non-finite)
                             telemetry, fallbacks, guard drops/repairs and signing drops by reason, bundle id
-                            and metrics, loop stalls, the vehicle parameters the co-pilot still lacks to read sticks
+                            and metrics, loop stalls, the vehicle parameters the co-pilot still lacks to read
+                            sticks, the task-path upload
     GET  /metrics           Prometheus text: ticks, fallbacks, guard, signing drops, decision latency, loop
                             stalls, frames per link, per-peer traffic, peer evictions and refused TCP clients
     WS   /stream            /skills at 20 Hz
@@ -55,8 +57,9 @@ import numpy as np
 from fastapi import FastAPI, WebSocket, WebSocketDisconnect
 from fastapi.responses import JSONResponse, PlainTextResponse, Response
 
-from copilot.api_models import (MAX_BODY, MAX_MESSAGE, NO_TASK, NO_TRAINEE, REFUSALS, ModeReply, ModeRequest,
-                                ProgressReply, SessionReply, SessionRequest, SkillsReply, TaskPathReply, TraineesReply)
+from copilot.api_models import (MAX_BODY, MAX_MESSAGE, NO_TASK, NO_TRAINEE, NOTHING_TO_START, REFUSALS, ModeReply,
+                                ModeRequest, ProgressReply, SessionReply, SessionRequest, SkillsReply, TaskPathReply,
+                                TraineesReply)
 from copilot.api_security import BearerAuth, BodyLimit, check_api_token, cut_stalled_writers, document_bearer
 from copilot.conventions import DT, SUBSKILLS, TASKS
 from copilot.dashboard import add_pages, is_public
@@ -103,8 +106,9 @@ class LatencyHistogram:
 
 NOTES = {  # what /skills says of the assistance, by session state
     None: "no session: scoring only, no assistance (POST /session arms one)",
-    "armed": "session armed: no assistance until the vehicle is at the task's start in OFFBOARD",
-    "ready": "session ready: the clock starts when the vehicle leaves the task's start",
+    "armed": "session armed: no assistance until the vehicle flies in OFFBOARD",
+    "guiding": "session guiding: the co-pilot holds the task's start; the countdown begins once held there",
+    "countdown": "session counting down: the task starts at 0 s (hold at the task's start)",
     "active": None,
     "ended": "session ended: scoring only, no assistance",
 }
@@ -128,6 +132,7 @@ class CopilotState:
         self.loop_monitor = None  # the service's LoopMonitor, the co-pilot loop's stalls
         self.latest: dict | None = None  # the snapshot the API reads; replaced whole, never changed
         self._changes: queue.SimpleQueue = queue.SimpleQueue()
+        self.mission = None  # the service's TaskMission: the task's path on the vehicle
         manifest = None if core.bundle is None else core.bundle.manifest
         self.bundle = {"id": bundle_id(manifest), "metrics": None if manifest is None else manifest.get("metrics")}
         self._paths = {task: path_json(task, reference) for task, reference in core.references.items()}
@@ -266,6 +271,7 @@ class CopilotState:
             "mode": self.core.mode,
             "progress": None if self.progress is None else self.progress.health(),
             "loop": None if self.loop_monitor is None else self.loop_monitor.health(),
+            "mission": None if self.mission is None else self.mission.health(),
         }
 
     def metrics(self) -> str:
@@ -358,6 +364,13 @@ class CopilotState:
         except (ValueError, KeyError) as error:
             raise ApiError(400, str(error)) from None
 
+    def go(self) -> dict:
+        """Start the armed session's task now (the dashboard's go button)."""
+        try:
+            return self.core.go().as_dict()
+        except ValueError as error:
+            raise ApiError(409, str(error)) from None
+
     def stop_session(self) -> dict | None:
         ended = self.session()
         self.core.stop_session()
@@ -398,6 +411,10 @@ def make_app(state: CopilotState, token: str | None = None):
     @app.put("/session", status_code=201, response_model=SessionReply, responses=REFUSALS)
     async def start_session(body: SessionRequest) -> dict:
         return {"session": await state.change(state.start_session, body.task, body.trainee, body.start)}
+
+    @app.post("/session/start", response_model=SessionReply, responses=NOTHING_TO_START)
+    async def go() -> dict:
+        return {"session": await state.change(state.go)}
 
     @app.delete("/session", response_model=SessionReply)
     async def stop_session() -> dict:

@@ -3,11 +3,14 @@
 ``build_core`` loads the bundle and makes the decision core, before any socket opens, so a
 missing or invalid bundle is a clear error at start-up (``--mode nsc`` runs without one).
 ``Copilot`` composes the rest: the ``Proxy`` with the co-pilot in its assist seam, the decision
-record, the ground-station announcements, the loop's stall monitor, the API on uvicorn in its own
-thread (``copilot.api``), and for the demo the built-in simulator in a thread of its own with its
-own clock (``sim.endpoint.VehicleThread``; the one place ``copilot`` imports ``sim``). Every first
-call that costs (the bundle, the MPCs, the database, the Parquet writer) is made while composing,
-before the vehicle link opens, so no flight pays for one.
+record, the ground-station announcements (sub-skill and assistance, and the session's own:
+guidance, countdown, go, end), the task's path as the vehicle's mission for the ground stations
+to draw (``TaskMission``), the pilot watch (the gamepad's go button; the silence that ends a
+session no tick would end: no pilot command, no tick), the loop's stall monitor, the API on
+uvicorn in its own thread (``copilot.api``), and for the demo the built-in simulator in a thread
+of its own with its own clock (``sim.endpoint.VehicleThread``; the one place ``copilot`` imports
+``sim``). Every first call that costs (the bundle, the MPCs, the database, the Parquet writer) is
+made while composing, before the vehicle link opens, so no flight pays for one.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import asyncio
 import contextlib
 import gc
 import logging
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,6 +30,8 @@ __all__ = ["Copilot", "CopilotOptions", "build_core", "serve", "banner"]
 log = logging.getLogger(__name__)
 
 DEFAULT_API = "127.0.0.1:8000"
+WATCH_S = 0.1  # how often the pilot's silence and go button are looked at
+GO_BUTTON = 1  # MANUAL_CONTROL buttons bit 0, the gamepad's button 1: starts the armed session's task
 
 
 @dataclass
@@ -91,6 +97,7 @@ class Copilot:
         from copilot.skills.announce import Announcer
         from copilot.skills.assist import CopilotAssist
         from copilot.skills.blend import VehicleSpec
+        from copilot.skills.task_mission import TaskMission
 
         host, port = parse_api_address(options.api, options.api_token)
         self.config, self.options, self.speed, self.params = config, options, speed, None
@@ -121,11 +128,13 @@ class Copilot:
         self.proxy = Proxy(config, CopilotAssist(self.core, self._on_step, config.budget_s))
         self.proxy.on_tick = self.state.tick
         self.state.proxy = self.proxy
+        self.proxy.core.companion = self.state.mission = TaskMission(self.core.sessions, config.vehicle_sysid)
         self.monitor = self.state.loop_monitor = LoopMonitor()
         self.api = ApiServer(make_app(self.state, options.api_token), host, port)
         self._host = host
         self._vehicle = None  # the built-in simulator's VehicleThread
         self._monitoring: asyncio.Task | None = None
+        self._watch: asyncio.Task | None = None
 
     def _on_step(self, decision, seconds: float) -> None:
         self.state.latency.observe(seconds)
@@ -135,6 +144,27 @@ class Copilot:
             self.progress.on_decision(decision, self.core.sessions.current)
         if (text := self.announcer.update(decision)) is not None:
             self.proxy.announce(text)
+        self._announce_session()
+
+    def _announce_session(self) -> None:
+        for text in self.core.sessions.take():
+            self.proxy.announce(text)
+
+    async def _watch_pilot(self) -> None:
+        """Every ``WATCH_S``: start the armed session on the gamepad's go button; end the session of a
+        pilot who stopped sending (its summary stored)."""
+        while True:
+            await asyncio.sleep(WATCH_S)
+            if self.proxy.core.take_pressed() & GO_BUTTON:
+                with contextlib.suppress(ValueError):  # nothing waits to start: the button does nothing
+                    self.core.go()
+            now = time.monotonic()
+            ended = self.core.pilot_silent(now, self.proxy.core.pilot_silence(now))
+            if ended is not None:
+                log.info("session on task %s ended: %s", ended.task, ended.end_reason)
+                if self.progress is not None:
+                    self.progress.on_session_end(ended)
+                self._announce_session()
 
     @property
     def api_url(self) -> str:
@@ -150,6 +180,7 @@ class Copilot:
         # simulator's included, long enough for the vehicle's offboard failsafe at --speed 2.
         gc.collect()
         gc.freeze()
+        self._watch = asyncio.create_task(self._watch_pilot())
         if self.params is not None:
             from sim.endpoint import VehicleThread
             from sim.vehicle import Vehicle
@@ -169,11 +200,12 @@ class Copilot:
         if self._vehicle is not None:
             self._vehicle.stop()
             self._vehicle = None
-        if self._monitoring is not None:
-            self._monitoring.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._monitoring
-            self._monitoring = None
+        for task in (self._monitoring, self._watch):
+            if task is not None:
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await task
+        self._monitoring = self._watch = None
         await self.api.stop()
         self.proxy.close()
         if self.recorder is not None:
@@ -204,15 +236,22 @@ def banner(config: ProxyConfig, options: CopilotOptions, api_url: str, builtin_v
              "Pilot links:"]
     lines += [f"  {url}" for url in config.pilots]
     if list(config.pilots) == list(DEFAULT_PILOTS):
+        # With a session armed, the co-pilot guides the pilot to the start and says go; without,
+        # the pilot arms and starts one itself through the API.
+        pilot = f"copilot pilot --profile novice-2 --task {options.task or 'C'}"
+        pilot += "" if options.task else f" --copilot-api {api_url}"
         lines += [
             "Connect with:",
-            "  a synthetic pilot  copilot pilot --profile novice-2 --task C",
+            f"  a synthetic pilot  {pilot}",
             "  QGroundControl     just start it (it listens on UDP 14550)",
             f"  MAVProxy           mavproxy.py --master=udpin:127.0.0.1:14550 --target-system {config.vehicle_sysid} "
             "--target-component 0  (0: it prints the co-pilot's messages too)",
             '  MAVSDK-Python      await Mavsdk(config).add_any_connection("udpin://0.0.0.0:14540")  (mavsdk.asyncio)',
             '  pymavlink          mavutil.mavlink_connection("udpin:0.0.0.0:14540")',
         ]
+    if options.task:
+        lines.append(f"A session is one flight: arm the next with curl -X POST {api_url}/session "
+                     f"-H 'content-type: application/json' -d '{{\"task\": \"{options.task}\"}}'")
     if config.pilot_key is not None:
         lines.append("MAVLink 2 signing: pilot frames checked, badly signed or replayed ones dropped"
                      + (", unsigned ones too" if config.require_signing else "; unsigned ones pass")

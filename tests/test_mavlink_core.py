@@ -1,8 +1,10 @@
 """ProxyCore as a playbook: feed bytes and assist answers, assert the bytes that come out."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
-from mavlink_helpers import KEY, sender
+from mavlink_helpers import KEY, drain, sender
 
 from copilot.mavlink.attitude import decode_attitude_target
 from copilot.rotations import quaternion_from_euler
@@ -201,3 +203,15 @@ def test_non_finite_telemetry_is_refused_counted_and_the_assist_gets_no_state_un
     core.receive("vehicle", vehicle.attitude_encode(0, 0.0, 0.0, 1.3, 0, 0, 0).pack(vehicle), 0.03)
     (tick,) = ticks(core.receive("pilot", sat(pilot), 0.04))
     assert tick.x[8] == pytest.approx(1.3) and core.state.refusing == []
+
+
+def test_a_gamepad_button_going_down_is_kept_until_taken_and_the_frame_passes_as_it_came():
+    core, gcs = make_core(), sender()
+    frames = [gcs.manual_control_encode(target, 0, 0, 500, 0, buttons).pack(gcs)
+              for target, buttons in ((1, 0b01), (1, 0b01), (1, 0b11), (7, 0b100), (0, 0b10))]
+    unchanged = SimpleNamespace(command=lambda tick: SimpleNamespace(u=None, fallback=None))  # every tick as it came
+    out = [drain(core.receive("pilot", raw, 0.0), 0.0, unchanged, core) for raw in frames]
+    assert out == [[raw] for raw in frames[:3]] + [[], [frames[4]]]  # as they came; system 7's refused (bad_target)
+    assert core.take_pressed() == 0b11 and core.take_pressed() == 0  # another system's (7) does not count
+    core.receive("pilot", gcs.manual_control_encode(1, 0, 0, 500, 0, 0b11).pack(gcs), 0.0)
+    assert core.take_pressed() == 0b01  # button 1 went down again; button 2 was held

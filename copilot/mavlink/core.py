@@ -45,6 +45,17 @@ back into the pilot's frame (``axes_payload``: buttons and extensions kept), cla
 stick ranges; a u that encodes to the pilot's own axes sends the pilot's bytes. The timer's
 held sticks are the co-pilot's own MANUAL_CONTROL, like its held attitude targets.
 
+``companion`` (None, or an object with ``msgids``, ``address``, ``receive(frame, now)`` and
+``timer(now)``) is a part of the co-pilot that speaks to the vehicle as its own component
+(``copilot.skills.task_mission``): it sees the vehicle's frames of ``msgids``, and those
+addressed to ``address`` go to it alone; the frames it returns, from ``receive`` and from
+``timer`` on each fixed-rate tick, go to the vehicle re-framed as the co-pilot's own (one
+sequence and one signing stream for all it sends the vehicle).
+
+Gamepad buttons: the ``buttons`` of every pilot MANUAL_CONTROL for our vehicle are read (the
+frame goes on as it came), and a button going down is kept in ``pressed`` until
+``take_pressed()`` (the co-pilot's "go" button, ``copilot.service``).
+
 ``announce(text, now)`` makes a STATUSTEXT from the co-pilot's component for every pilot link.
 """
 
@@ -59,6 +70,7 @@ import numpy as np
 
 from .attitude import SET_ATTITUDE_TARGET, attitude_payload, decode_attitude_target
 from .component import Component
+from .dialect import field_reader
 from .framing import Frame, FrameDropped, FrameParser, parse_frame
 from .guard import Verdict, check_attitude_target, check_command, check_manual_control
 from .manual_control import INVALID, MANUAL_CONTROL, axes_payload, manual_target, read_axes
@@ -70,6 +82,7 @@ from .state import STATE_MSGIDS, StateEstimate
 
 __all__ = ["ProxyCore", "Transmit", "Tick", "Fallback", "EndpointCounters", "StickCodec"]
 
+_BUTTONS = field_reader(MANUAL_CONTROL, ("buttons", "target"))
 MAV_SEVERITY_INFO = 6
 HEARTBEAT_PERIOD = 1.0  # s, the co-pilot's HEARTBEAT to the pilot links
 _COMMANDS = frozenset((SET_ATTITUDE_TARGET, MANUAL_CONTROL))  # what the assist may change
@@ -200,6 +213,9 @@ class ProxyCore:
         self._pilot_at = -math.inf
         self._stick_mode: str | None = None  # how the vehicle reads the held MANUAL_CONTROL
         self._params_asked_at = -math.inf
+        self.companion = None
+        self.pressed = 0  # buttons (bits) that went down since the last take_pressed()
+        self._buttons = 0  # the latest MANUAL_CONTROL buttons
 
     # -- input ---------------------------------------------------------------------------
     def receive(self, endpoint: str, data: bytes, now: float, peer=None, stream: bool = False) -> list:
@@ -231,6 +247,12 @@ class ProxyCore:
                 self.state.update(item, now)
             elif from_vehicle and item.msgid == PARAM_VALUE:
                 self.params.update(item)
+            elif item.msgid == MANUAL_CONTROL and endpoint in self.pilots:
+                self._read_buttons(item)
+            if from_vehicle and self.companion is not None and item.msgid in self.companion.msgids:
+                self._send_own(self.companion.receive(item, now), now, out)
+                if frame_target(item) == self.companion.address:
+                    continue
             destinations = self.router.destinations(endpoint, item)
             if not destinations:
                 counters.drops += 1
@@ -260,6 +282,15 @@ class ProxyCore:
         """A stream peer went away (or a UDP peer expired): drop its half-read bytes."""
         self._parsers.pop((endpoint, peer), None)
 
+    def take_pressed(self) -> int:
+        """The buttons pressed since the last call (bit i: button i + 1), then none."""
+        pressed, self.pressed = self.pressed, 0
+        return pressed
+
+    def pilot_silence(self, now: float) -> float:
+        """Seconds since a pilot's last command for the vehicle arrived (inf before the first)."""
+        return now - self._pilot_at
+
     def send_failed(self, endpoint: str) -> None:
         self.counters[endpoint].drops += 1
 
@@ -273,6 +304,8 @@ class ProxyCore:
         if self.heartbeat and now >= self._heartbeat_due:
             self._heartbeat_due = now + HEARTBEAT_PERIOD
             out = self._to_pilots(self._own["pilot"].heartbeat(now + self.unix_offset))
+        if self.companion is not None:
+            self._send_own(self.companion.timer(now), now, out)
         if self._pilot_u is None or self._pending is not None:
             return out
         age = now - self._pilot_at
@@ -409,6 +442,12 @@ class ProxyCore:
     def _verdict(msgid: int, payload: bytes) -> Verdict:
         return check_manual_control(payload) if msgid == MANUAL_CONTROL else check_attitude_target(payload)
 
+    def _read_buttons(self, frame: Frame) -> None:
+        buttons, target = _BUTTONS(frame.payload)
+        if target in (0, self.state.sysid):
+            self.pressed |= buttons & ~self._buttons
+            self._buttons = buttons
+
     def _target_ok(self, frame: Frame) -> bool:
         """PX4's rule for our vehicle (its system and autopilot, or 0); another system must live behind the vehicle link.
 
@@ -452,6 +491,13 @@ class ProxyCore:
         self.guard_counts["assist"][reason] += 1
         self._fall_back(now, tick.trigger, f"guard: {reason}")
         return None
+
+    def _send_own(self, frames: list[bytes], now: float, out: list) -> None:
+        """The companion's frames to the vehicle, re-framed as the co-pilot's own: one sequence and
+        one signing stream for everything the co-pilot sends the vehicle."""
+        for raw in frames:
+            frame = parse_frame(raw)
+            self._insert(frame.msgid, frame.payload, now, out)
 
     def _send(self, endpoint: str, raw: bytes, out: list) -> None:
         counters = self.counters[endpoint]
