@@ -30,6 +30,8 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - Flying:
+      - Hand flying with a gamepad: hand-flying.md
+      - "Sessions: guided start, countdown, the task in QGC": sessions.md
       - Vehicles, ground stations and scripts: flying.md
       - The vehicle's manual modes: manual-modes.md
       - The trainee's view: fly-page.md
@@ -42,6 +44,7 @@ nav:
   - Pilot profiles and datasets: pilots.md
   - Labels and training: training.md
   - Evaluation: evaluation.md
+  - Performance: performance.md
   - Benchmarks: benchmarks.md
   - Architecture: architecture.md
   - Reference:

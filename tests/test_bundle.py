@@ -168,9 +168,9 @@ def test_bundle_show_reports_a_bad_bundle_without_a_traceback(folder, capsys):
     assert "error: " in err and "missing file classifier.safetensors" in err and "Traceback" not in err
 
 
-def test_the_readme_states_the_shipped_figures(shipped):
-    """The README's skill-model tables are the shipped manifest's metrics (retrain -> update both)."""
-    readme = (Path(__file__).parents[1] / "README.md").read_text()
+def test_the_docs_state_the_shipped_figures(shipped):
+    """The training page's skill-model tables are the shipped manifest's metrics (retrain -> update both)."""
+    readme = (Path(__file__).parents[1] / "docs" / "training.md").read_text()
     classifier = shipped.manifest["metrics"]["classifier"]
     for group in ("expert", "novice"):
         r = classifier[group]
