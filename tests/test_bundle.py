@@ -38,7 +38,8 @@ def folder(tmp_path):
     """A bundle of freshly initialised models, written by save_bundle."""
     torch.manual_seed(0)
     ticks = 60
-    expert = {"A": ExpertDistribution(np.zeros((ticks, 3)), np.tile(np.eye(3), (ticks, 1, 1)), np.zeros(ticks))}
+    expert = {"A": ExpertDistribution(np.zeros((ticks, 3)), np.tile(np.eye(3), (ticks, 1, 1)), np.zeros(ticks),
+                                     np.zeros(ticks, dtype=np.int8))}
     return save_bundle(tmp_path / "bundle", SubskillClassifier(), {k: Discriminator(s) for k, s in DISCRIMINATORS.items()},
                        Normaliser(np.zeros(16), np.ones(16)), Normaliser(np.zeros(7), np.ones(7)), expert,
                        training={"seed": 0}, metrics={})

@@ -1,6 +1,6 @@
 """The model bundle: one folder with everything the online co-pilot needs, and its checked loader.
 
-Layout (``FORMAT_VERSION`` 1)::
+Layout (``FORMAT_VERSION`` 2)::
 
     manifest.json             format and package versions, sub-skill names, window, feature and
                               error names, normalisation statistics, thresholds and authority set,
@@ -9,7 +9,11 @@ Layout (``FORMAT_VERSION`` 1)::
     conditional.safetensors   Discriminator: MD-SC, [x, u] + one-hot sub-skill
     unconditioned.safetensors Discriminator: SD-SC, [x, u]
     reference.safetensors     Discriminator: ours, [x, u] + tracking error + one-hot sub-skill
-    expert.npz                per task T: T_mean (T, 3), T_cov (T, 3, 3), T_yaw (T,)
+    expert.npz                per task T: T_mean (T, 3), T_cov (T, 3, 3), T_yaw (T,), and
+                              T_subskill (T,), the task's designed sub-skill index per tick (its plan)
+
+Format 2 added ``T_subskill`` (format 1 had no plan); ``python -m trainer.bundle_plan FOLDER``
+upgrades a format-1 bundle in place without retraining.
 
 Loading never runs code: weights are safetensors, arrays are ``.npz`` read with
 ``allow_pickle=False``, the manifest is JSON. :func:`load_bundle` checks the format version,
@@ -48,11 +52,12 @@ __all__ = [
     "load_bundle", "save_bundle", "describe", "window_probabilities", "softmax",
 ]
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 DEFAULT_BUNDLE = Path(__file__).with_name("default_bundle")
 MANIFEST = "manifest.json"
 EXPERT_FILE = "expert.npz"
 CLASSIFIER_FILE = "classifier.safetensors"
+EXPERT_PARTS = ("mean", "cov", "yaw", "subskill")
 
 DISCRIMINATORS = {
     "conditional": DiscriminatorShape(FEATURE_DIM, len(SUBSKILLS)),
@@ -68,19 +73,24 @@ class BundleError(ValueError):
 
 @dataclass(frozen=True)
 class ExpertDistribution:
-    """One task's expert distribution per 50 Hz tick, as ``copilot.assist.mpc.Mpc`` takes it."""
+    """One task's expert distribution per 50 Hz tick, as ``copilot.assist.mpc.Mpc`` takes it, and its plan."""
 
     mean: np.ndarray  # (T, 3) m NED, mean position of the expert runs
     cov: np.ndarray  # (T, 3, 3) m^2, their covariance, eigenvalues clipped
     yaw: np.ndarray  # (T,) rad, circular mean heading
+    subskill: np.ndarray  # (T,) int, the task's designed sub-skill (index into SUBSKILLS) at each tick
 
     def __post_init__(self):
         t = len(self.mean)
-        if self.mean.shape != (t, 3) or self.cov.shape != (t, 3, 3) or self.yaw.shape != (t,) or t == 0:
+        if (self.mean.shape != (t, 3) or self.cov.shape != (t, 3, 3) or self.yaw.shape != (t,)
+                or self.subskill.shape != (t,) or t == 0):
             raise BundleError(f"expert distribution shapes mean {self.mean.shape}, cov {self.cov.shape}, "
-                              f"yaw {self.yaw.shape}: expected (T, 3), (T, 3, 3), (T,) with T >= 1")
+                              f"yaw {self.yaw.shape}, subskill {self.subskill.shape}: "
+                              "expected (T, 3), (T, 3, 3), (T,), (T,) with T >= 1")
         if not all(np.all(np.isfinite(a)) for a in (self.mean, self.cov, self.yaw)):
             raise BundleError("expert distribution holds non-finite values")
+        if self.subskill.dtype.kind not in "iu" or not np.all((0 <= self.subskill) & (self.subskill < len(SUBSKILLS))):
+            raise BundleError(f"expert plan must hold integer sub-skill indices in [0, {len(SUBSKILLS)})")
 
 
 @dataclass
@@ -234,9 +244,7 @@ def save_bundle(folder: str | Path, classifier, discriminators: dict, features: 
     tensors.update({f"{name}.safetensors": d.state_dict() for name, d in discriminators.items()})
     for name, state in tensors.items():
         save_file({k: v.detach().contiguous() for k, v in state.items()}, str(folder / name))
-    np.savez_compressed(folder / EXPERT_FILE, **{f"{task}_{part}": getattr(dist, part)
-                                                 for task, dist in expert.items() for part in ("mean", "cov", "yaw")})
-    files = sorted([*tensors, EXPERT_FILE])
+    save_expert(folder / EXPERT_FILE, expert)
     manifest = {
         "format_version": FORMAT_VERSION,
         "package_version": package_version(),
@@ -252,10 +260,21 @@ def save_bundle(folder: str | Path, classifier, discriminators: dict, features: 
         "tasks": sorted(expert),
         "training": training,
         "metrics": metrics,
-        "files": {name: _sha256(folder / name) for name in files},
     }
-    (folder / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
+    write_manifest(folder, manifest, [*tensors, EXPERT_FILE])
     return folder
+
+
+def save_expert(path: Path, expert: dict[str, ExpertDistribution]) -> None:
+    """Write ``expert.npz``: each task's distribution and plan (``EXPERT_PARTS``)."""
+    np.savez_compressed(path, **{f"{task}_{part}": getattr(dist, part)
+                                 for task, dist in expert.items() for part in EXPERT_PARTS})
+
+
+def write_manifest(folder: Path, manifest: dict, files: list[str]) -> None:
+    """Write ``manifest`` into ``folder`` with the sha256 of each of ``files``."""
+    manifest = {**manifest, "files": {name: _sha256(folder / name) for name in sorted(files)}}
+    (folder / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
 
 
 def describe(bundle: Bundle) -> str:
@@ -280,7 +299,7 @@ def _expect(manifest: dict, key: str, expected) -> None:
         raise BundleError(f"manifest {key!r} is {manifest.get(key)!r}; this package expects {expected!r}")
 
 
-def read_manifest(folder: str | Path) -> dict:
+def read_manifest(folder: str | Path, format_version: int = FORMAT_VERSION) -> dict:
     """The manifest of a bundle folder, with its format checked (not yet its files)."""
     path = Path(folder) / MANIFEST
     if not path.is_file():
@@ -291,7 +310,7 @@ def read_manifest(folder: str | Path) -> dict:
         raise BundleError(f"{path}: not valid JSON ({error})") from None
     if not isinstance(manifest, dict):
         raise BundleError(f"{path}: expected a JSON object")
-    _expect(manifest, "format_version", FORMAT_VERSION)
+    _expect(manifest, "format_version", format_version)
     _expect(manifest, "subskills", list(SUBSKILLS))
     _expect(manifest, "window", WINDOW)
     _expect(manifest, "features", list(FEATURE_NAMES))
@@ -332,7 +351,8 @@ def _load_expert(path: Path, tasks: list[str]) -> dict[str, ExpertDistribution]:
     try:
         with np.load(path, allow_pickle=False) as arrays:
             return {task: ExpertDistribution(*(np.asarray(arrays[f"{task}_{part}"], dtype=np.float64)
-                                               for part in ("mean", "cov", "yaw"))) for task in tasks}
+                                               for part in ("mean", "cov", "yaw")), arrays[f"{task}_subskill"])
+                    for task in tasks}
     except KeyError as error:
         raise BundleError(f"{path}: missing array {error}") from None
     except (OSError, ValueError) as error:
