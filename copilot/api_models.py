@@ -12,7 +12,7 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from copilot.conventions import MODES, SUBSKILLS, TASKS
-from copilot.skills.decision import REFERENCE_MODE
+from copilot.skills.decision import PLAN_MODE, REFERENCE_MODE
 
 __all__ = ["MAX_BODY", "MAX_MESSAGE", "NO_TASK", "NO_TRAINEE", "REFUSALS", "ModeReply", "ModeRequest", "ProgressReply",
            "SessionReply", "SessionRequest", "SessionView", "SkillsReply", "TaskPathReply", "TraineesReply",
@@ -37,7 +37,7 @@ class ModeRequest(BaseModel):
     """``PUT /mode``: one of the named modes, or ``fixed:ALPHA``."""
 
     model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra={"examples": [{"mode": "sd-sc"}]})
-    mode: Literal[(*MODES, REFERENCE_MODE)] | Annotated[str, Field(pattern=FIXED_MODE)]
+    mode: Literal[(*MODES, REFERENCE_MODE, PLAN_MODE)] | Annotated[str, Field(pattern=FIXED_MODE)]
 
 
 class Reply(BaseModel):

@@ -584,8 +584,8 @@ def _proxy_options(parser, default_task: str | None = None) -> None:
                          "accept a replayed frame (default: beside --pilot-key, as KEY.streams)")
     copilot = parser.add_argument_group("co-pilot")
     copilot.add_argument("--mode", type=_mode, default="md-sc",
-                         help="nsc (no shared control), sd-sc, md-sc, md-sc-ref (reference-aware D) or "
-                         "fixed:ALPHA (default: md-sc)")
+                         help="nsc (no shared control), sd-sc, md-sc, md-sc-ref (reference-aware D), "
+                         "md-sc-plan (z from the session's task plan) or fixed:ALPHA (default: md-sc)")
     copilot.add_argument("--bundle", metavar="PATH", default=None,
                          help="model bundle folder (default: the one shipped in the package)")
     copilot.add_argument("--authority", choices=("paper", "smooth"), default="paper",

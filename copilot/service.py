@@ -31,7 +31,7 @@ DEFAULT_API = "127.0.0.1:8000"
 @dataclass
 class CopilotOptions:
     mode: str = "md-sc"
-    """nsc, sd-sc, md-sc, md-sc-ref or fixed:ALPHA."""
+    """nsc, sd-sc, md-sc, md-sc-ref, md-sc-plan or fixed:ALPHA."""
     bundle: Path | None = None
     """Model bundle folder (None: the default bundle shipped in the package)."""
     authority: str = "paper"

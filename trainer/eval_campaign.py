@@ -41,6 +41,8 @@ VARIANTS: dict[str, dict] = {
     "md-sc-smooth": {"mode": "md-sc", "authority": "smooth"},
     "md-sc-argmax": {"mode": "md-sc", "confidence": "argmax"},
     "md-sc-ref": {"mode": "md-sc-ref"},
+    "md-sc-plan": {"mode": "md-sc-plan"},
+    "md-sc-plan-1s": {"mode": "md-sc-plan", "plan_override_s": 1.0},
     "uncond-subskill": {"mode": "md-sc", "discriminator": "unconditioned", "memory": "subskill"},
     "cond-global": {"mode": "md-sc", "discriminator": "conditional", "memory": "global"},
 }
@@ -49,7 +51,8 @@ VARIANTS: dict[str, dict] = {
 
 ``uncond-subskill`` and ``cond-global`` are issue 11's ablations of where MD-SC's gain comes from:
 the unconditioned D with a score kept per sub-skill (z only picks the memory), and the
-conditional D with one global score."""
+conditional D with one global score. ``md-sc-plan`` takes z from the task's plan inside the
+session; ``md-sc-plan-1s`` the classifier's once it has disagreed with the plan for 1 s."""
 
 
 @dataclass(frozen=True)

@@ -151,7 +151,8 @@ def _uneven_section(name: str, records: Sequence[RunRecord], variants, out: Path
               "Error reduction against NSC @ mean assistance, per sub-skill. md-sc: the conditional D with a score "
               "per sub-skill; uncond-subskill: the unconditioned D with a score per sub-skill (z picks the memory); "
               "cond-global: the conditional D with one global score; sd-sc: the unconditioned D with one global "
-              "score; md-sc-ref: the reference-aware conditional D.", "",
+              "score; md-sc-ref: the reference-aware conditional D; md-sc-plan: md-sc with z from the task's plan "
+              "(md-sc-plan-1s: the classifier's z once it has disagreed with the plan for 1 s).", "",
               format_reductions(table2(mine, variants)), ""]
     weak = {p: next(r.job.profile.weak_subskills for r in mine if r.job.profile.name == p)
             for p in dict.fromkeys(r.job.profile.name for r in mine)}
@@ -193,7 +194,8 @@ def _paired_section(summaries: Sequence[Summary], variants: Sequence[str]) -> li
              "mean per-run difference in error and in assistance with its 95% bootstrap CI over runs "
              f"({RESAMPLES:,} resamples, seed {BOOTSTRAP_SEED}) and the Wilcoxon signed-rank p-value. Bold: the CI "
              "excludes 0.", ""]
-    for a, b in (("md-sc", "sd-sc"), ("md-sc-smooth", "md-sc"), ("md-sc-ref", "md-sc")):
+    for a, b in (("md-sc", "sd-sc"), ("md-sc-smooth", "md-sc"), ("md-sc-ref", "md-sc"), ("md-sc-plan", "md-sc"),
+                 ("md-sc-plan-1s", "md-sc-plan")):
         if {a, b} <= set(variants):
             lines += ["- " + stated_differences(compare(summaries, a, b), a, b)]
     return lines + ["", format_paired(summaries, variants), ""]

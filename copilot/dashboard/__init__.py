@@ -17,6 +17,7 @@ from starlette.responses import FileResponse, JSONResponse
 from starlette.staticfiles import StaticFiles
 
 from copilot.conventions import DT, MODES, SCORE_THRESHOLDS, SUBSKILLS
+from copilot.skills.decision import PLAN_MODE
 
 __all__ = ["PAGES", "STATIC", "add_pages", "is_public"]
 
@@ -33,7 +34,7 @@ PAGE_HEADERS = {  # scripts and styles only from the co-pilot itself; not framed
     "Cache-Control": "no-cache",
 }
 
-CONVENTIONS = {"subskills": SUBSKILLS, "score_thresholds": SCORE_THRESHOLDS, "modes": MODES, "tick_s": DT}
+CONVENTIONS = {"subskills": SUBSKILLS, "score_thresholds": SCORE_THRESHOLDS, "modes": (*MODES, PLAN_MODE), "tick_s": DT}
 
 
 def is_public(path: str) -> bool:

@@ -10,15 +10,17 @@ in real time, at a sped-up simulator's rate or replaying a dataset; ``now`` only
 2. the session clock advances (``session.py``); without an active session alpha is 1;
 3. once the classifier has seen ``min_window`` ticks (1 s), it gives p(z | window) and
    z = argmax, every tick (a few LSTM steps each, not the whole window); before that there
-   is no z and no MD-SC score, so alpha stays 1;
+   is no z and no MD-SC score, so alpha stays 1. In ``md-sc-plan`` inside a session z is the
+   task's designed sub-skill at tick k (the bundle's plan), or the classifier's once it has
+   disagreed for ``plan_override_s`` (``plan.py``); outside a session it is md-sc;
 4. the score path, two orthogonal choices (``DecisionConfig.discriminator`` and ``memory``,
    by default the mode's preset, ``PRESETS``): a discriminator scores the tick (conditional:
    under each sub-skill; unconditioned; reference: conditional on the tracking error, inside a
    session, else the conditional one stands in) and its output is smoothed into a memory
    (``scores.py``: subskill, one score per sub-skill under the confidence rule, z picking
    which; or global, one score: D itself if unconditioned, else D under z). sd-sc is
-   unconditioned + global (the paper's SD-SC), md-sc conditional + subskill, md-sc-ref
-   reference + subskill; the other two pairs are evaluation's ablations. Each path keeps its
+   unconditioned + global (the paper's SD-SC), md-sc and md-sc-plan conditional + subskill,
+   md-sc-ref reference + subskill; the other two pairs are evaluation's ablations. Each path keeps its
    own memory, so a mode switched back to resumes its scores;
 5. alpha: ``nsc`` 1; ``fixed:A`` A; else the authority mapping of the path's score (z's score
    under subskill memory, the global one under global);
@@ -55,24 +57,26 @@ from copilot.conventions import DT, MODES, SUBSKILLS
 from copilot.skills.authority import AUTHORITIES
 from copilot.skills.blend import VehicleSpec, blend
 from copilot.skills.features import tracking_error
+from copilot.skills.plan import PlannedSubskill
 from copilot.skills.scores import ScoreConfig, SmoothedScore, SubskillScores
 from copilot.skills.session import Session, Sessions
 
-__all__ = ["ALL_MODES", "Decision", "DecisionConfig", "DecisionCore", "parse_mode"]
+__all__ = ["ALL_MODES", "PLAN_MODE", "Decision", "DecisionConfig", "DecisionCore", "parse_mode"]
 
 REFERENCE_MODE = "md-sc-ref"
-ALL_MODES = (*MODES, REFERENCE_MODE, "fixed:ALPHA")
-"""Modes ``--mode`` takes: the paper's three, the reference-aware one, and a fixed alpha."""
+PLAN_MODE = "md-sc-plan"
+ALL_MODES = (*MODES, REFERENCE_MODE, PLAN_MODE, "fixed:ALPHA")
+"""Modes ``--mode`` takes: the paper's three, the reference-aware one, the plan-conditioned one, a fixed alpha."""
 DISCRIMINATORS = ("conditional", "unconditioned", "reference")
 MEMORIES = ("subskill", "global")
 PRESETS = {"sd-sc": ("unconditioned", "global"), "md-sc": ("conditional", "subskill"),
-           REFERENCE_MODE: ("reference", "subskill")}
+           REFERENCE_MODE: ("reference", "subskill"), PLAN_MODE: ("conditional", "subskill")}
 """Each scoring mode's (discriminator, memory); nsc and fixed:ALPHA score as md-sc."""
 
 
 def parse_mode(text: str) -> str:
     """``text`` as a mode name (``fixed:0.50`` normalised), or ValueError saying what is allowed."""
-    if text in MODES or text == REFERENCE_MODE:
+    if text in MODES or text in (REFERENCE_MODE, PLAN_MODE):
         return text
     if text.startswith("fixed:"):
         try:
@@ -87,7 +91,7 @@ def parse_mode(text: str) -> str:
 @dataclass(frozen=True)
 class DecisionConfig:
     mode: str = "md-sc"
-    """nsc, sd-sc, md-sc, md-sc-ref or fixed:ALPHA."""
+    """nsc, sd-sc, md-sc, md-sc-ref, md-sc-plan or fixed:ALPHA."""
     authority: str = "paper"
     """paper (the step mapping) or smooth (hysteresis, dwell, slew); evaluation picks the default."""
     scores: ScoreConfig = ScoreConfig()
@@ -104,6 +108,8 @@ class DecisionConfig:
     """conditional, unconditioned or reference; None: the mode's preset (``PRESETS``)."""
     memory: str | None = None
     """subskill (one smoothed score per sub-skill, z picks which) or global (one); None: the preset."""
+    plan_override_s: float | None = None
+    """md-sc-plan: s the classifier must disagree with the plan before its z is used; None: the plan always."""
 
     def __post_init__(self):
         object.__setattr__(self, "mode", parse_mode(self.mode))
@@ -124,7 +130,7 @@ class Decision:
     u_a: np.ndarray | None
     alpha: float
     subskill: str | None
-    confidence: float | None  # the classifier's probability of ``subskill``
+    confidence: float | None  # the probability of ``subskill`` the scores used (1 for the plan's)
     scores: tuple[float | None, ...]  # smoothed score per sub-skill (reference-aware ones in md-sc-ref)
     score: float | None  # the score alpha came from
     mode: str
@@ -158,6 +164,7 @@ class DecisionCore:
         self.references = {task: reference_of(e) for task, e in expert.items()}
         self.sessions = Sessions({task: e.mean for task, e in expert.items()}, config.start_radius)
         self.classifier = classifier or (None if bundle is None else bundle.streaming(config.min_window))
+        self.plan = PlannedSubskill(config.plan_override_s)
         self._memories: dict[tuple[str, str], SubskillScores | SmoothedScore] = {}  # by score path
         mapping = {} if bundle is None else {"thresholds": tuple(bundle.manifest["score_thresholds"]),
                                               "levels": tuple(bundle.manifest["authority_levels"])}
@@ -196,6 +203,7 @@ class DecisionCore:
         session = self.sessions.arm(task, trainee, immediate)
         self.mpcs[task].reset()
         self.authority.reset()
+        self.plan.reset()
         return session
 
     def stop_session(self) -> None:
@@ -265,6 +273,9 @@ class DecisionCore:
         if bundle is None:
             return None, None, (None,) * len(SUBSKILLS)
         probs = self._probs = self.classifier.push(x, u_h)
+        if self._mode == PLAN_MODE and session is not None:
+            planned = int(bundle.expert[session.task].subskill[min(session.k, session.length - 1)])
+            probs = self._probs = self.plan.probs(planned, probs)
         discriminator, memory = path = self.score_path(session)
         if discriminator == "unconditioned":
             d = np.full(len(SUBSKILLS), bundle.score_unconditioned(x, u_h))
