@@ -144,6 +144,7 @@ def test_a_real_uvicorn_server_answers_every_route(bundle):
     with ServerThread(CopilotState(stepped(bundle))) as server, httpx.Client(base_url=server.url) as client:
         skills = client.get("/skills").json()
         assert skills["mode"] == "fixed:0.5" and skills["session"]["task"] == "C"
+        assert client.put("/mode", json={"mode": "md-sc-plan"}).json()["mode"] == "md-sc-plan"
         assert client.put("/mode", json={"mode": "sd-sc"}).json()["mode"] == "sd-sc"
         bad = client.put("/mode", json={"mode": "autopilot"})  # outside the schema's enum: 422, naming the modes
         assert bad.status_code == 422 and "'md-sc'" in bad.json()["detail"][0]["msg"]

@@ -2,6 +2,7 @@
 
 import hashlib
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,8 @@ from copilot.skills.bundle import (
 from copilot.skills.features import Normaliser
 from copilot.skills.models import Discriminator, DiscriminatorShape, SubskillClassifier
 from sim.dynamics import MultirotorParams
+from sim.tasks import get_task
+from trainer.bundle_plan import add_plans
 from trainer.skill_metrics import window_predictions
 from trainer.train_skills import SkillsConfig, training_manifest
 
@@ -111,7 +114,50 @@ def test_a_corrupt_file_is_rejected_by_its_hash(folder):
 
 def test_another_format_version_is_rejected(folder):
     rewrite_manifest(folder, format_version=FORMAT_VERSION + 1)
-    with pytest.raises(BundleError, match="'format_version' is 2; this package expects 1"):
+    with pytest.raises(BundleError, match=f"'format_version' is {FORMAT_VERSION + 1}; this package expects {FORMAT_VERSION}"):
+        load_bundle(folder)
+
+
+def strip_plans(folder, tasks):
+    """Make ``folder`` a format-1 bundle: expert.npz without the plans, the manifest rehashed."""
+    with np.load(folder / "expert.npz") as arrays:
+        kept = {name: arrays[name] for name in arrays.files if not name.endswith("_subskill")}
+    np.savez_compressed(folder / "expert.npz", **kept)
+    manifest = json.loads((folder / "manifest.json").read_text())
+    manifest["files"]["expert.npz"] = hashlib.sha256((folder / "expert.npz").read_bytes()).hexdigest()
+    rewrite_manifest(folder, format_version=1, files=manifest["files"], tasks=tasks)
+
+
+def test_a_format_1_bundle_is_upgraded_with_the_task_plans_without_retraining(tmp_path):
+    folder = Path(shutil.copytree(DEFAULT_BUNDLE, tmp_path / "old"))
+    strip_plans(folder, ["A", "B", "C"])
+    with pytest.raises(BundleError, match="'format_version' is 1; this package expects 2"):
+        load_bundle(folder)
+    weights = {name: (folder / name).read_bytes() for name in ("classifier.safetensors", "conditional.safetensors")}
+    upgraded = load_bundle(add_plans(folder))
+    for task in "ABC":
+        np.testing.assert_array_equal(upgraded.expert[task].subskill, get_task(task).subskill)
+        np.testing.assert_array_equal(upgraded.expert[task].mean, load_bundle().expert[task].mean)
+    assert all((folder / name).read_bytes() == data for name, data in weights.items())
+
+
+def test_a_bundle_of_other_tasks_is_not_given_today_s_plans(folder):
+    strip_plans(folder, ["A"])
+    with pytest.raises(BundleError, match="task A has 2476 ticks, the bundle's expert distribution 60"):
+        add_plans(folder)
+
+
+@pytest.mark.parametrize("plan, problem", [(np.full(60, 5, np.int8), "indices in \\[0, 5\\)"),
+                                           (np.zeros(60), "integer sub-skill indices"),
+                                           (np.zeros(59, np.int8), "subskill \\(59,\\)")])
+def test_a_bad_plan_is_rejected(folder, plan, problem):
+    with np.load(folder / "expert.npz") as arrays:
+        kept = {name: arrays[name] for name in arrays.files}
+    np.savez_compressed(folder / "expert.npz", **{**kept, "A_subskill": plan})
+    manifest = json.loads((folder / "manifest.json").read_text())
+    manifest["files"]["expert.npz"] = hashlib.sha256((folder / "expert.npz").read_bytes()).hexdigest()
+    rewrite_manifest(folder, files=manifest["files"])
+    with pytest.raises(BundleError, match=problem):
         load_bundle(folder)
 
 
@@ -159,7 +205,7 @@ def test_not_a_bundle(tmp_path):
 def test_bundle_show_prints_the_manifest_and_metrics(capsys):
     assert cli_main(["bundle", "show", str(DEFAULT_BUNDLE)]) == 0
     out = capsys.readouterr().out
-    assert "bundle format 1" in out and "held-out pilots" in out and "classifier, held-out pilots" in out
+    assert f"bundle format {FORMAT_VERSION}" in out and "held-out pilots" in out and "classifier, held-out pilots" in out
 
 
 def test_bundle_show_reports_a_bad_bundle_without_a_traceback(folder, capsys):

@@ -55,19 +55,20 @@ def test_table2_reports_runs_reductions_and_assistance():
 def test_a_tiny_campaign_writes_the_report_and_results(tmp_path):
     config = EvalConfig(out=tmp_path, tasks=("A",), runs=dict.fromkeys(("progressive", "uneven", "confusable",
                                                                          "expert"), 1),
-                        levels=(1, 10), variants=("nsc", "sd-sc", "md-sc"), workers=1, progress=False,
+                        levels=(1, 10), variants=("nsc", "sd-sc", "md-sc", "md-sc-plan"), workers=1,
+                        progress=False,
                         fig4=("A", "uneven-2", 0))
     report = evaluate(config)
     text = report.read_text()
     for heading in ("paper Fig. 3", "paper Table 2", "paper Fig. 4", "switches per minute", "## confusable",
                     "MD-SC - SD-SC error, m [95% CI]", "Paired differences", "md-sc - sd-sc |", "Targeting",
-                    "| md-sc | confusable-2 | hover |"):
+                    "| md-sc | confusable-2 | hover |", "md-sc-plan - md-sc |", "| md-sc-plan | confusable-2 | hover |"):
         assert heading in text
     for figure in ("progressive_fig3.png", "uneven_fig4.png", "uneven_assistance.png", "confusable_assistance.png"):
         assert (tmp_path / figure).stat().st_size > 10_000
     runs = pq.read_table(tmp_path / "runs.parquet").to_pydict()
-    # progressive 2 levels x 2 variants, uneven 3 pilots x 3, confusable 5 x 3, the expert level 6 x NSC
-    assert len(runs["run"]) == 2 * 2 + 3 * 3 + 5 * 3 + 6
+    # progressive 2 levels x 2 variants, uneven 3 pilots x 4, confusable 5 x 4, the expert level 6 x NSC
+    assert len(runs["run"]) == 2 * 2 + 3 * 4 + 5 * 4 + 6
     ticks = pq.read_table(tmp_path / "ticks.parquet", columns=["alpha"])
     assert ticks.num_rows == len(runs["run"]) * len(get_task("A"))
     # The report rebuilt from the stored results, without flying, says the same.
