@@ -37,7 +37,7 @@ GO_BUTTON = 1  # MANUAL_CONTROL buttons bit 0, the gamepad's button 1: starts th
 @dataclass
 class CopilotOptions:
     mode: str = "md-sc"
-    """nsc, sd-sc, md-sc, md-sc-ref or fixed:ALPHA."""
+    """nsc, sd-sc, md-sc, md-sc-ref, md-sc-plan or fixed:ALPHA."""
     bundle: Path | None = None
     """Model bundle folder (None: the default bundle shipped in the package)."""
     authority: str = "paper"
