@@ -165,7 +165,7 @@ def proxy_latency(seconds: float, cpu: int, bundle_path) -> None:
         pilot, vehicle = udp_socket(), udp_socket()
         stop = threading.Event()
 
-        def telemetry():
+        def telemetry(stop=stop, vehicle=vehicle, vehicle_port=vehicle_port):
             car = mavlink2.MAVLink(None, 1, 1)
             k = 0
             while not stop.is_set():

@@ -27,6 +27,8 @@ from sim.dynamics import DT, MultirotorParams, hover_state, step
 from copilot.rotations import quaternion_from_euler
 from sim.vehicle import Vehicle
 
+from figures import Figures  # bench/figures.py: the printed figures, kept for the docs
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -63,7 +65,6 @@ def cpu_seconds(pid: int) -> float:
 
 IDLE_LOOP = """
 import asyncio
-from figures import Figures  # bench/figures.py: the printed figures, kept for the docs
 async def main():
     while True:
         await asyncio.sleep(0.02)

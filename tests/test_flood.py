@@ -89,7 +89,7 @@ def test_a_flooding_peer_is_dropped_and_counted_while_another_peers_frames_flow(
             flooder.sendto(b"", to)
             pilot.sendto(command, to)
             # each round read before the next: a kernel capped at 208 KiB (~500 datagrams) loses nothing
-            wait_for(lambda: sum(s.datagrams for s in table.peers.values()) == 62 * (k + 1))
+            wait_for(lambda k=k: sum(s.datagrams for s in table.peers.values()) == 62 * (k + 1))
         got, parser = [], FrameParser(datagram=True)
         while len([raw for raw in got if raw in commands]) < len(commands):
             got += [f.raw for f in parser.feed(vehicle.recv(65536)) if isinstance(f, Frame)]

@@ -350,7 +350,7 @@ def learn(expert: Sequence[Run], config: LabelConfig, hsmm: HSMMConfig) -> Skill
     for seed in range(config.seed, config.seed + config.chains):
         started = time.perf_counter()
 
-        def report(sweep, loglik, sampler):
+        def report(sweep, loglik, sampler, started=started):
             if config.trace_every and (sweep + 1) % config.trace_every == 0:
                 print(f"  sweep {sweep + 1:4d}   log-likelihood/obs {loglik / frames:9.4f}   states used "
                       f"{len(np.unique(sampler.states)):2d}   {time.perf_counter() - started:6.1f} s", flush=True)

@@ -287,7 +287,7 @@ def describe(bundle: Bundle) -> str:
         f"features: {' '.join(m['features'])}; errors: {' '.join(m['errors'])}",
         f"thresholds {m['score_thresholds']}, authority levels {m['authority_levels']}",
         f"models: {models}",
-        f"expert distributions: " + ", ".join(f"{t} ({len(d.mean)} ticks)" for t, d in bundle.expert.items()),
+        "expert distributions: " + ", ".join(f"{t} ({len(d.mean)} ticks)" for t, d in bundle.expert.items()),
         f"training: {json.dumps(m.get('training', {}))}",
         "files: " + ", ".join(f"{name} {digest[:12]}" for name, digest in m["files"].items()),
     ]
