@@ -15,7 +15,7 @@ assist, one udpin pilot link and one udpin vehicle link; this process plays pilo
   datagrams or malformed frames (valid ones bit-flipped or cut short). Added latency = the
   frame's one-way time minus the quiet baseline's median, both measured in this run.
 
-Targets (issue 12): burst delivery >= 95% where the kernel grants the buffer asked for;
+Targets: burst delivery >= 95% where the kernel grants the buffer asked for;
 p99 added latency <= 2 ms under each kind of junk.
 
     .venv/bin/python bench/flood.py [--seconds 5] [--junk-rate 100000] [--policy fifo]

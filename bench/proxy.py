@@ -13,7 +13,7 @@ pass-through assist; this process plays pilot and vehicle on raw UDP sockets.
 Latency is measured twice: under normal scheduling, and with the proxy at SCHED_FIFO (where
 permitted), which stands for a core of its own on a machine whose CPUs other jobs share.
 
-Targets (issue 3): p99 added latency < 1 ms; >= 20,000 frames/s without loss.
+Targets: p99 added latency < 1 ms; >= 20,000 frames/s without loss.
 
     .venv/bin/python bench/proxy.py [--seconds 6]
 """

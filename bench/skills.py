@@ -1,6 +1,6 @@
 """Skill-model inference latency and training throughput, on the shipped bundle by default.
 
-Targets (issue 9), one core: a classifier call on one 150-tick window p99 <= 2 ms; one
+Targets, one core: a classifier call on one 150-tick window p99 <= 2 ms; one
 discriminator tick p99 <= 0.2 ms. A call is the whole bundle method (normalisation, the model,
 the softmax or sigmoid). Both clocks are printed: ``cpu`` is the thread's CPU time (what a call
 costs a core), ``wall`` the elapsed time, which on a shared machine also counts the time other

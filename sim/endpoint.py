@@ -8,7 +8,7 @@ every peer heard recently, ``udpout`` sends to a listener (how PX4 SITL reaches 
 Every frame the vehicle emits goes out on every link; on UDP a tick's frames share datagrams
 (up to 1472 bytes), as PX4's do. The clock is the vehicle's simulated time: real time times
 ``speed`` by default (50 Hz ticks, so ``speed=10`` flies ten seconds a second). With ``lockstep`` the pilot drives it instead: each
-SET_ATTITUDE_TARGET (or, in a manual mode, each MANUAL_CONTROL) advances exactly one 20 ms tick (``design.md``: one tick = one
+SET_ATTITUDE_TARGET (or, in a manual mode, each MANUAL_CONTROL) advances exactly one 20 ms tick (docs/architecture.md: one tick = one
 pilot command), which makes scripted flights fast and deterministic; when no setpoint
 has come for ``LOCKSTEP_IDLE`` wall seconds the clock runs free again, so heartbeats,
 commands and the offboard failsafe carry on while the pilot is away.

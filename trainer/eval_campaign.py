@@ -49,7 +49,7 @@ VARIANTS: dict[str, dict] = {
 """Decision-core configurations by name: DecisionConfig fields, ``confidence`` for its ScoreConfig,
 ``tuning`` for fields of the authority mapping (candidates of ``bench/authority.py``).
 
-``uncond-subskill`` and ``cond-global`` are issue 11's ablations of where MD-SC's gain comes from:
+``uncond-subskill`` and ``cond-global`` are the ablations of where MD-SC's gain comes from:
 the unconditioned D with a score kept per sub-skill (z only picks the memory), and the
 conditional D with one global score. ``md-sc-plan`` takes z from the task's plan inside the
 session; ``md-sc-plan-1s`` the classifier's once it has disagreed with the plan for 1 s."""

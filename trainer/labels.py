@@ -13,7 +13,7 @@
    block mean (50 Hz -> 5 Hz) so segment durations fit a short duration truncation. The hand
    noise wanders on 0.3-2 s while sub-skills last seconds: the 1 s mean removes much of it
    and keeps the segment edges (1.5 s: expert slow-stop recall +4 points, hover -6).
-   Measured on the issue-8 datasets, seed 0, Gamma(15, 1) duration prior, unweighted
+   Measured on the shipped datasets, seed 0, Gamma(15, 1) duration prior, unweighted
    labelling: ``vn, ve`` (and ``along_accel``) gave experts 90.1% with slow-stop recall 60%,
    the heading frame 93.8% / 70%; the default Gamma(30, 1) prior (mean 6 s), weighted
    labelling (step 3), 92.7% / 81%.
@@ -47,7 +47,7 @@
    evaluation only). A state no expert frame takes is named after the nearest named state
    mean. Several states may share a name (strafes in different directions, say).
 5. Agreement: the share of frames whose named label equals the designed sub-skill, per
-   dataset, task and sub-skill (issue 8's targets: expert >= 92%, novice >= 85%, every
+   dataset, task and sub-skill (targets: expert >= 92%, novice >= 85%, every
    recall >= 80%).
 
 Paper III.B picks the Poisson duration hyperparameters by a constrained model selection on

@@ -1,4 +1,4 @@
-"""The skill models' figures as a printed table, each marked against the issue's target."""
+"""The skill models' figures as a printed table, each marked against its target."""
 
 from __future__ import annotations
 

@@ -21,7 +21,7 @@ the condensed form has a dense 120 x 120 ``H = 2 (S^u^T Q S^u + R~)`` to rebuild
 ``bench/mpc.py`` measures both on the same states (``prediction_matrices`` builds eqs. 15-16
 for that and for the tests' independent solve), with the same OSQP settings (the best ones
 for either form): the sparse form is 2.6x faster at p50 and 2.2x at p99 while tracking,
-3x at p50 and 1.2x at p99 when saturated, close to the issue's 2.5x.
+3x at p50 and 1.2x at p99 when saturated, close to the 2.5x asked for.
 
 Numerics. Positions are measured from the vehicle's current position (the dynamics are
 translation invariant), so the QP's numbers stay small wherever the vehicle is, and the

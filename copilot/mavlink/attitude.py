@@ -6,7 +6,7 @@ to change survives, including the MAVLink 2 extension ``thrust_body`` and type_m
 that pymavlink 2.4.50's dialect lacks (a decode + re-encode there silently drops them).
 Header bytes (sequence, source ids) are kept; a signed frame is re-signed with the key.
 
-Channel conventions (design.md: radians, thrust normalised 0..1 by the vehicle's max thrust):
+Channel conventions (docs/architecture.md: radians, thrust normalised 0..1 by the vehicle's max thrust):
 
 * roll and pitch come from the quaternion (ZYX Euler angles); encoding keeps its yaw;
 * yaw rate is ``body_yaw_rate``. When the type_mask says to ignore it (MAVSDK's

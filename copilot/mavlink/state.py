@@ -1,6 +1,6 @@
 """The vehicle's state estimate x_k, kept up to date from its telemetry frames.
 
-    x = [p_n, p_e, p_d, v_n, v_e, v_d, roll, pitch, yaw, p, q, r]   (design.md, SI, NED/FRD)
+    x = [p_n, p_e, p_d, v_n, v_e, v_d, roll, pitch, yaw, p, q, r]   (docs/architecture.md: SI, NED/FRD)
 
 ``LOCAL_POSITION_NED`` gives position and velocity, ``ATTITUDE`` the Euler angles and body
 rates, the autopilot's ``HEARTBEAT`` whether it is armed and its mode (a co-pilot session

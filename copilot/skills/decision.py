@@ -1,4 +1,4 @@
-"""The decision core: one 50 Hz tick of (time, x, u_h) in, one ``Decision`` out (design.md, "one tick").
+"""The decision core: one 50 Hz tick of (time, x, u_h) in, one ``Decision`` out (docs/architecture.md, "One tick").
 
 The proxy drives it online (``copilot.skills.assist``); evaluation drives it offline, so what
 is evaluated is what ships. It is sans-IO: nothing blocks, nothing raises on input. Its clock
