@@ -5,6 +5,7 @@ Real parts: ``copilot demo``'s service (simulator, proxy, co-pilot, uvicorn API)
 ``copilot pilot`` as a subprocess over UDP. No script calls the API.
 """
 
+import re
 import socket
 import subprocess
 import sys
@@ -45,7 +46,7 @@ def test_a_novice_is_guided_to_the_start_counted_in_and_assisted_with_no_api_cal
         session = service.copilot.core.sessions.current
         decisions = list(service.decisions)
     assert flight.returncode == 0, "\n".join(output.splitlines()[-15:])
-    said = [line.split("vehicle: ", 1)[1].strip() for line in output.splitlines() if "vehicle: co-pilot: task" in line]
+    said = re.findall(r"co-pilot: task C.*", output)  # the co-pilot's messages, as the pilot logged them
     assert said[:5] == ["co-pilot: task C: fly to the start and hold", "co-pilot: task C in 3", "co-pilot: task C in 2",
                         "co-pilot: task C in 1", "co-pilot: task C: go"], said
     guided = [d for d in decisions if d.k is None and d.u is not None]

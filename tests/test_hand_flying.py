@@ -1,0 +1,70 @@
+"""A person's flight, scripted: ``copilot pilot --input manual`` sends what QGroundControl's joystick
+sends (MANUAL_CONTROL at 25 Hz, axes truncated to int16, throttle 0..1000, STABILIZED by
+MAV_CMD_DO_SET_MODE) to ``make demo``'s service over UDP, with the session ``make demo`` arms
+(task C) and no script calling the API.
+
+Real parts: ``copilot demo``'s service (simulator, proxy, co-pilot, uvicorn API) in a thread, with
+a tlog of every frame, and ``copilot pilot`` as a subprocess on 127.0.0.1.
+"""
+
+import re
+
+import numpy as np
+import pytest
+from bundles import trained_on_the_tasks
+from test_copilot_e2e import CopilotThread, options
+from test_session_flight import pilot
+
+from copilot.mavlink.manual_control import MANUAL_CONTROL
+from copilot.mavlink.tlog import read_tlog
+from copilot.proxy import ProxyConfig
+
+COPILOT = 191  # the co-pilot's own component: what it adds, it sends as itself
+
+
+def fly_by_hand(tmp_path, profile: str):
+    """(pilot output, the session's flown decisions, the tlog's MANUAL_CONTROL frames from the pilot)."""
+    tlog = tmp_path / "flight.tlog"
+    config = ProxyConfig(pilots=["udpin:127.0.0.1:0"], stats_every_s=0, tlog=tlog)
+    with CopilotThread(config, options(mode="md-sc", task="C"), builtin_vehicle=True, speed=2.0) as service:
+        with pilot(service, profile, "--input", "manual") as flight:
+            output = flight.communicate()[0]
+        decisions = list(service.decisions)
+    assert flight.returncode == 0, "\n".join(output.splitlines()[-15:])
+    sticks = [frame for _, frame in read_tlog(tlog) if frame.msgid == MANUAL_CONTROL and frame.compid != COPILOT]
+    return output, [d for d in decisions if d.k is not None], sticks
+
+
+def re_encoded(sticks) -> int:
+    """How many of the pilot's frames went to the vehicle changed: the proxy records each pilot frame as
+    it came and, right after, its re-encoding (same source and sequence number, other bytes)."""
+    return sum(1 for before, after in zip(sticks, sticks[1:])
+               if after.seq == before.seq and after.sysid == before.sysid and after.raw != before.raw)
+
+
+@pytest.mark.slow
+@trained_on_the_tasks
+def test_a_novice_on_sticks_is_armed_in_stabilized_guided_started_and_assisted(tmp_path):
+    output, flown, sticks = fly_by_hand(tmp_path, "novice-2")
+    said = re.findall(r"co-pilot: task C.*", output)
+    assert said[:5] == ["co-pilot: task C: fly to the start and hold", "co-pilot: task C in 3", "co-pilot: task C in 2",
+                        "co-pilot: task C in 1", "co-pilot: task C: go"], said
+    assert len(flown) > 4000 and {d.input for d in flown} == {"sticks"}
+    assert {d.vehicle_mode for d in flown} == {"stabilized"}
+    mean_alpha = float(np.mean([d.alpha for d in flown]))
+    assert mean_alpha < 0.7, mean_alpha
+    assert re_encoded(sticks) > 0.3 * len(sticks) / 2, "assisted sticks go out re-encoded"
+    print(output.splitlines()[-1], f"mean alpha {mean_alpha:.2f}")
+
+
+@pytest.mark.slow
+@trained_on_the_tasks
+def test_an_expert_on_sticks_is_left_alone_and_its_frames_go_out_byte_for_byte(tmp_path):
+    output, flown, sticks = fly_by_hand(tmp_path, "expert-1")
+    alpha = np.array([d.alpha for d in flown])
+    assert len(flown) > 4000 and np.mean(alpha == 1.0) >= 0.9, np.mean(alpha == 1.0)
+    # Each pilot frame is recorded as it came; only the ones the co-pilot blended are recorded again,
+    # changed. At alpha 1 nothing is: the re-encoded share is at most the share of assisted ticks.
+    originals = len(sticks) - re_encoded(sticks)
+    assert re_encoded(sticks) <= np.mean(alpha < 1.0) * originals + 5, (re_encoded(sticks), originals)
+    print(output.splitlines()[-1], f"alpha 1 in {100 * np.mean(alpha == 1.0):.0f}% of ticks")
