@@ -53,7 +53,10 @@ def image_args():
 
 
 def makefile_torch_pin() -> str:
-    return re.search(r"pip install .*?(torch==[\w.]+)", (REPO / "Makefile").read_text()).group(1)
+    """The Makefile's torch pin (``TORCH ?= ...``), checked to come from the same CPU index as the image's."""
+    makefile = (REPO / "Makefile").read_text()
+    assert re.search(r"^TORCH_CPU_INDEX \?= (\S+)$", makefile, re.M).group(1) == CPU_INDEX
+    return "torch==" + re.search(r"^TORCH \?= (\S+)$", makefile, re.M).group(1)
 
 
 def test_dockerfile_lints_clean_with_hadolint():
