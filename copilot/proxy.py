@@ -42,6 +42,7 @@ from typing import Protocol
 
 import numpy as np
 
+from copilot import vehicle_defaults
 from copilot.links import MAX_TCP_CONNECTIONS, PX4_SITL_PEERS, UDP_RECEIVE_BUFFER, Link, open_link
 from copilot.peers import Budget, peer_stats
 from copilot.mavlink.core import ProxyCore, Tick, Transmit
@@ -58,7 +59,7 @@ log = logging.getLogger(__name__)
 # flowing before any pilot speaks: `copilot sim --link udpout:127.0.0.1:14580` sends here.
 DEFAULT_PILOTS = PX4_SITL_PEERS
 DEFAULT_VEHICLE = "udpin:127.0.0.1:14580"
-DEFAULT_MAX_THRUST = 2.0 * 1.5 * 9.81  # N, the built-in simulator's default vehicle
+DEFAULT_MAX_THRUST = vehicle_defaults.MAX_THRUST  # N, the built-in simulator's default vehicle
 
 
 class Assist(Protocol):

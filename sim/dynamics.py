@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from copilot import vehicle_defaults as vehicle
 from copilot.conventions import CONTROL_DIM, DT, STATE_DIM  # the 50 Hz outer rate of the simulator and the co-pilot
 
 __all__ = [
@@ -69,12 +70,12 @@ class NonFiniteInputError(ValueError):
 class MultirotorParams:
     """Physical and inner-loop parameters of a quadrotor (defaults: a 1.5 kg, 2:1 T/W frame)."""
 
-    mass: float = 1.5  # kg
-    gravity: float = 9.81  # m/s^2, along +z (down)
-    max_thrust: float = 2.0 * 1.5 * 9.81  # N; hover thrust = m g = 0.5 max_thrust
-    max_tilt: float = np.radians(35.0)  # rad, limit on roll and pitch (commands and state)
+    mass: float = vehicle.MASS  # kg
+    gravity: float = vehicle.GRAVITY  # m/s^2, along +z (down)
+    max_thrust: float = vehicle.MAX_THRUST  # N; hover thrust = m g = 0.5 max_thrust
+    max_tilt: float = vehicle.MAX_TILT  # rad, limit on roll and pitch (commands and state)
     max_tilt_rate: float = np.radians(220.0)  # rad/s, roll/pitch rate limit (PX4 MC_ROLLRATE_MAX)
-    max_yaw_rate: float = np.radians(200.0)  # rad/s, heading rate limit (PX4 MC_YAWRATE_MAX)
+    max_yaw_rate: float = vehicle.MAX_YAW_RATE  # rad/s, heading rate limit (PX4 MC_YAWRATE_MAX)
     attitude_wn: float = 14.0  # rad/s, natural frequency of the roll/pitch response
     attitude_zeta: float = 0.9  # damping ratio of the roll/pitch response
     tau_yaw: float = 0.12  # s, time constant of the heading-rate response

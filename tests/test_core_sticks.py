@@ -15,7 +15,7 @@ from copilot.mavlink.manual_control import read_axes
 from copilot.mavlink.stick_codec import Px4Sticks
 from copilot.mavlink.sticks import PARAM_NAMES, StickParams, decode_stabilized, sticks_from_axes
 
-MAX_THRUST = 29.43
+from copilot.vehicle_defaults import MAX_THRUST
 STABILIZED, ALTCTL, OFFBOARD = 7 << 16, 2 << 16, 6 << 16
 PARAMS = StickParams(thr_hover=0.45)
 

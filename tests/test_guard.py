@@ -17,7 +17,7 @@ from copilot.mavlink.signing import signature_ok
 from copilot.rotations import euler_from_quaternion
 from copilot.skills.decision import DecisionConfig, DecisionCore
 
-MAX_THRUST = 29.43
+from copilot.vehicle_defaults import MAX_THRUST
 Q = (0.987040102481842, 0.05313340947031975, -0.01721935346722603, 0.15044005215168)  # unit (float32)
 
 

@@ -23,10 +23,10 @@ from copilot.mavlink.attitude import SET_ATTITUDE_TARGET
 from copilot.mavlink.core import ProxyCore, Tick, Transmit
 from copilot.mavlink.framing import Frame, FrameParser, parse_frame
 from copilot.proxy import ProxyConfig
+from copilot.vehicle_defaults import MAX_THRUST
 
 KINDS = ("valid_command", "valid_other", *BAD_KINDS, "mutated", "random_bytes", "empty")
 VALID = ("valid_command", "valid_other")
-MAX_THRUST = 29.43
 # Deterministic and unshrunk, like test_mavlink_property: a failure prints its whole example.
 FUZZ = dict(deadline=None, derandomize=True, phases=[Phase.explicit, Phase.reuse, Phase.generate],
             suppress_health_check=[HealthCheck.function_scoped_fixture])

@@ -18,7 +18,7 @@ from copilot.mavlink.signing import signature_ok
 from copilot.mavlink.state import StateEstimate
 from copilot.rotations import quaternion_from_euler
 
-MAX_THRUST = 29.43
+from copilot.vehicle_defaults import MAX_THRUST
 
 
 def attitude_frame(mav=None, roll=0.1, pitch=-0.2, yaw=0.3, yaw_rate=0.4, thrust=0.5, type_mask=0):

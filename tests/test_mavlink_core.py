@@ -12,7 +12,7 @@ from copilot.mavlink.core import ProxyCore, Tick, Transmit
 from copilot.mavlink.framing import parse_frame
 from copilot.mavlink.signing import signature_ok
 
-MAX_THRUST = 29.43
+from copilot.vehicle_defaults import MAX_THRUST
 
 
 def make_core(**options):

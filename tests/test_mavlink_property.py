@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from mavlink_helpers import random_frame, sender
 
 from copilot.mavlink.core import ProxyCore, Tick, Transmit
+from copilot.vehicle_defaults import MAX_THRUST
 
 PILOT_SYSTEMS, VEHICLE_SYSTEM = (200, 201), 1
 UNANNOUNCED = 77  # a target nobody has sent from: the router floods it
@@ -32,7 +33,7 @@ one_frame = st.tuples(
 @given(st.lists(one_frame, min_size=50, max_size=200), st.integers(0, 2**32), st.booleans())
 def test_every_frame_out_byte_identical_and_in_order(plan, seed, stream):
     rng = random.Random(seed)
-    core = ProxyCore(["pilot"], "vehicle", max_thrust=29.43)
+    core = ProxyCore(["pilot"], "vehicle", max_thrust=MAX_THRUST)
     senders = {
         ("pilot", v, s): sender(v, rng.choice(PILOT_SYSTEMS), 190, signed=s) for v, s in [(1, False), (2, False), (2, True)]
     } | {("vehicle", v, s): sender(v, VEHICLE_SYSTEM, 1, signed=s) for v, s in [(1, False), (2, False), (2, True)]}

@@ -6,6 +6,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from test_pilots import _transfer
 
 from copilot.mavlink.sticks import PARAM_NAMES, StickParams, Sticks, decode_stabilized, sticks_from_axes
+from copilot.vehicle_defaults import MAX_THRUST
 from sim.joystick import joystick_axes, qgc_axes
 from sim.pilot_session import Phase, PilotSession
 from sim.profile_files import get_profile
@@ -19,7 +20,7 @@ def test_qgroundcontrol_truncates_its_axes_toward_zero():
 
 
 def test_joystick_axes_ask_for_the_command_to_the_wires_resolution():
-    params, max_thrust = StickParams(thr_hover=0.4), 29.43
+    params, max_thrust = StickParams(thr_hover=0.4), MAX_THRUST
     u = np.array([0.2, -0.1, 0.5, 13.0])
     axes = joystick_axes(u, params, max_thrust)
     flown = decode_stabilized(sticks_from_axes(*axes), params)

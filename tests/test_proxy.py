@@ -19,7 +19,7 @@ from copilot.mavlink.tlog import read_tlog
 from copilot.proxy import ProxyConfig
 from copilot.rotations import quaternion_from_euler
 
-MAX_THRUST = 29.43
+from copilot.vehicle_defaults import MAX_THRUST
 
 
 @pytest.fixture

@@ -19,7 +19,7 @@ from copilot.mavlink.signing import COPILOT_LINK_ID, NEW_STREAM_WINDOW, load_key
 from copilot.proxy import ProxyConfig
 from copilot.rotations import quaternion_from_euler
 
-MAX_THRUST = 29.43
+from copilot.vehicle_defaults import MAX_THRUST
 OTHER_KEY = bytes(range(100, 132))
 UNIX = 1.8e9  # s, the core's wall clock in the sans-IO tests: now + UNIX
 
