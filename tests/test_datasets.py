@@ -9,7 +9,7 @@ import pytest
 
 from sim.dynamics import DT, MultirotorParams, step
 from sim.profile_files import profile_sets
-from copilot import cli
+from copilot.cli import shared as cli
 from sim.tasks import SUBSKILLS, TASK_NAMES, get_task
 from trainer.datasets import (
     CONTROL_COLUMNS,

@@ -116,7 +116,7 @@ def test_build_context_sends_the_package_with_its_bundle_and_nothing_else():
     sent = {f for f in files if not dockerignored(f, patterns)}
     bundle = {f for f in files if f.startswith("copilot/skills/default_bundle/")}
     assert bundle and bundle <= sent  # the shipped model bundle
-    assert {"pyproject.toml", "README.md", "docker/healthcheck.py", "copilot/cli.py", "sim/vehicle.py"} <= sent
+    assert {"pyproject.toml", "README.md", "docker/healthcheck.py", "copilot/cli/__init__.py", "sim/vehicle.py"} <= sent
     assert not {f for f in sent if f.split("/")[0] in ("tests", "bench", "docs", ".venv", "runs", "data")}
     for op, args in instructions():
         if op == "COPY":

@@ -357,7 +357,8 @@ def test_the_tests_own_sessions_go_to_a_throwaway_store_not_the_users():
 
 
 def test_the_default_store_is_a_file_in_the_users_data_folder_and_progress_db_picks_another(monkeypatch, tmp_path):
-    from copilot.cli import _progress_db, build_parser
+    from copilot.cli import build_parser
+    from copilot.cli.proxy import _progress_db
     from copilot.progress.store import default_url
 
     monkeypatch.delenv("COPILOT_PROGRESS_DB")
