@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from copilot.cli.shared import fail
 
+
 def register(sub) -> None:
     parser = sub.add_parser("bundle", help="inspect a skill-model bundle")
     actions = parser.add_subparsers(dest="bundle_command", required=True, metavar="ACTION")

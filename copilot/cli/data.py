@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from copilot.cli.shared import DATASETS, TASKS, count, fail, profiles_option
 
+
 def register(sub) -> None:
     parser = sub.add_parser("data", help="generate the demonstration datasets; plot the tasks")
     actions = parser.add_subparsers(dest="data_command", required=True, metavar="ACTION")
@@ -14,7 +15,7 @@ def register(sub) -> None:
         "write <out>/<dataset>.parquet (schema: trainer/datasets.py). Prints tracking-error sanity tables.",
     )
     generate.add_argument("--out", default="data", help="output folder (default: data/)")
-    generate.add_argument("--seed", type=int, default=0, help="seed of the pilots' noise (default: 0)")
+    generate.add_argument("--seed", type=int, default=0, help="seed of the pilots' noise (default: %(default)s)")
     generate.add_argument(
         "--datasets", nargs="+", default=None, metavar="NAME",
         help=f"which datasets to write: {', '.join(DATASETS)} or a group of --profiles (default: all of them)",
@@ -27,17 +28,17 @@ def register(sub) -> None:
     generate.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     generate.set_defaults(func=_data_generate)
     plot = actions.add_parser("plot-tasks", help="draw tasks A-C in 3D, coloured by designed sub-skill (paper Fig. 2)")
-    plot.add_argument("--out", default="data/tasks.png", help="image file to write (default: data/tasks.png)")
+    plot.add_argument("--out", default="data/tasks.png", help="image file to write (default: %(default)s)")
     plot.set_defaults(func=_data_plot_tasks)
     pilots = actions.add_parser(
         "plot-pilots", help="where each uneven pilot's weakness shows: command noise per sub-skill and channel, RMSE",
         description="Fly an expert-like baseline and each profile of a group (default: the uneven pilots) on "
         "tasks A-C, then draw per sub-skill the command noise in each channel relative to the baseline's and "
         "the tracking error, weak sub-skills marked.")
-    pilots.add_argument("--out", default="data/pilots.png", help="image file to write (default: data/pilots.png)")
-    pilots.add_argument("--group", default="uneven", help="profile group to draw (default: uneven)")
-    pilots.add_argument("--baseline", default="progressive-10", help="expert-like reference (default: progressive-10)")
-    pilots.add_argument("--repeats", type=count, default=3, help="runs per profile per task (default: 3)")
+    pilots.add_argument("--out", default="data/pilots.png", help="image file to write (default: %(default)s)")
+    pilots.add_argument("--group", default="uneven", help="profile group to draw (default: %(default)s)")
+    pilots.add_argument("--baseline", default="progressive-10", help="expert-like reference (default: %(default)s)")
+    pilots.add_argument("--repeats", type=count, default=3, help="runs per profile per task (default: %(default)s)")
     profiles_option(pilots)
     pilots.set_defaults(func=_data_plot_pilots)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from copilot.cli.shared import TASKS, count, fail, profiles_option
 
+
 def register(sub) -> None:
     parser = sub.add_parser(
         "eval", help="evaluate the co-pilot on the progressive, uneven and confusable pilots (paper Fig. 3, "
@@ -12,11 +13,11 @@ def register(sub) -> None:
         "variant (nsc, sd-sc, md-sc, ...), with the same pilots and seeds for every variant, and write "
         "<out>/report.md with the tables and figures, the PNGs and runs/ticks Parquet files.")
     parser.add_argument("scenario", choices=("progressive", "uneven", "confusable", "all"), nargs="?", default="all",
-                        help="which scenario to run (default: all)")
+                        help="which scenario to run (default: %(default)s)")
     parser.add_argument("--over-mavlink", action="store_true",
                         help="instead: fly uneven-3 on task A through copilot demo and copilot pilot over UDP "
                         "in real time and compare it with the offline rollout (exit 1 if outside the tolerance)")
-    parser.add_argument("--out", default="runs/eval", help="output folder (default: runs/eval)")
+    parser.add_argument("--out", default="runs/eval", help="output folder (default: %(default)s)")
     parser.add_argument("--bundle", default=None, help="model bundle folder (default: the shipped one)")
     parser.add_argument("--modes", nargs="+", default=None, metavar="VARIANT",
                         help="variants the uneven scenario compares (default: all; nsc always flies)")
@@ -24,7 +25,7 @@ def register(sub) -> None:
                         help="runs per profile per task (default: progressive 10, uneven 6, confusable 4, "
                         "expert reference 2)")
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS, help="tasks (default: A B C)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the pilots' noise (default: 0)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the pilots' noise (default: %(default)s)")
     parser.add_argument("--workers", type=count, default=None, help="processes (default: every core)")
     parser.add_argument("--ray", default=None, metavar="ADDRESS",
                         help="run on a Ray cluster: auto, ray://HOST:PORT, or local (needs the [ray] extra)")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from copilot.cli.shared import TASKS, fail, link, positive, profiles_option, system_id
 
+
 def register(sub) -> None:
     _pilot_parser(sub)
     _pilots_parser(sub)
@@ -21,16 +22,16 @@ def _pilot_parser(sub) -> None:
     )
     parser.add_argument("--profile", default="novice-2",
                         help="pilot profile: expert-1..6, novice-1..6, progressive-1..10, uneven-1..3, or one of "
-                        "--profiles (default: novice-2; `copilot pilots list` shows them)")
+                        "--profiles (default: %(default)s; `copilot pilots list` shows them)")
     profiles_option(parser)
-    parser.add_argument("--task", choices=TASKS, default="C", help="task to fly (default: C)")
+    parser.add_argument("--task", choices=TASKS, default="C", help="task to fly (default: %(default)s)")
     parser.add_argument("--connect", type=link, default="udpin:0.0.0.0:14540",
                         help="udpin:HOST:PORT (listen for a vehicle that sends to us, as a MAVSDK app does; "
                         "`copilot demo` and `copilot sim` send to 14540), udpout:HOST:PORT (send to a listening "
-                        "proxy or sim), tcp:/tcpin: likewise (default: udpin:0.0.0.0:14540)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the pilot's noise (default: 0)")
+                        "proxy or sim), tcp:/tcpin: likewise (default: %(default)s)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the pilot's noise (default: %(default)s)")
     parser.add_argument("--system-id", type=system_id, default=255,
-                        help="our MAVLink system id (default: 255, like a ground station)")
+                        help="our MAVLink system id (default: %(default)s, like a ground station)")
     parser.add_argument("--target-system", type=system_id, default=None,
                         help="fly only the vehicle with this system id (default: the first that beats)")
     parser.add_argument("--timeout", type=positive, default=None,
@@ -43,7 +44,7 @@ def _pilot_parser(sub) -> None:
                         "(default: the profile's name)")
     parser.add_argument("--input", choices=("attitude", "manual"), default="attitude",
                         help="attitude: SET_ATTITUDE_TARGET in OFFBOARD at 50 Hz; manual: MANUAL_CONTROL sticks in "
-                        "STABILIZED as QGroundControl's joystick sends them (25 Hz, 1/1000 steps) (default: attitude)")
+                        "STABILIZED as QGroundControl's joystick sends them (25 Hz, 1/1000 steps) (default: %(default)s)")
     parser.add_argument("--key", metavar="FILE", default=None,
                         help="sign every frame with this MAVLink 2 signing key file (64 hex digits or 32 raw bytes, "
                         "owner-only), for a co-pilot started with --pilot-key (and --require-signing)")

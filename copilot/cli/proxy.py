@@ -5,8 +5,20 @@ from __future__ import annotations
 import argparse
 import os
 
+from copilot import vehicle_defaults
 from copilot.cli.progress import DB_EXAMPLE, DEFAULT_DB
 from copilot.cli.shared import TASKS, fail, link, positive
+from copilot.proxy import DEFAULT_PILOTS, DEFAULT_VEHICLE, ProxyConfig
+from copilot.service import DEFAULT_API, CopilotOptions
+from copilot.skills.authority import AUTHORITIES
+from copilot.skills.scores import CONFIDENCE_RULES
+
+DEMO_TASK = "C"
+"""The task `copilot demo` arms a session on."""
+SIM_LINK = DEFAULT_VEHICLE.replace("udpin:", "udpout:", 1)
+"""What `copilot sim --link` takes to send where the proxy's default vehicle link listens."""
+_OPTIONS, _CONFIG = CopilotOptions(), ProxyConfig()
+
 
 def register(sub) -> None:
     _proxy_parser(sub)
@@ -21,11 +33,11 @@ def _proxy_parser(sub) -> None:
         "SET_ATTITUDE_TARGET, which the co-pilot blends with its MPC assist at the authority the skill "
         "scores give (--mode). Serves the REST API (--api). Defaults follow PX4 "
         "SITL: QGroundControl (UDP 14550) and MAVSDK apps (UDP 14540) need no configuration, and the "
-        "vehicle is the built-in simulator started with `copilot sim --link udpout:127.0.0.1:14580`.",
+        f"vehicle is the built-in simulator started with `copilot sim --link {SIM_LINK}`.",
     )
-    parser.add_argument("--vehicle", default="udpin:127.0.0.1:14580", type=link, metavar="URL",
-                        help="the vehicle's connection string (default: udpin:127.0.0.1:14580, where "
-                        "`copilot sim --link udpout:127.0.0.1:14580` sends)")
+    parser.add_argument("--vehicle", default=DEFAULT_VEHICLE, type=link, metavar="URL",
+                        help=f"the vehicle's connection string (default: %(default)s, where "
+                        f"`copilot sim --link {SIM_LINK}` sends)")
     _proxy_options(parser)
     parser.set_defaults(func=_proxy)
 
@@ -34,26 +46,26 @@ def _demo_parser(sub) -> None:
     parser = sub.add_parser(
         "demo",
         help="start the simulator, the proxy, the co-pilot and its API together and print how to connect",
-        description="Run the built-in simulated PX4 quadrotor behind the MAVLink co-pilot (md-sc, the shipped "
-        "bundle, a session armed on task C) and its REST API in one process. Fly it with "
+        description=f"Run the built-in simulated PX4 quadrotor behind the MAVLink co-pilot ({_OPTIONS.mode}, the "
+        f"shipped bundle, a session armed on task {DEMO_TASK}) and its REST API in one process. Fly it with "
         "`copilot pilot`, QGroundControl, MAVProxy or a MAVSDK app as printed; Ctrl-C stops.",
     )
-    _proxy_options(parser, default_task="C")
+    _proxy_options(parser, default_task=DEMO_TASK)
     parser.add_argument("--speed", type=positive, default=1.0,
-                        help="simulated seconds per wall second (default: 1, real time)")
+                        help="simulated seconds per wall second (default: %(default)g, real time)")
     parser.set_defaults(func=_demo)
 
 
 def _proxy_options(parser, default_task: str | None = None) -> None:
     parser.add_argument("--pilot", action="append", type=link, metavar="URL",
                         help="a pilot-side connection string (udpin:, udpout:, tcpin:, tcp:HOST:PORT), repeatable "
-                        "(default: udpout:127.0.0.1:14550 and udpout:127.0.0.1:14540, where QGroundControl "
-                        "and MAVSDK apps listen)")
+                        f"(default: {' and '.join(DEFAULT_PILOTS)}, where QGroundControl and MAVSDK apps listen)")
     parser.add_argument("--tlog", metavar="PATH", help="record every frame, both directions, to this .tlog")
     parser.add_argument("--max-thrust", type=positive, default=None, metavar="N",
-                        help="vehicle thrust at normalised thrust 1.0, newtons (default: the simulator's, 29.43)")
-    parser.add_argument("--stats-every", type=float, default=10.0, metavar="S",
-                        help="log the per-endpoint frame counters every S seconds, 0 never (default: 10)")
+                        help="vehicle thrust at normalised thrust 1.0, newtons "
+                        f"(default: the simulator's, {vehicle_defaults.MAX_THRUST:.2f})")
+    parser.add_argument("--stats-every", type=float, default=_CONFIG.stats_every_s, metavar="S",
+                        help="log the per-endpoint frame counters every S seconds, 0 never (default: %(default)g)")
     signing = parser.add_argument_group(
         "MAVLink 2 signing", "A key file holds the 32-byte secret as 64 hex digits (`openssl rand -hex 32`; from a "
         "MAVProxy passphrase: `printf %s PASSPHRASE | sha256sum | cut -c1-64`) or as 32 raw bytes, and must be "
@@ -71,21 +83,22 @@ def _proxy_options(parser, default_task: str | None = None) -> None:
                          help="keep the pilot streams' last signing timestamps in this file, so a restart does not "
                          "accept a replayed frame (default: beside --pilot-key, as KEY.streams)")
     copilot = parser.add_argument_group("co-pilot")
-    copilot.add_argument("--mode", type=_mode, default="md-sc",
+    copilot.add_argument("--mode", type=_mode, default=_OPTIONS.mode,
                          help="nsc (no shared control), sd-sc, md-sc, md-sc-ref (reference-aware D), "
-                         "md-sc-plan (z from the session's task plan) or fixed:ALPHA (default: md-sc)")
+                         "md-sc-plan (z from the session's task plan) or fixed:ALPHA (default: %(default)s)")
     copilot.add_argument("--bundle", metavar="PATH", default=None,
                          help="model bundle folder (default: the one shipped in the package)")
-    copilot.add_argument("--authority", choices=("paper", "smooth"), default="paper",
-                         help="score -> alpha: the paper's step map, or with hysteresis, dwell and slew (default: paper)")
-    copilot.add_argument("--confidence", choices=("gate", "weight", "argmax"), default="gate",
-                         help="how classifier uncertainty enters the scores (default: gate)")
+    copilot.add_argument("--authority", choices=tuple(AUTHORITIES), default=_OPTIONS.authority,
+                         help="score -> alpha: the paper's step map, or with hysteresis, dwell and slew "
+                         "(default: %(default)s)")
+    copilot.add_argument("--confidence", choices=CONFIDENCE_RULES, default=_OPTIONS.confidence,
+                         help="how classifier uncertainty enters the scores (default: %(default)s)")
     copilot.add_argument("--task", choices=TASKS, default=default_task,
                          help="arm a session on this task at start-up (default: "
                          + (f"{default_task})" if default_task else "none; POST /session arms one)"))
-    copilot.add_argument("--trainee", default="", help="the trainee's name for that session")
-    copilot.add_argument("--api", default="127.0.0.1:8000", metavar="HOST:PORT",
-                         help="REST API listener (default: 127.0.0.1:8000; port 0 picks one)")
+    copilot.add_argument("--trainee", default=_OPTIONS.trainee, help="the trainee's name for that session")
+    copilot.add_argument("--api", default=DEFAULT_API, metavar="HOST:PORT",
+                         help="REST API listener (default: %(default)s; port 0 picks one)")
     copilot.add_argument("--api-token", default=os.environ.get("COPILOT_API_TOKEN") or None, metavar="TOKEN",
                          help="Bearer token the API requires, >= 16 characters; needed for a non-loopback --api "
                          "(default: $COPILOT_API_TOKEN, which, unlike an argument, other users cannot read in ps)")
@@ -109,7 +122,6 @@ def _proxy_config(args):
     from pathlib import Path
 
     from copilot.mavlink.signing import load_key
-    from copilot.proxy import DEFAULT_PILOTS, ProxyConfig
     from copilot.signing_state import default_path
 
     if args.require_signing and not args.pilot_key:
@@ -130,8 +142,6 @@ def _proxy_config(args):
 
 def _copilot_options(args):
     from pathlib import Path
-
-    from copilot.service import CopilotOptions
 
     return CopilotOptions(
         mode=args.mode, bundle=Path(args.bundle) if args.bundle else None, authority=args.authority,

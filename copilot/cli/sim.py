@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from copilot.links import PX4_SITL_PEERS
 from copilot.cli.shared import lat_lon_alt, link, positive, system_id
+
 
 def register(sub) -> None:
     parser = sub.add_parser(
@@ -15,15 +17,15 @@ def register(sub) -> None:
     parser.add_argument(
         "--link", action="append", metavar="URL", type=link,
         help="connection string, repeatable: udpin:HOST:PORT (listen; port 0 picks one), udpout:HOST:PORT "
-        "(send to a listener), tcpin:HOST:PORT (TCP server) (default: udpout:127.0.0.1:14550 and "
-        "udpout:127.0.0.1:14540)",
+        "(send to a listener), tcpin:HOST:PORT (TCP server) "
+        f"(default: {' and '.join(PX4_SITL_PEERS)})",
     )
     parser.add_argument("--speed", type=positive, default=1.0,
-                        help="simulated seconds per wall second (default: 1, real time at 50 Hz)")
+                        help="simulated seconds per wall second (default: %(default)g, real time at 50 Hz)")
     parser.add_argument("--lockstep", action="store_true",
                         help="advance one 20 ms tick per SET_ATTITUDE_TARGET received, for fast deterministic "
                         "scripted flights; the clock runs free (times --speed) while no setpoints come")
-    parser.add_argument("--system-id", type=system_id, default=1, help="MAVLink system id of the vehicle (default: 1)")
+    parser.add_argument("--system-id", type=system_id, default=1, help="MAVLink system id of the vehicle (default: %(default)s)")
     parser.add_argument("--home", type=lat_lon_alt, default="47.397742,8.545594,488.0", metavar="LAT,LON,ALT",
                         help="geodetic origin of the local frame, deg, deg, m AMSL (default: PX4 SITL's, Zurich)")
     parser.set_defaults(func=_sim)

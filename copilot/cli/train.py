@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from copilot.cli.shared import DATASETS, count, fail
 
+
 def register(sub) -> None:
     parser = sub.add_parser("train", help="offline training steps (hsmm: sub-skill labels of the datasets)")
     actions = parser.add_subparsers(dest="train_command", required=True, metavar="ACTION")
@@ -27,29 +28,29 @@ def register(sub) -> None:
                       "p q r roll_cmd pitch_cmd yaw_rate_cmd thrust along_accel)")
     hsmm.add_argument("--smooth", type=int, default=50,
                       help="frames of the centred moving mean applied to the features before pooling "
-                      "(default: 50, i.e. 1 s; 1: none)")
+                      "(default: %(default)s, i.e. 1 s; 1: none)")
     hsmm.add_argument("--stride", type=int, default=10,
-                      help="frames pooled (block mean) into one HSMM observation (default: 10, i.e. 5 Hz)")
-    hsmm.add_argument("--seed", type=int, default=0, help="seed of the first Gibbs chain (default: 0)")
+                      help="frames pooled (block mean) into one HSMM observation (default: %(default)s, i.e. 5 Hz)")
+    hsmm.add_argument("--seed", type=int, default=0, help="seed of the first Gibbs chain (default: %(default)s)")
     hsmm.add_argument("--chains", type=int, default=3,
                       help="independent Gibbs chains (seeds SEED, SEED+1, ...); the one with the highest final "
-                      "log-likelihood is kept (default: 3)")
-    hsmm.add_argument("--max-states", type=int, default=20, help="weak-limit number of states (default: 20)")
+                      "log-likelihood is kept (default: %(default)s)")
+    hsmm.add_argument("--max-states", type=int, default=20, help="weak-limit number of states (default: %(default)s)")
     hsmm.add_argument("--trunc", type=int, default=50,
-                      help="longest segment, in observations (default: 50, i.e. 10 s at stride 10)")
+                      help="longest segment, in observations (default: %(default)s, i.e. 10 s at stride 10)")
     hsmm.add_argument("--dur-prior", nargs=2, type=float, default=[30.0, 1.0], metavar=("ALPHA0", "BETA0"),
                       help="Gamma(shape, rate) prior of the Poisson duration rates, in observations (default: 30 1)")
     hsmm.add_argument("--select", nargs="*", default=None, metavar="ALPHA0,BETA0",
                       help="constrained model selection of the duration prior: fit each candidate and keep "
                       "the most accurate on the expert runs among those naming all five sub-skills; "
                       "without values, the grid 5,1 15,1 30,1 1,0.06")
-    hsmm.add_argument("--max-sweeps", type=int, default=300, help="Gibbs sweeps at most (default: 300)")
-    hsmm.add_argument("--min-sweeps", type=int, default=30, help="Gibbs sweeps at least (default: 30)")
+    hsmm.add_argument("--max-sweeps", type=int, default=300, help="Gibbs sweeps at most (default: %(default)s)")
+    hsmm.add_argument("--min-sweeps", type=int, default=30, help="Gibbs sweeps at least (default: %(default)s)")
     hsmm.add_argument("--tol", type=float, default=2e-3,
                       help="convergence: change of the mean log-likelihood between the last two windows of "
-                      "10 sweeps, nats per observation (default: 0.002)")
+                      "10 sweeps, nats per observation (default: %(default)g)")
     hsmm.add_argument("--trace-every", type=int, default=10,
-                      help="print the convergence trace every N sweeps (default: 10; 0: never)")
+                      help="print the convergence trace every N sweeps (default: %(default)s; 0: never)")
     hsmm.add_argument("--no-figure", action="store_true", help="do not draw <out>/hsmm/labels.png")
     hsmm.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     hsmm.set_defaults(func=_train_hsmm)
@@ -74,14 +75,14 @@ def _skills_options(parser) -> None:
                         help="folder with <dataset>.parquet and .labels.parquet (default: data/)")
     parser.add_argument("--labels", default=None,
                         help="folder with <dataset>.labels.parquet, if not --data (`copilot train hsmm --out`)")
-    parser.add_argument("--out", default="runs/skills", help="run folder (default: runs/skills)")
+    parser.add_argument("--out", default="runs/skills", help="run folder (default: %(default)s)")
     parser.add_argument("--bundle", default=None,
                         help="where `all` writes the bundle (default: <out>/bundle; the shipped one is "
                         "copilot/skills/default_bundle)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of weights and sampling (default: 0)")
-    parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="torch device (default: cpu)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of weights and sampling (default: %(default)s)")
+    parser.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="torch device (default: %(default)s)")
     parser.add_argument("--threads", type=count, default=1,
-                        help="torch CPU threads (default: 1; 2 threads collapse when other jobs share the cores)")
+                        help="torch CPU threads (default: %(default)s; 2 threads collapse when other jobs share the cores)")
     parser.add_argument("--holdout", nargs="+", default=None, metavar="PILOT",
                         help="pilots held out of training (default: the last expert and last novice profile)")
     parser.add_argument("--quick", action="store_true", help="smoke-test budget: a few short epochs (<= 3 min)")
