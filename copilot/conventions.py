@@ -34,6 +34,9 @@ TASKS = ("A", "B", "C")
 MODES = ("nsc", "sd-sc", "md-sc")
 """Co-pilot modes: no shared control, single-dimensional (unconditioned D), multidimensional."""
 
+CONFIDENCE_RULES = ("gate", "weight", "argmax")
+"""How the classifier's uncertainty enters the skill scores (copilot.skills.scores)."""
+
 
 def guide_text(task: str) -> str:
     """What the co-pilot tells a trainee whose session it guides to the task's start (a STATUSTEXT)."""

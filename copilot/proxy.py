@@ -43,6 +43,7 @@ from typing import Protocol
 import numpy as np
 
 from copilot import vehicle_defaults
+from copilot.options import DEFAULT_VEHICLE
 from copilot.links import MAX_TCP_CONNECTIONS, PX4_SITL_PEERS, UDP_RECEIVE_BUFFER, Link, open_link
 from copilot.peers import Budget, peer_stats
 from copilot.mavlink.core import ProxyCore, Tick, Transmit
@@ -58,7 +59,6 @@ log = logging.getLogger(__name__)
 # 14540, which listen there. The vehicle side listens, so the vehicle's telemetry starts
 # flowing before any pilot speaks: `copilot sim --link udpout:127.0.0.1:14580` sends here.
 DEFAULT_PILOTS = PX4_SITL_PEERS
-DEFAULT_VEHICLE = "udpin:127.0.0.1:14580"
 DEFAULT_MAX_THRUST = vehicle_defaults.MAX_THRUST  # N, the built-in simulator's default vehicle
 
 

@@ -20,42 +20,17 @@ import contextlib
 import gc
 import logging
 import time
-from dataclasses import dataclass
-from pathlib import Path
 
+from copilot.options import CopilotOptions
 from copilot.proxy import DEFAULT_PILOTS, Proxy, ProxyConfig
 
 __all__ = ["Copilot", "CopilotOptions", "build_core", "serve", "banner"]
 
 log = logging.getLogger(__name__)
 
-DEFAULT_API = "127.0.0.1:8000"
 WATCH_S = 0.1  # how often the pilot's silence and go button are looked at
 GO_BUTTON = 1  # MANUAL_CONTROL buttons bit 0, the gamepad's button 1: starts the armed session's task
 
-
-@dataclass
-class CopilotOptions:
-    mode: str = "md-sc"
-    """nsc, sd-sc, md-sc, md-sc-ref, md-sc-plan or fixed:ALPHA."""
-    bundle: Path | None = None
-    """Model bundle folder (None: the default bundle shipped in the package)."""
-    authority: str = "paper"
-    """Authority mapping: paper or smooth."""
-    confidence: str = "gate"
-    """Confidence rule of the scores: gate, weight or argmax."""
-    task: str | None = None
-    """Arm a session on this task at start-up (None: wait for POST /session)."""
-    trainee: str = ""
-    """Trainee name of that session."""
-    api: str = DEFAULT_API
-    """HOST:PORT of the REST API."""
-    api_token: str | None = None
-    """Bearer token the API requires (needed for a non-loopback address)."""
-    record: Path | None = None
-    """Folder for the per-tick decision record (Parquet)."""
-    progress_db: str | None = None
-    """Where finished sessions' summaries go: a SQLAlchemy URL or a SQLite file path (None: not stored)."""
 
 
 def build_core(options: CopilotOptions, vehicle):

@@ -17,10 +17,11 @@ import pytest
 
 from copilot.cli import build_parser
 from copilot.cli.proxy import DEMO_TASK
-from copilot.proxy import DEFAULT_VEHICLE, ProxyConfig
-from copilot.service import DEFAULT_API, CopilotOptions, serve
+from copilot.options import DEFAULT_API, DEFAULT_VEHICLE, CopilotOptions
+from copilot.proxy import ProxyConfig
+from copilot.service import serve
 from copilot.skills.authority import AUTHORITIES
-from copilot.skills.scores import CONFIDENCE_RULES
+from copilot.conventions import CONFIDENCE_RULES
 from sim.endpoint import run_vehicle
 from sim.pilot_endpoint import GCS_SYSTEM_ID
 from sim.pilot_session import INPUTS, PilotSession
@@ -60,7 +61,7 @@ SOURCED = {
     ("eval",): {"out": EVAL.out, "tasks": list(EVAL.tasks), "seed": EVAL.seed},
     ("sim",): {"speed": parameter(run_vehicle, "speed"), "system_id": parameter(run_vehicle, "system_id"),
                "home": dataclasses.astuple(Home())},
-    ("proxy",): {"vehicle": DEFAULT_VEHICLE, **COPILOT},
+    ("proxy",): {"vehicle": PROXY.vehicle, **COPILOT},
     ("demo",): {"speed": parameter(serve, "speed"), "task": DEMO_TASK, **COPILOT},
 }
 """Each command's defaults that belong to other code, with the value that code holds."""

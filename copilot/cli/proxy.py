@@ -8,16 +8,16 @@ import os
 from copilot import vehicle_defaults
 from copilot.cli.progress import DB_EXAMPLE, DEFAULT_DB
 from copilot.cli.shared import TASKS, fail, link, positive
-from copilot.proxy import DEFAULT_PILOTS, DEFAULT_VEHICLE, ProxyConfig
-from copilot.service import DEFAULT_API, CopilotOptions
+from copilot.conventions import CONFIDENCE_RULES
+from copilot.links import PX4_SITL_PEERS
+from copilot.options import DEFAULT_API, DEFAULT_VEHICLE, CopilotOptions
 from copilot.skills.authority import AUTHORITIES
-from copilot.skills.scores import CONFIDENCE_RULES
 
 DEMO_TASK = "C"
 """The task `copilot demo` arms a session on."""
 SIM_LINK = DEFAULT_VEHICLE.replace("udpin:", "udpout:", 1)
 """What `copilot sim --link` takes to send where the proxy's default vehicle link listens."""
-_OPTIONS, _CONFIG = CopilotOptions(), ProxyConfig()
+_OPTIONS = CopilotOptions()
 
 
 def register(sub) -> None:
@@ -59,12 +59,12 @@ def _demo_parser(sub) -> None:
 def _proxy_options(parser, default_task: str | None = None) -> None:
     parser.add_argument("--pilot", action="append", type=link, metavar="URL",
                         help="a pilot-side connection string (udpin:, udpout:, tcpin:, tcp:HOST:PORT), repeatable "
-                        f"(default: {' and '.join(DEFAULT_PILOTS)}, where QGroundControl and MAVSDK apps listen)")
+                        f"(default: {' and '.join(PX4_SITL_PEERS)}, where QGroundControl and MAVSDK apps listen)")
     parser.add_argument("--tlog", metavar="PATH", help="record every frame, both directions, to this .tlog")
     parser.add_argument("--max-thrust", type=positive, default=None, metavar="N",
                         help="vehicle thrust at normalised thrust 1.0, newtons "
                         f"(default: the simulator's, {vehicle_defaults.MAX_THRUST:.2f})")
-    parser.add_argument("--stats-every", type=float, default=_CONFIG.stats_every_s, metavar="S",
+    parser.add_argument("--stats-every", type=float, default=10.0, metavar="S",
                         help="log the per-endpoint frame counters every S seconds, 0 never (default: %(default)g)")
     signing = parser.add_argument_group(
         "MAVLink 2 signing", "A key file holds the 32-byte secret as 64 hex digits (`openssl rand -hex 32`; from a "
@@ -122,6 +122,7 @@ def _proxy_config(args):
     from pathlib import Path
 
     from copilot.mavlink.signing import load_key
+    from copilot.proxy import DEFAULT_PILOTS, ProxyConfig
     from copilot.signing_state import default_path
 
     if args.require_signing and not args.pilot_key:

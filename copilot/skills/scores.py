@@ -33,11 +33,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from copilot.conventions import SUBSKILLS
+from copilot.conventions import CONFIDENCE_RULES, SUBSKILLS
 
 __all__ = ["CONFIDENCE_RULES", "ScoreConfig", "SmoothedScore", "SubskillScores"]
-
-CONFIDENCE_RULES = ("gate", "weight", "argmax")
 
 
 @dataclass(frozen=True)
