@@ -47,6 +47,7 @@ nav:
   - Performance: performance.md
   - Benchmarks: benchmarks.md
   - Architecture: architecture.md
+  - The command line: cli.md
   - Reference:
       - CLI: reference/cli.md
       - REST API: reference/api.md
