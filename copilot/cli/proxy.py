@@ -30,7 +30,7 @@ def _proxy_parser(sub) -> None:
         "proxy",
         help="run the MAVLink proxy between pilots (GCS, MAVSDK, scripts) and a vehicle",
         description="Forward MAVLink between pilot-side links and one vehicle link, unchanged except "
-        "SET_ATTITUDE_TARGET, which the co-pilot blends with its MPC assist at the authority the skill "
+        "the pilot's commands (SET_ATTITUDE_TARGET, MANUAL_CONTROL sticks), which the co-pilot blends with its MPC assist at the authority the skill "
         "scores give (--mode). Serves the REST API (--api). Defaults follow PX4 "
         "SITL: QGroundControl (UDP 14550) and MAVSDK apps (UDP 14540) need no configuration, and the "
         f"vehicle is the built-in simulator started with `copilot sim --link {SIM_LINK}`.",
