@@ -28,7 +28,7 @@ still refuses is a 400.
     GET  /trainees          trainees with stored sessions (``--progress-db``)
     GET  /trainees/{id}/progress   a trainee's sessions: per-sub-skill score, time, assistance, tracking error
     GET  /progress          the trainees' progress page (``copilot.dashboard``)
-    GET  /docs              OpenAPI
+    GET  /docs              the OpenAPI schema in Swagger UI, served from the package (``copilot.api_docs``)
     GET  /                  the instructor dashboard (``copilot.dashboard``)
     GET  /fly               the trainee's chase view (``copilot.dashboard``)
 
@@ -57,6 +57,7 @@ import numpy as np
 from fastapi import FastAPI, WebSocket, WebSocketDisconnect
 from fastapi.responses import JSONResponse, PlainTextResponse, Response
 
+from copilot.api_docs import add_docs
 from copilot.api_models import (MAX_BODY, MAX_MESSAGE, NO_TASK, NO_TRAINEE, NOTHING_TO_START, REFUSALS, ModeReply,
                                 ModeRequest, ProgressReply, SessionReply, SessionRequest, SkillsReply, TaskPathReply,
                                 TraineesReply)
@@ -389,7 +390,7 @@ def make_app(state: CopilotState, token: str | None = None):
     check_api_token(token)
     responses = {} if token is None else {401: {"description": BearerAuth.REASON}}
     app = FastAPI(title="skill-copilot", summary="Live sub-skill scores and authority of the MAVLink co-pilot",
-                  responses=responses)
+                  responses=responses, docs_url=None, redoc_url=None)
     app.add_middleware(BodyLimit, limit=MAX_BODY)
     if token is not None:  # outermost: no body is read before the token is checked
         app.add_middleware(BearerAuth, token=token, public=is_public)
@@ -464,6 +465,7 @@ def make_app(state: CopilotState, token: str | None = None):
         finally:
             heard.cancel()
 
+    add_docs(app)
     add_pages(app)
     return app
 

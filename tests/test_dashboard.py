@@ -15,6 +15,7 @@ import socket
 import subprocess
 import sys
 from pathlib import Path
+from urllib.parse import urlsplit
 
 import httpx
 import pytest
@@ -187,3 +188,22 @@ def test_behind_a_token_the_page_asks_for_it_and_a_dropped_stream_reconnects(bro
         expect(linked.get_by_role("button", name="sd-sc")).to_have_attribute("aria-pressed", "true")
         assert server.state.core.mode == "sd-sc"
     assert not errors and not linked_errors, (errors, linked_errors)
+
+
+@needs_chromium
+def test_the_api_docs_render_with_the_network_off(browser, bundle):
+    """/docs in a browser that can reach nothing but 127.0.0.1: Swagger UI comes from the package."""
+    from playwright.sync_api import expect
+
+    with ServerThread(CopilotState(stepped(bundle, 5))) as server:
+        context, requested = browser.new_context(), []
+        context.on("request", lambda request: requested.append(request.url))
+        context.route(lambda url: urlsplit(url).hostname != "127.0.0.1", lambda route: route.abort("internetdisconnected"))
+        page = context.new_page()
+        page.goto(server.url + "/docs")
+        expect(page.locator(".opblock-summary-path[data-path='/skills']")).to_have_count(1)
+        expect(page.locator(".opblock-summary-path")).to_have_count(len(page.evaluate(
+            "async () => Object.values((await (await fetch('/openapi.json')).json()).paths).flatMap(Object.keys)")))
+        context.close()
+    away = [url for url in requested if not url.startswith("data:") and urlsplit(url).hostname != "127.0.0.1"]
+    assert away == [] and any(url.endswith("/static/vendor/swagger-ui-bundle.js") for url in requested)
