@@ -422,3 +422,27 @@ def test_a_session_keeps_what_the_trainee_flew_with(tmp_path):
         assert "sticks/stabilized,sticks/altctl" in format_progress(store.progress(store.find("cy")["id"]))
     finally:
         store.close()
+
+
+def test_the_demo_starts_up_without_alembic_noise(tmp_path):
+    """The demo's log up to its banner: the store's one line says the revision; Alembic's INFO lines stay out."""
+    from processes import stop
+
+    process = subprocess.Popen(
+        [sys.executable, "-m", "copilot.cli", "demo", "--api", "127.0.0.1:0", "--pilot", "udpin:127.0.0.1:0",
+         "--progress-db", str(tmp_path / "progress.db")],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    watchdog = threading.Timer(60, process.kill)  # a demo that never prints its banner fails, not hangs
+    watchdog.start()
+    try:
+        start_up = []
+        for line in process.stdout:
+            start_up.append(line)
+            if line.startswith("Ctrl-C stops."):
+                break
+    finally:
+        watchdog.cancel()
+        stop(process)
+    assert start_up and start_up[-1].startswith("Ctrl-C stops."), "".join(start_up)
+    assert not [line for line in start_up if "alembic" in line], "".join(start_up)
+    assert sum("progress store" in line and "schema revision" in line for line in start_up) == 1

@@ -27,7 +27,6 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import sqlalchemy as sa
-from alembic.util import CommandError
 from sqlalchemy.engine import URL, make_url
 from sqlalchemy.exc import ArgumentError, IntegrityError, SQLAlchemyError
 
@@ -37,7 +36,9 @@ from copilot.progress.summary import SessionSummary
 __all__ = ["MIGRATIONS", "ProgressStore", "ProgressStoreError", "default_url", "migrate", "parse_url"]
 
 log = logging.getLogger(__name__)
-logging.getLogger("alembic").setLevel(logging.WARNING)  # its per-start INFO lines; ours say the revision
+# Alembic logs at INFO as it imports (one "setup plugin" line per plugin) and as it migrates; our line
+# says the revision. Its warnings still show. Set before alembic is first imported: ``migrate`` imports it.
+logging.getLogger("alembic").setLevel(logging.WARNING)
 
 MIGRATIONS = Path(__file__).parent / "migrations"
 
@@ -66,16 +67,22 @@ def parse_url(text: str) -> URL:
     return url.set(drivername="postgresql+psycopg") if url.drivername == "postgresql" else url
 
 
-def migrate(connection: sa.Connection) -> str:
-    """Upgrade the schema on ``connection`` to the newest revision; that revision. Idempotent."""
+def migrate(connection: sa.Connection, shown: str) -> str:
+    """Upgrade the schema on ``connection`` (the store ``shown``) to the newest revision; that revision.
+    Idempotent."""
     from alembic import command
     from alembic.config import Config
     from alembic.runtime.migration import MigrationContext
+    from alembic.util import CommandError
 
     config = Config()
     config.set_main_option("script_location", str(MIGRATIONS))
     config.attributes["connection"] = connection
-    command.upgrade(config, "head")
+    try:
+        command.upgrade(config, "head")
+    except CommandError as error:  # a revision this code does not know
+        raise ProgressStoreError(f"the progress store {shown} has a schema this skill-copilot does not "
+                                 f"know ({error}); a newer version wrote it") from None
     return MigrationContext.configure(connection).get_current_revision()
 
 
@@ -116,13 +123,10 @@ class ProgressStore:
             if self.url.get_backend_name() == "sqlite":
                 _transactional(self.engine)
             with self.engine.begin() as connection:
-                self.revision = migrate(connection)
+                self.revision = migrate(connection, self.shown)
         except (SQLAlchemyError, OSError, ImportError) as error:
             reason = getattr(error, "orig", None) or error  # the driver's words, without SQLAlchemy's link
             raise ProgressStoreError(f"cannot open the progress store {self.shown}: {reason}") from None
-        except CommandError as error:  # a revision this code does not know
-            raise ProgressStoreError(f"the progress store {self.shown} has a schema this skill-copilot does not "
-                                     f"know ({error}); a newer version wrote it") from None
         log.info("progress store %s: schema revision %s", self.shown, self.revision)
 
     def close(self) -> None:
