@@ -2,6 +2,10 @@
 
 import dataclasses
 import json
+import shlex
+import shutil
+import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +15,9 @@ from copilot.skills.bundle import load_bundle
 from trainer.datasets import GenerateConfig, generate
 from trainer.labels import DEFAULT_HSMM, LabelConfig, label_datasets
 from trainer.skill_data import DataError, load_labelled, split_by_pilot
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = "/venv-bin"  # a stand-in for the Makefile's venv: the steps run in this interpreter instead
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +59,8 @@ def test_missing_labels_are_a_clear_error(tmp_path, capsys):
     with pytest.raises(DataError, match="labels not found"):
         load_labelled(tmp_path, "expert")
     assert cli_main(["train", "classifier", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "o")]) == 2
-    assert "dataset not found" in capsys.readouterr().err
+    said = capsys.readouterr().err
+    assert "dataset not found" in said and "copilot data generate --out" in said and "copilot train hsmm" in said
 
 
 def test_cuda_is_refused_cleanly_when_absent(data, tmp_path, capsys):
@@ -89,3 +97,20 @@ def test_the_streaming_classifier_is_within_a_point_of_the_window_classifier(dat
     for group in ("expert", "novice", "all"):
         for key in ("accuracy_hsmm", "accuracy_designed"):
             assert streaming[group][key] >= window[group][key] - 0.01, (group, key, streaming, window)  # loses <= 1 point
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="no make on PATH")
+def test_make_reproduce_quick_chains_data_labels_and_a_bundle(tmp_path):
+    """The steps `make reproduce QUICK=1` runs, read from the Makefile (`make -n`) and run here up to the
+    bundle; its last step, the quick evaluation, flies for about a minute on its own, so it stays out."""
+    printed = subprocess.run(
+        ["make", "-n", "reproduce", "QUICK=1", f"BIN={BIN}", f"STAMP={tmp_path / 'stamp'}", f"REPRODUCE={tmp_path}"],
+        cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    steps = [shlex.split(line)[1:] for line in printed.replace("\\\n", " ").splitlines()
+             if line.startswith(f"{BIN}/copilot ")]
+    assert [step[:2] for step in steps] == [["data", "generate"], ["train", "hsmm"], ["train", "all"], ["eval", "all"]]
+    assert "--quick" in steps[2] and "--quick" in steps[3]
+    for step in steps[:3]:
+        assert cli_main([*step, "--no-progress"]) == 0, step
+    assert sorted(load_bundle(tmp_path / "bundle").expert) == ["A"]
+    assert (tmp_path / "data" / "novice.labels.parquet").is_file() and (tmp_path / "skills" / "metrics.json").is_file()

@@ -438,7 +438,8 @@ def label_datasets(config: LabelConfig) -> dict[str, Agreement]:
     paths = {name: config.data / f"{name}.parquet" for name in datasets}
     missing = [str(p) for p in paths.values() if not p.is_file()]
     if missing:
-        raise FileNotFoundError(f"dataset file(s) not found: {', '.join(missing)} (run `copilot data generate`)")
+        raise FileNotFoundError(f"dataset file(s) not found: {', '.join(missing)} "
+                                f"(make them with `copilot data generate --out {config.data}`)")
     expert = load_runs(paths["expert"])
     model = select_duration_prior(expert, config) if config.select else learn(expert, config, config.hsmm)
     agreement, noise, expert_labels = {}, {}, []

@@ -53,7 +53,8 @@ def load_labelled(data: str | Path, dataset: str, labels: str | Path | None = No
     """The runs of ``<data>/<dataset>.parquet`` joined with ``<labels or data>/<dataset>.labels.parquet``."""
     path, labels_path = Path(data) / f"{dataset}.parquet", Path(labels or data) / f"{dataset}.labels.parquet"
     if not path.is_file():
-        raise DataError(f"dataset not found: {path} (run `copilot data generate --out {data}`)")
+        raise DataError(f"dataset not found: {path}: make it with `copilot data generate --out {data}`, then label "
+                        f"it with `copilot train hsmm --data {data}` (or run the whole chain: `make reproduce`)")
     if not labels_path.is_file():
         raise DataError(f"labels not found: {labels_path} (run `copilot train hsmm --data {data} "
                         f"--datasets expert novice ...` with {dataset} among the datasets)")
