@@ -191,19 +191,22 @@ def test_behind_a_token_the_page_asks_for_it_and_a_dropped_stream_reconnects(bro
 
 
 @needs_chromium
-def test_the_api_docs_render_with_the_network_off(browser, bundle):
-    """/docs in a browser that can reach nothing but 127.0.0.1: Swagger UI comes from the package."""
+@pytest.mark.parametrize("token", [None, TOKEN], ids=["open", "behind-a-token"])
+def test_the_api_docs_render_with_the_network_off(browser, bundle, token):
+    """/docs in a browser that can reach nothing but 127.0.0.1: Swagger UI comes from the package;
+    behind a token the page opened with it fetches the schema with it."""
     from playwright.sync_api import expect
 
-    with ServerThread(CopilotState(stepped(bundle, 5))) as server:
+    query = "" if token is None else f"?access_token={token}"
+    with ServerThread(CopilotState(stepped(bundle, 5)), token=token) as server:
         context, requested = browser.new_context(), []
         context.on("request", lambda request: requested.append(request.url))
         context.route(lambda url: urlsplit(url).hostname != "127.0.0.1", lambda route: route.abort("internetdisconnected"))
         page = context.new_page()
-        page.goto(server.url + "/docs")
+        page.goto(server.url + "/docs" + query)
         expect(page.locator(".opblock-summary-path[data-path='/skills']")).to_have_count(1)
         expect(page.locator(".opblock-summary-path")).to_have_count(len(page.evaluate(
-            "async () => Object.values((await (await fetch('/openapi.json')).json()).paths).flatMap(Object.keys)")))
+            f"async () => Object.values((await (await fetch('/openapi.json{query}')).json()).paths).flatMap(Object.keys)")))
         context.close()
     away = [url for url in requested if not url.startswith("data:") and urlsplit(url).hostname != "127.0.0.1"]
     assert away == [] and any(url.endswith("/static/vendor/swagger-ui-bundle.js") for url in requested)
