@@ -17,7 +17,9 @@ flight beside it misses its ticks) and hides the leak. After each test the child
 the threads still running (non-daemon ones, and the service's own ``copilot-*`` threads, daemon or
 not) are noted with the test that left them; at the end of the session whatever of those is still
 running after ``GRACE_S`` (an executor finishing its shutdown) is listed, the processes are
-terminated, and the suite fails.
+terminated, and the suite fails. Python's own per-interpreter helper processes are not leaks:
+multiprocessing's resource tracker (started by the evaluation's process pool) sleeps until the
+interpreter exits, by design, and is left alone (``INTERPRETER_HELPERS``).
 """
 
 import os
@@ -31,6 +33,7 @@ import pytest
 
 _folder = tempfile.mkdtemp(prefix="copilot-tests-progress-")
 GRACE_S = 5.0
+INTERPRETER_HELPERS = ("from multiprocessing.resource_tracker import main", "from multiprocessing.forkserver import main")
 _left: dict = {}  # ("process", pid) or ("thread", Thread) -> (what, the test that left it)
 
 
@@ -52,9 +55,11 @@ def _running() -> dict:
     found = {}
     for child in psutil.Process().children(recursive=True):
         try:
-            found["process", child.pid] = f"process {child.pid}: {' '.join(child.cmdline())[:160]}"
+            command = " ".join(child.cmdline())
         except psutil.Error:  # it ended meanwhile
-            pass
+            continue
+        if not any(helper in command for helper in INTERPRETER_HELPERS):
+            found["process", child.pid] = f"process {child.pid}: {command[:160]}"
     for thread in threading.enumerate():
         if thread is not threading.main_thread() and (not thread.daemon or thread.name.startswith("copilot-")):
             found["thread", thread] = f"thread {thread.name!r}" + (" (daemon)" if thread.daemon else "")

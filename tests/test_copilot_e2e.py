@@ -147,7 +147,10 @@ def test_injected_mpc_failures_and_slow_solves_are_fallbacks_and_the_pilot_frame
 
 def test_a_20_hz_pilot_is_held_and_blended_at_50_hz_and_alpha_1_inserts_nothing():
     sent, got, _, _ = scripted("fixed:0.5", pilot_every=2)  # MAVSDK's 20 Hz is 25 Hz here: a gap every other tick
-    assert 1.4 * len(sent) <= len(got) <= 2.2 * len(sent)  # the gaps filled once the session runs (the last 1.8 s)
+    # The armed session guides from the first tick (the MPC holds the start), so the co-pilot fills
+    # every tick period the pilot leaves empty: the 3 s of the script (150 ticks) and the 0.5 s the
+    # last command stays fresh after it (25), at most one frame each beside the pilot's own.
+    assert 1.4 * len(sent) <= len(got) <= len(sent) + 150 + 25 + 2
     sent, got, _, _ = scripted("nsc", pilot_every=2)
     assert got == sent
 

@@ -89,6 +89,18 @@ def test_assist_command_is_patched_in_and_fallbacks_are_recorded():
     assert core.fallback_counts == {"late": 1, "bad_command": 2, "raised": 1}
 
 
+def test_a_ground_stations_unread_sticks_beside_an_offboard_app_leave_its_held_command_held():
+    """QGroundControl with its joystick on sends MANUAL_CONTROL while an app flies OFFBOARD: PX4 flies
+    the setpoints, the co-pilot cannot read those sticks (no stick mode), and the app's command stays held."""
+    core, app, gcs = make_core(stale_after=0.5), sender(), sender(255, 190)
+    (tick,) = ticks(core.receive("pilot", sat(app), 0.0))
+    core.finish(tick, None, 0.001)
+    sticks = gcs.manual_control_encode(1, 0, 0, 500, 0, 0).pack(gcs)
+    assert sent(core.receive("pilot", sticks, 0.01)) == [sticks]  # as it came, no tick
+    (timer_tick,) = core.timer(0.02)  # the app's command, still held
+    assert timer_tick.trigger == "timer" and timer_tick.input == "attitude"
+
+
 def test_timer_holds_the_pilot_command_as_the_co_pilots_own_frames_and_alters_no_pilot_frame():
     core, pilot = make_core(stale_after=0.5), sender()
     assert core.timer(0.0) == []  # no pilot command yet

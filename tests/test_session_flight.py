@@ -128,7 +128,7 @@ def test_after_a_failsafe_the_next_offboard_flight_is_not_a_session_until_one_is
             time.sleep(0.02)
         session = rig.core.sessions.current
         decisions = [d for d in rig.service.decisions if d.t > rig.service.decisions[-1].t - 5.0]
-        assert session.state == "ended" and session.end_reason == "disarmed or left OFFBOARD", session
+        assert session.state == "ended" and session.end_reason == "disarmed or left the piloted modes", session
         assert all(d.k is None and d.u is None for d in decisions)  # the last 5 s: no session, no assistance
         refused = httpx.post(rig.service.api + "/session/start")  # the instructor's go cannot revive it
         assert refused.status_code == 409 and refused.json()["detail"] == "no session waiting to start: it is ended"

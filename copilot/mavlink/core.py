@@ -361,17 +361,18 @@ class ProxyCore:
     def _forward(self, frame: Frame, intercept: bool, now: float, out: list) -> None:
         attitude = True
         if frame.msgid in _COMMANDS:  # every command for the vehicle passes the guard
-            frame, attitude = self._guard(frame)
-            if frame is None:
+            guarded, attitude = self._guard(frame)
+            if guarded is None:
                 if intercept:
-                    self._release_hold()
+                    self._release_hold(frame)
                 return
+            frame = guarded
         if not intercept:
             self._emit_to_vehicle(frame, out)
             return
         u_h, stick_mode, reason = self._decode(frame, attitude)
         if reason is not None:
-            self._release_hold()
+            self._release_hold(frame)
             self._fall_back(now, "pilot", reason)
             self._emit_to_vehicle(frame, out)
             if reason == "no_stick_params":
@@ -461,9 +462,13 @@ class ProxyCore:
             return component in (0, self.state.compid)
         return system in self.router.systems_behind(self.vehicle)
 
-    def _release_hold(self) -> None:
-        """The latest pilot command is not one the timer may hold: after it, the vehicle hears silence."""
-        self._pilot_frame, self._pilot_u = None, None
+    def _release_hold(self, frame: Frame) -> None:
+        """``frame``, the latest pilot command of its kind, is not one the timer may hold: after it, the
+        vehicle hears silence from that input. A held command of the other kind stays held: a ground
+        station's joystick frames beside an offboard app (PX4 flies the one its mode reads) must not
+        stop the app's hold, nor the app's setpoints a stick pilot's."""
+        if self._pilot_frame is None or self._pilot_frame.msgid == frame.msgid:
+            self._pilot_frame, self._pilot_u = None, None
 
     def _tick(self, now: float, u_h: np.ndarray, x: np.ndarray | None, age: float, trigger: str) -> Tick:
         state = self.state
