@@ -66,6 +66,7 @@ class _Pilot:
     def flush(self) -> None:
         for msg in self.session.poll(time.monotonic()):
             self.link.send(msg.pack(self.mav))
+            self.mav.seq = (self.mav.seq + 1) % 256  # pack() leaves it; pymavlink's send() counts it on
 
 
 def start_copilot_session(api: str, task: str, trainee: str) -> None:

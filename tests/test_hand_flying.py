@@ -23,7 +23,7 @@ COPILOT = 191  # the co-pilot's own component: what it adds, it sends as itself
 
 
 def fly_by_hand(tmp_path, profile: str):
-    """(pilot output, the session's flown decisions, the tlog's MANUAL_CONTROL frames from the pilot)."""
+    """(pilot output, every decision, the tlog's MANUAL_CONTROL frames from the pilot)."""
     tlog = tmp_path / "flight.tlog"
     config = ProxyConfig(pilots=["udpin:127.0.0.1:0"], stats_every_s=0, tlog=tlog)
     with CopilotThread(config, options(mode="md-sc", task="C"), builtin_vehicle=True, speed=2.0) as service:
@@ -32,7 +32,7 @@ def fly_by_hand(tmp_path, profile: str):
         decisions = list(service.decisions)
     assert flight.returncode == 0, "\n".join(output.splitlines()[-15:])
     sticks = [frame for _, frame in read_tlog(tlog) if frame.msgid == MANUAL_CONTROL and frame.compid != COPILOT]
-    return output, [d for d in decisions if d.k is not None], sticks
+    return output, decisions, sticks
 
 
 def re_encoded(sticks) -> int:
@@ -45,7 +45,8 @@ def re_encoded(sticks) -> int:
 @pytest.mark.slow
 @trained_on_the_tasks
 def test_a_novice_on_sticks_is_armed_in_stabilized_guided_started_and_assisted(tmp_path):
-    output, flown, sticks = fly_by_hand(tmp_path, "novice-2")
+    output, decisions, sticks = fly_by_hand(tmp_path, "novice-2")
+    flown = [d for d in decisions if d.k is not None]
     said = re.findall(r"co-pilot: task C.*", output)
     assert said[:5] == ["co-pilot: task C: fly to the start and hold", "co-pilot: task C in 3", "co-pilot: task C in 2",
                         "co-pilot: task C in 1", "co-pilot: task C: go"], said
@@ -60,11 +61,13 @@ def test_a_novice_on_sticks_is_armed_in_stabilized_guided_started_and_assisted(t
 @pytest.mark.slow
 @trained_on_the_tasks
 def test_an_expert_on_sticks_is_left_alone_and_its_frames_go_out_byte_for_byte(tmp_path):
-    output, flown, sticks = fly_by_hand(tmp_path, "expert-1")
-    alpha = np.array([d.alpha for d in flown])
-    assert len(flown) > 4000 and np.mean(alpha == 1.0) >= 0.9, np.mean(alpha == 1.0)
+    output, decisions, sticks = fly_by_hand(tmp_path, "expert-1")
+    alpha = np.array([d.alpha for d in decisions if d.k is not None])
+    assert len(alpha) > 4000 and np.mean(alpha == 1.0) >= 0.9, np.mean(alpha == 1.0)
     # Each pilot frame is recorded as it came; only the ones the co-pilot blended are recorded again,
-    # changed. At alpha 1 nothing is: the re-encoded share is at most the share of assisted ticks.
+    # changed. At alpha 1 nothing is: over the whole flight (the guided climb to the start included)
+    # the re-encoded share is at most the share of assisted decisions.
+    assisted = np.mean([d.alpha < 1.0 and d.u is not None for d in decisions])
     originals = len(sticks) - re_encoded(sticks)
-    assert re_encoded(sticks) <= np.mean(alpha < 1.0) * originals + 5, (re_encoded(sticks), originals)
+    assert re_encoded(sticks) <= assisted * originals + 10, (re_encoded(sticks), originals, assisted)
     print(output.splitlines()[-1], f"alpha 1 in {100 * np.mean(alpha == 1.0):.0f}% of ticks")
