@@ -72,12 +72,14 @@ def flying(service, profile: str, log: Path):
 
 @contextlib.contextmanager
 def page_of_a_flight(browser, path: str, log: Path):
-    """A page of the service at ``path``, its stream live, while novice-2 flies task C (md-sc, the
-    simulator at 2x); yields (service, page, its errors)."""
+    """A page of the service at ``path``, its stream live, while novice-2 flies task C (md-sc, in real
+    time, as a trainee watches it: a sped-up flight doubles the pilot's, the co-pilot's and the
+    vehicle's work while headless Chromium draws in software on the same two cores, and the
+    vehicle's offboard failsafe fired); yields (service, page, its errors)."""
     from playwright.sync_api import expect
 
     config = ProxyConfig(pilots=["udpin:127.0.0.1:0"], stats_every_s=0)
-    with CopilotThread(config, options(mode="md-sc"), builtin_vehicle=True, speed=2.0) as service, \
+    with CopilotThread(config, options(mode="md-sc"), builtin_vehicle=True) as service, \
             flying(service, "novice-2", log):
         page, errors = open_page(browser, service.api + path)
         expect(page.locator("#connection")).to_have_text("live")
