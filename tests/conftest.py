@@ -17,23 +17,23 @@ flight beside it misses its ticks) and hides the leak. After each test the child
 the threads still running (non-daemon ones, and the service's own ``copilot-*`` threads, daemon or
 not) are noted with the test that left them; at the end of the session whatever of those is still
 running after ``GRACE_S`` (an executor finishing its shutdown) is listed, the processes are
-terminated, and the suite fails. Python's own per-interpreter helper processes are not leaks:
-multiprocessing's resource tracker (started by the evaluation's process pool) sleeps until the
-interpreter exits, by design, and is left alone (``INTERPRETER_HELPERS``).
+terminated, and the suite fails (``copilot.testing.processes``, which the testing kit's fixtures
+use per test: Python's own helper processes are not leaks).
+
+The kit's pytest plugin (``copilot.testing.plugin``) is named here too, so a source checkout whose
+installed metadata lacks its ``pytest11`` entry point gets its fixtures as well.
 """
 
 import os
 import shutil
 import tempfile
-import threading
-import time
 
-import psutil
 import pytest
 
+from copilot.testing.processes import left_running, running, terminate
+
+pytest_plugins = ["copilot.testing.plugin"]
 _folder = tempfile.mkdtemp(prefix="copilot-tests-progress-")
-GRACE_S = 5.0
-INTERPRETER_HELPERS = ("from multiprocessing.resource_tracker import main", "from multiprocessing.forkserver import main")
 _left: dict = {}  # ("process", pid) or ("thread", Thread) -> (what, the test that left it)
 
 
@@ -51,52 +51,21 @@ def pytest_sessionstart(session):
     torch.set_num_threads(1)
 
 
-def _running() -> dict:
-    found = {}
-    for child in psutil.Process().children(recursive=True):
-        try:
-            command = " ".join(child.cmdline())
-        except psutil.Error:  # it ended meanwhile
-            continue
-        if not any(helper in command for helper in INTERPRETER_HELPERS):
-            found["process", child.pid] = f"process {child.pid}: {command[:160]}"
-    for thread in threading.enumerate():
-        if thread is not threading.main_thread() and (not thread.daemon or thread.name.startswith("copilot-")):
-            found["thread", thread] = f"thread {thread.name!r}" + (" (daemon)" if thread.daemon else "")
-    return found
-
-
-def _alive(key) -> bool:
-    kind, what = key
-    if kind == "thread":
-        return what.is_alive()
-    try:
-        return psutil.Process(what).status() != psutil.STATUS_ZOMBIE
-    except psutil.Error:
-        return False
-
-
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
     yield
-    for key, what in _running().items():
+    for key, what in running().items():
         _left.setdefault(key, (what, item.nodeid))
 
 
 def pytest_sessionfinish(session, exitstatus):
-    deadline = time.monotonic() + GRACE_S
-    while any(_alive(key) for key in _left) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    leftovers = [(key, what, test) for key, (what, test) in _left.items() if _alive(key)]
+    leftovers = left_running(list(_left))
     if not leftovers:
         return
     reporter = session.config.pluginmanager.get_plugin("terminalreporter")
     reporter.write_line(f"\nFAILED: {len(leftovers)} process(es) or thread(s) left running by tests:", red=True)
-    for (kind, pid), what, test in leftovers:
+    for key in leftovers:
+        what, test = _left[key]
         reporter.write_line(f"  {test}: {what}", red=True)
-        if kind == "process":
-            try:
-                psutil.Process(pid).terminate()
-            except psutil.Error:
-                pass
+        terminate(key)
     session.exitstatus = pytest.ExitCode.TESTS_FAILED

@@ -23,57 +23,10 @@ from websockets.sync.client import connect
 from copilot.mavlink.framing import Frame, FrameParser
 from copilot.proxy import ProxyConfig
 from copilot.rotations import quaternion_from_euler
-from copilot.service import Copilot, CopilotOptions
+from copilot.service import CopilotOptions
+from copilot.testing.inprocess import CopilotThread
 
 OFFBOARD = 6 << 16
-
-
-class CopilotThread:
-    """A ``Copilot`` (optionally with the simulator) in a thread with its own loop."""
-
-    def __init__(self, config, options, builtin_vehicle=False, speed=1.0):
-        self.args = (config, options, builtin_vehicle, speed)
-        self.ready = threading.Event()
-        self.thread = threading.Thread(target=self._main, daemon=True)
-        self.decisions = []
-        self.error = None
-
-    def __enter__(self):
-        self.thread.start()
-        assert self.ready.wait(30), self.error
-        if self.error:
-            raise self.error
-        return self
-
-    def _main(self):
-        async def run():
-            self.loop = asyncio.get_running_loop()
-            self.copilot = Copilot(*self.args)
-            on_step = self.copilot._on_step
-            self.copilot.proxy.runner.assist.on_step = lambda d, s: (self.decisions.append(d), on_step(d, s))
-            await self.copilot.start()
-            self.task = asyncio.current_task()
-            self.ready.set()
-            await self.copilot.run()
-
-        try:
-            asyncio.run(run())
-        except asyncio.CancelledError:
-            pass
-        except BaseException as exc:
-            self.error = exc
-            self.ready.set()
-
-    def port(self, name):
-        return self.copilot.proxy.links[name].address[1]
-
-    @property
-    def api(self):
-        return self.copilot.api_url
-
-    def __exit__(self, *exc):
-        self.loop.call_soon_threadsafe(self.task.cancel)
-        self.thread.join(10)  # closed: the record written, the sockets shut
 
 
 class Injected:
@@ -240,7 +193,7 @@ def test_mavproxy_shows_the_co_pilots_announcement(tmp_path):
     from pymavlink import mavutil
     from test_proxy_e2e import Console
 
-    from ports import free_udp_port
+    from copilot.testing.ports import free_udp_port
 
     gcs_port = free_udp_port()
     config = ProxyConfig(pilots=["udpin:127.0.0.1:0", f"udpout:127.0.0.1:{gcs_port}"], stats_every_s=0)

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pytest
 import yaml
-from ports import free_tcp_port, free_udp_port
-from processes import stop
+from copilot.testing.ports import free_tcp_port, free_udp_port
+from copilot.testing.processes import stop
 
 REPO = Path(__file__).resolve().parents[1]
 DOCKERFILE = REPO / "docker" / "Dockerfile"

@@ -16,7 +16,7 @@ from pathlib import Path
 import httpx
 import pyarrow.parquet as pq
 import pytest
-from ports import free_udp_port
+from copilot.testing.ports import free_udp_port
 
 from copilot.mavlink.tlog import TlogWriter, read_tlog
 from copilot.skills.record import _stream_batches, recover

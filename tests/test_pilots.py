@@ -8,8 +8,8 @@ import sys
 
 import numpy as np
 import pytest
-from ports import free_udp_port
-from processes import stop
+from copilot.testing.ports import free_udp_port
+from copilot.testing.processes import stop
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim.dynamics import DT, MultirotorParams, hover_state

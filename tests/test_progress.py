@@ -156,7 +156,7 @@ PG_BIN = Path("/usr/lib/postgresql/15/bin")
 def postgres_url():
     """A throwaway PostgreSQL cluster (Debian's postgresql 15): initdb in a temp folder, the server on a
     unix socket there; skipped, with the reason, where no server can be started."""
-    from ports import free_tcp_port
+    from copilot.testing.ports import free_tcp_port
 
     if not (PG_BIN / "initdb").exists():
         pytest.skip(f"no PostgreSQL server here ({PG_BIN}/initdb; Debian: apt-get install postgresql)")
@@ -427,7 +427,7 @@ def test_a_session_keeps_what_the_trainee_flew_with(tmp_path):
 
 def test_the_demo_starts_up_without_alembic_noise(tmp_path):
     """The demo's log up to its banner: the store's one line says the revision; Alembic's INFO lines stay out."""
-    from processes import stop
+    from copilot.testing.processes import stop
 
     process = subprocess.Popen(
         [sys.executable, "-m", "copilot.cli", "demo", "--api", "127.0.0.1:0", "--pilot", "udpin:127.0.0.1:0",

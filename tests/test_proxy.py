@@ -8,8 +8,8 @@ import time
 
 import pytest
 from mavlink_helpers import ProxyThread, random_frame, sender
-from ports import free_tcp_port, free_udp_port
-from processes import stop
+from copilot.testing.ports import free_tcp_port, free_udp_port
+from copilot.testing.processes import stop
 
 from copilot.links import parse_connection_string
 from copilot.mavlink.attitude import decode_attitude_target

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 from mavlink_helpers import ProxyThread
-from ports import free_udp_port
-from processes import stop
+from copilot.testing.ports import free_udp_port
+from copilot.testing.processes import stop
 from pymavlink import mavutil
 
 from copilot.proxy import ProxyConfig

@@ -15,8 +15,8 @@ import sys
 import time
 
 import pytest
-from ports import free_udp_port
-from processes import stop
+from copilot.testing.ports import free_udp_port
+from copilot.testing.processes import stop
 from pymavlink import mavutil
 from pymavlink.dialects.v10 import common as common_v1
 from pymavlink.dialects.v20 import common as common_v2

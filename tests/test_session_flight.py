@@ -15,7 +15,7 @@ import httpx
 import numpy as np
 import pytest
 from bundles import trained_on_the_tasks
-from ports import free_udp_port
+from copilot.testing.ports import free_udp_port
 from mavlink_helpers import sender
 from test_copilot_e2e import OFFBOARD, CopilotThread, options
 from test_qgc_connect import Qgc

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
-from ports import free_udp_port
+from copilot.testing.ports import free_udp_port
 from pymavlink import mavutil
 
 from copilot.rotations import quaternion_from_euler

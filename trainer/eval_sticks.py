@@ -78,62 +78,12 @@ def compare_inputs(profile: str = "novice-2", task: str = "C", seed: int = 0, sp
 
 def fly_lockstep(profile: str, task: str, seed: int, pilot_input: str, bundle, mode: str = "md-sc",
                  limit_s: float = 300.0) -> Flight:
-    """One flight of ``profile`` through the sans-IO proxy core and co-pilot, in lockstep with the vehicle.
+    """One flight of ``profile`` through the sans-IO proxy core and co-pilot, in lockstep with the vehicle
+    (``copilot.testing.lockstep``: deterministic). The session's clock starts when the pilot's task does,
+    as ``copilot pilot --copilot-api`` starts it."""
+    from copilot.testing.lockstep import fly_lockstep as fly
 
-    The session's clock starts when the pilot's task does, as ``copilot pilot --copilot-api`` starts it.
-    """
-    from pymavlink.dialects.v20 import common as mavlink
-
-    from copilot.conventions import DT
-    from copilot.mavlink.core import ProxyCore, Tick, Transmit
-    from copilot.mavlink.stick_codec import Px4Sticks
-    from copilot.skills.assist import CopilotAssist
-    from copilot.skills.blend import VehicleSpec
-    from copilot.skills.decision import DecisionConfig, DecisionCore
-    from sim.dynamics import MultirotorParams
-    from sim.pilot_session import Phase, PilotSession
-    from sim.profile_files import get_profile
-    from sim.tasks import get_task
-    from sim.vehicle import Vehicle
-
-    p = MultirotorParams()
-    core = DecisionCore(bundle, DecisionConfig(mode=mode), VehicleSpec(p.mass, p.gravity, p.max_thrust, p.max_tilt,
-                                                                       p.max_yaw_rate))
-    core.warm_up()
-    decisions = []
-    assist = CopilotAssist(core, lambda d, _: decisions.append(d), budget_s=limit_s)  # no wall clock to miss
-    proxy = ProxyCore(["pilot"], "vehicle", max_thrust=p.max_thrust, sticks=Px4Sticks(p.max_thrust))
-    vehicle = Vehicle(p)
-    session = PilotSession(get_profile(profile), get_task(task), seed=seed, input=pilot_input)
-    gcs, parser = mavlink.MAVLink(None, 255, mavlink.MAV_COMP_ID_MISSIONPLANNER), mavlink.MAVLink(None)
-    started = False
-
-    def run(out: list, now: float) -> None:
-        for item in out:  # the list grows with what each answer releases
-            if isinstance(item, Tick):
-                answer = assist.command(item)
-                out += proxy.finish(item, answer.u, now, answer.fallback)
-            elif isinstance(item, Transmit) and item.endpoint == "vehicle":
-                vehicle.receive(item.data, now)
-            else:
-                for msg in parser.parse_buffer(item.data) or ():
-                    session.receive(msg, now)
-
-    now = 0.0
-    while session.phase not in (Phase.DONE, Phase.FAILED) and now < limit_s:
-        vehicle.advance(now)
-        for raw in vehicle.frames_to_send():
-            run(proxy.receive("vehicle", raw, now), now)
-        run(proxy.timer(now + DT / 2), now + DT / 2)
-        for msg in session.poll(now):
-            run(proxy.receive("pilot", msg.pack(gcs), now), now)
-        if not started and session.phase is Phase.TASK:
-            started = True
-            core.start_session(task, profile, immediate=True)
-        now = round(now + DT, 9)
-    if session.report.error:
-        raise RuntimeError(f"{profile} over {pilot_input} failed: {session.report.error}")
-    flying = [d for d in decisions if d.k is not None]
-    return Flight(pilot_input, session.report.rmse, float(np.mean([d.alpha for d in flying])) if flying else 1.0,
-                  len(flying), tuple(sorted({d.input for d in flying})),
-                  tuple(sorted({d.vehicle_mode or "?" for d in flying})))
+    run = fly(profile, task, seed, pilot_input, mode=mode, bundle=bundle, limit_s=limit_s)
+    flying = run.session
+    return Flight(pilot_input, run.report.rmse, float(flying["alpha"].mean()) if len(flying) else 1.0, len(flying),
+                  tuple(sorted(set(flying["input"]))), tuple(sorted(set(flying["vehicle_mode"].fillna("?")))))

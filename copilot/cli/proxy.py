@@ -93,9 +93,10 @@ def _proxy_options(parser, default_task: str | None = None) -> None:
                          "(default: %(default)s)")
     copilot.add_argument("--confidence", choices=CONFIDENCE_RULES, default=_OPTIONS.confidence,
                          help="how classifier uncertainty enters the scores (default: %(default)s)")
-    copilot.add_argument("--task", choices=TASKS, default=default_task,
+    copilot.add_argument("--task", choices=(*TASKS, "none") if default_task else TASKS, default=default_task,
                          help="arm a session on this task at start-up (default: "
-                         + (f"{default_task})" if default_task else "none; POST /session arms one)"))
+                         + (f"{default_task}; none: no session, POST /session arms one)" if default_task
+                            else "none; POST /session arms one)"))
     copilot.add_argument("--trainee", default=_OPTIONS.trainee, help="the trainee's name for that session")
     copilot.add_argument("--api", default=DEFAULT_API, metavar="HOST:PORT",
                          help="REST API listener (default: %(default)s; port 0 picks one)")
@@ -146,7 +147,8 @@ def _copilot_options(args):
 
     return CopilotOptions(
         mode=args.mode, bundle=Path(args.bundle) if args.bundle else None, authority=args.authority,
-        confidence=args.confidence, task=args.task, trainee=args.trainee, api=args.api, api_token=args.api_token,
+        confidence=args.confidence, task=None if args.task == "none" else args.task, trainee=args.trainee,
+        api=args.api, api_token=args.api_token,
         record=Path(args.record) if args.record else None, progress_db=_progress_db(args.progress_db))
 
 
