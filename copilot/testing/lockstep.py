@@ -31,11 +31,12 @@ UNBOUNDED_S = 1e3
 
 
 def fly_lockstep(profile: str = "novice-2", task: str = "A", seed: int = 0, input: str = "attitude",
-                 mode: str = "md-sc", bundle=None, profiles=(), limit_s: float = 300.0):
+                 mode: str = "md-sc", bundle=None, profiles=(), limit_s: float = 300.0, seconds: float | None = None):
     """One flight of ``profile`` on ``task`` in lockstep; returns its ``Run`` (``clock_offset`` 0: every time
     is the simulated clock). ``bundle``: a folder, a loaded bundle, or None for the shipped one;
     ``profiles``: your own ``PilotProfile``s (``sim.profile_files.load_profiles``). ``limit_s`` bounds the
-    simulated time. Raises ``FlightFailed`` if the pilot gives the flight up."""
+    simulated time of a whole flight; ``seconds`` stops the flight that early instead, a part of it to pin
+    quickly. Raises ``FlightFailed`` if the pilot gives the flight up, or a whole flight is not done in time."""
     from pymavlink.dialects.v20 import common as mavlink
 
     from copilot.conventions import DT
@@ -87,7 +88,8 @@ def fly_lockstep(profile: str = "novice-2", task: str = "A", seed: int = 0, inpu
                         session.receive(msg, at)
 
         started, now = False, 0.0
-        while session.phase not in (Phase.DONE, Phase.FAILED) and now < limit_s:
+        end = limit_s if seconds is None else seconds
+        while session.phase not in (Phase.DONE, Phase.FAILED) and now < end:
             vehicle.advance(now)
             for raw in vehicle.frames_to_send():
                 run(proxy.receive("vehicle", raw, now), now)
@@ -103,7 +105,7 @@ def fly_lockstep(profile: str = "novice-2", task: str = "A", seed: int = 0, inpu
         tlog.close()
         decisions = read_decisions(recorder.path)
         frames = list(read_tlog(Path(folder) / "flight.tlog"))
-    if session.report.error or session.phase is not Phase.DONE:
+    if session.report.error or (seconds is None and session.phase is not Phase.DONE):
         raise FlightFailed(session.report.summary() if session.report.error else
                            f"{profile} on task {task}: not done within {limit_s:g} simulated s ({session.phase.value})")
     return Run(decisions, commands(frames), 0.0, session.report)
