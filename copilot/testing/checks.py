@@ -52,7 +52,9 @@ def assert_byte_identical(run) -> None:
                              f"(mean alpha per sub-skill: {run.mean_alpha})")
     changed = [c for c in alone if c.changed]
     if changed:
-        lines = [f"  seq {c.frame.seq} (msg {c.frame.msgid}) at {c.time:.3f}" for c in changed[:SHOWN]]
+        lines = [f"  seq {c.frame.seq} (msg {c.frame.msgid}) at {c.time:.3f}"
+                 + (f" (the guard repaired it: {', '.join(r)})" if (r := verdict(c.frame).repairs) else "")
+                 for c in changed[:SHOWN]]
         raise AssertionError(f"{len(changed)} of {len(alone)} pilot commands flown at alpha 1 reached the vehicle "
                              "changed:\n" + "\n".join(lines))
 

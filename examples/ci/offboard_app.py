@@ -9,12 +9,12 @@ from pymavlink import mavutil
 VEHICLE = (1, 1)  # the autopilot's system and component
 OFFBOARD = 6  # PX4's main mode
 HOVER = 0.5  # normalised thrust that holds the simulated 2:1 quadrotor
-CLIMB = 0.62
+CLIMB = 0.55
 LEVEL = [1.0, 0.0, 0.0, 0.0]  # quaternion w, x, y, z
 ATTITUDE_AND_THRUST = 0b00000111  # body rates ignored
 
 
-def fly(url: str, climb_s: float = 2.5, hold_s: float = 3.0, timeout_s: float = 60.0) -> float:
+def fly(url: str, climb_s: float = 2.0, hold_s: float = 3.0, timeout_s: float = 60.0) -> float:
     """Take off at ``url`` (a pymavlink connection string), climb ``climb_s``, hold ``hold_s`` (vehicle time); the height, m."""
     conn = mavutil.mavlink_connection(url, source_system=255, source_component=190, dialect="common")
     try:

@@ -11,6 +11,8 @@ from copilot.testing.lockstep import fly_lockstep
 
 
 @pytest.mark.copilot(mode="md-sc", speed=2.0)
+@pytest.mark.parametrize("copilot_service", [{"in_process": True}, {"in_process": False}], indirect=True,
+                         ids=["in-process", "copilot-demo"])  # the service in this process, or the command
 def test_our_app_flies_through_the_copilot_untouched(copilot_service):
     with record_flight(copilot_service) as flight:
         height = offboard_app.fly(copilot_service.pymavlink_url)
