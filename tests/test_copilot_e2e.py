@@ -4,7 +4,6 @@ First a scripted vehicle and pilot (sockets) with injected MPC failures and slow
 `copilot pilot` flies a novice and an expert on task C through the service and the simulator.
 """
 
-import asyncio
 import contextlib
 import dataclasses
 import json

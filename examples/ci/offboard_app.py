@@ -24,7 +24,7 @@ def fly(url: str, climb_s: float = 2.0, hold_s: float = 3.0, timeout_s: float = 
 
 
 def _fly(conn, climb_s, hold_s, timeout_s) -> float:
-    mav, height, first_ms, asked, ticks = conn.mav, 0.0, None, [], 0
+    mav, height, first_ms, ticks = conn.mav, 0.0, None, 0
     mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)  # say hello
     while True:
         msg = conn.recv_match(type=["ATTITUDE", "LOCAL_POSITION_NED", "COMMAND_ACK"], blocking=True, timeout=timeout_s)
