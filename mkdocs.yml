@@ -41,6 +41,7 @@ nav:
   - Threads, clocks and the API snapshot: runtime.md
   - For instructors: instructors.md
   - Docker: docker.md
+  - Testing your MAVLink app with skill-copilot: testing-kit.md
   - Pilot profiles and datasets: pilots.md
   - Labels and training: training.md
   - Evaluation: evaluation.md

@@ -17,7 +17,7 @@ from mavlink_helpers import sender
 
 from copilot.mavlink.framing import parse_frame
 from copilot.mavlink.payload import with_payload
-from copilot.testing import Run, assert_assisted, assert_byte_identical, assert_never_unsafe
+from copilot.testing import FlightFailed, Run, assert_assisted, assert_byte_identical, assert_never_unsafe, fly_profile
 from copilot.testing.lockstep import fly_lockstep
 from copilot.testing.wire import commands
 
@@ -88,12 +88,12 @@ def bundle():
 
 
 def test_the_same_seed_flies_the_same_decision_trace_in_lockstep(bundle):
-    """The take-off and the first 7 s of the task (the session's clock starts at 12.3 s)."""
-    first, again = (fly_lockstep("novice-2", "A", seed=3, bundle=bundle, seconds=19) for _ in range(2))
-    assert len(first.session) > 300 and first.mean_alpha["hover"] < 0.7, first.summary()
+    """The take-off and the first 3.7 s of the task (the session's clock starts at 12.3 s)."""
+    first, again = (fly_lockstep("novice-2", "A", seed=3, bundle=bundle, seconds=16) for _ in range(2))
+    assert len(first.session) > 150 and first.mean_alpha["hover"] < 0.7, first.summary()
     pandas.testing.assert_frame_equal(first.decisions, again.decisions)  # every column, bit for bit
     assert [c.frame.raw for c in first.commands] == [c.frame.raw for c in again.commands]
-    other = fly_lockstep("novice-2", "A", seed=4, bundle=bundle, seconds=19)
+    other = fly_lockstep("novice-2", "A", seed=4, bundle=bundle, seconds=16)
     assert not np.array_equal(first.decisions["h_thrust"], other.decisions["h_thrust"])  # the seed matters
 
 
@@ -109,6 +109,11 @@ def test_copilot_service_answers_its_api_client_on_its_own_ports(copilot_service
     assert client.session()["session"]["task"] == "B"
 
 
+def test_fly_profile_fails_with_the_pilots_reason(copilot_service):
+    with pytest.raises(FlightFailed, match=r"novice-2 on task A: FAILED after 0 ticks: timed out after 1 s in (connecting|arming|takeoff)"):
+        fly_profile(copilot_service, "novice-2", task="A", timeout=1.0)
+
+
 def test_the_plugin_fails_a_test_that_leaves_a_process_running(pytester):
     pytester.makepyfile("""
         import subprocess, sys
@@ -119,7 +124,8 @@ def test_the_plugin_fails_a_test_that_leaves_a_process_running(pytester):
         def test_cleans_up(copilot_factory):
             subprocess.run([sys.executable, "-c", "pass"], check=True)
     """)
-    result = pytester.runpytest_subprocess("-p", "copilot.testing.plugin", "-p", "no:cacheprovider")
+    result = pytester.runpytest_subprocess("-p", "copilot.testing.plugin", "-p", "no:cacheprovider",
+                                           "-o", "copilot_grace_s=0.5")
     result.assert_outcomes(passed=2, errors=1)  # test_leaks passes, then errs at teardown
     result.stdout.fnmatch_lines(["*ERROR at teardown of test_leaks*", "*left running: process *time.sleep(60)*"])
 

@@ -19,9 +19,14 @@ from __future__ import annotations
 
 import pytest
 
-from copilot.testing.processes import left_running, running, terminate
+from copilot.testing.processes import GRACE_S, left_running, running, terminate
 
 MARKER = "copilot"
+
+
+def pytest_addoption(parser):
+    parser.addini("copilot_grace_s", f"seconds a process or thread left at teardown gets to end (default {GRACE_S:g})",
+                  default=str(GRACE_S))
 
 
 def pytest_configure(config):
@@ -30,7 +35,7 @@ def pytest_configure(config):
 
 
 @pytest.fixture
-def copilot_factory(tmp_path_factory):
+def copilot_factory(tmp_path_factory, pytestconfig):
     """``copilot_factory(**options)``: a started ``CopilotService`` with ``ServiceOptions(**options)``."""
     from copilot.testing.service import CopilotService, ServiceOptions
 
@@ -50,7 +55,8 @@ def copilot_factory(tmp_path_factory):
         except BaseException as error:  # each is stopped; every failure is reported
             problems.append(f"the service in {service.folder} failed: {error!r}")
     what = running()
-    for key in left_running([key for key in what if key not in before]):
+    grace = float(pytestconfig.getini("copilot_grace_s"))
+    for key in left_running([key for key in what if key not in before], grace):
         problems.append(f"left running: {what[key]}")
         terminate(key)
     if problems:

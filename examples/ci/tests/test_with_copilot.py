@@ -1,6 +1,6 @@
 """Our offboard app with the skill-copilot co-pilot in front of the vehicle, and a novice it must help.
 
-Run: `pytest -n 2` (the two tests side by side: every port and folder is the test's own).
+Run: `pytest -n 2` (two workers side by side: every port and folder is the test's own).
 """
 
 import pytest
@@ -22,8 +22,8 @@ def test_our_app_flies_through_the_copilot_untouched(copilot_service):
     assert_byte_identical(flight.run)  # no session: the co-pilot leaves every frame as the app sent it
 
 
-def test_a_novice_is_assisted_where_weak_and_left_alone_where_not():
-    run = fly_lockstep("novice-2", task="A", seed=0)  # the whole co-pilot on one clock: fast, deterministic
+def test_a_novice_is_assisted_in_the_hover():
+    run = fly_lockstep("novice-2", task="A", seed=0)  # vehicle, proxy, co-pilot and pilot on one clock: deterministic
     assert_assisted(run, "hover", below=0.7)
     assert_never_unsafe(run)
     assert_byte_identical(run)  # where alpha was 1, the novice's own frames reached the vehicle
