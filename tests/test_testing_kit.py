@@ -87,13 +87,19 @@ def bundle():
     return load_bundle()
 
 
-def test_the_same_seed_flies_the_same_decision_trace_in_lockstep(bundle):
-    """The take-off and the first 3.7 s of the task (the session's clock starts at 12.3 s)."""
+def test_the_same_seed_flies_the_same_decision_trace_in_lockstep(bundle, tmp_path):
+    """The take-off and the first 3.7 s of the task (the session's clock starts at 12.3 s); then a profile
+    of one's own (novice-2's, renamed, in a TOML file) at another seed."""
+    from dataclasses import replace
+
+    from sim.profile_files import dump_profiles, get_profile
+
     first, again = (fly_lockstep("novice-2", "A", seed=3, bundle=bundle, seconds=16) for _ in range(2))
     assert len(first.session) > 150 and first.mean_alpha["hover"] < 0.7, first.summary()
     pandas.testing.assert_frame_equal(first.decisions, again.decisions)  # every column, bit for bit
     assert [c.frame.raw for c in first.commands] == [c.frame.raw for c in again.commands]
-    other = fly_lockstep("novice-2", "A", seed=4, bundle=bundle, seconds=16)
+    (tmp_path / "mine.toml").write_text(dump_profiles([replace(get_profile("novice-2"), name="my-novice")]))
+    other = fly_lockstep("my-novice", "A", seed=4, bundle=bundle, profiles=tmp_path / "mine.toml", seconds=16)
     assert not np.array_equal(first.decisions["h_thrust"], other.decisions["h_thrust"])  # the seed matters
 
 

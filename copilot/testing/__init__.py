@@ -16,8 +16,9 @@ plain Python, for pytest or anything else::
 from copilot.testing.checks import assert_assisted, assert_byte_identical, assert_never_unsafe
 from copilot.testing.client import ApiClient, ApiError
 from copilot.testing.flights import FlightFailed, fly_profile, record_flight
+from copilot.testing.lockstep import fly_lockstep
 from copilot.testing.run import Run
 from copilot.testing.service import CopilotService, ServiceOptions
 
 __all__ = ["ApiClient", "ApiError", "CopilotService", "FlightFailed", "Run", "ServiceOptions", "assert_assisted",
-           "assert_byte_identical", "assert_never_unsafe", "fly_profile", "record_flight"]
+           "assert_byte_identical", "assert_never_unsafe", "fly_lockstep", "fly_profile", "record_flight"]

@@ -34,7 +34,7 @@ def fly_lockstep(profile: str = "novice-2", task: str = "A", seed: int = 0, inpu
                  mode: str = "md-sc", bundle=None, profiles=(), limit_s: float = 300.0, seconds: float | None = None):
     """One flight of ``profile`` on ``task`` in lockstep; returns its ``Run`` (``clock_offset`` 0: every time
     is the simulated clock). ``bundle``: a folder, a loaded bundle, or None for the shipped one;
-    ``profiles``: your own ``PilotProfile``s (``sim.profile_files.load_profiles``). ``limit_s`` bounds the
+    ``profiles``: a TOML file of your own pilot profiles, or the ``PilotProfile``s loaded from one. ``limit_s`` bounds the
     simulated time of a whole flight; ``seconds`` stops the flight that early instead, a part of it to pin
     quickly. Raises ``FlightFailed`` if the pilot gives the flight up, or a whole flight is not done in time."""
     from pymavlink.dialects.v20 import common as mavlink
@@ -53,10 +53,12 @@ def fly_lockstep(profile: str = "novice-2", task: str = "A", seed: int = 0, inpu
     from copilot.testing.wire import commands
     from sim.dynamics import MultirotorParams
     from sim.pilot_session import Phase, PilotSession
-    from sim.profile_files import get_profile
+    from sim.profile_files import get_profile, load_profiles
     from sim.tasks import get_task
     from sim.vehicle import Vehicle
 
+    if isinstance(profiles, (str, Path)):
+        profiles = load_profiles(profiles)
     if bundle is None or isinstance(bundle, (str, Path)):
         bundle = load_bundle(bundle)
     p = MultirotorParams()

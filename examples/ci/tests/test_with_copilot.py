@@ -6,8 +6,7 @@ Run: `pytest -n 2` (two workers side by side: every port and folder is the test'
 import pytest
 
 import offboard_app
-from copilot.testing import assert_assisted, assert_byte_identical, assert_never_unsafe, record_flight
-from copilot.testing.lockstep import fly_lockstep
+from copilot.testing import assert_assisted, assert_byte_identical, assert_never_unsafe, fly_lockstep, record_flight
 
 
 @pytest.mark.copilot(mode="md-sc", speed=2.0)
