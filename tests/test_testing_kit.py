@@ -2,6 +2,7 @@
 determinism, the plugin's fixtures and teardown check, and the CI example run as a user runs it:
 from a fresh venv with skill-copilot installed from its wheel, under pytest-xdist."""
 
+import asyncio
 import os
 import shutil
 import subprocess
@@ -103,11 +104,26 @@ def test_the_same_seed_flies_the_same_decision_trace_in_lockstep(bundle, tmp_pat
     assert not np.array_equal(first.decisions["h_thrust"], other.decisions["h_thrust"])  # the seed matters
 
 
+def mavsdk_system_id(url: str) -> int:
+    """The system id of the first autopilot MAVSDK finds at ``url``."""
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+
+    async def connect():
+        config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        async with Mavsdk(config) as mavsdk:
+            await mavsdk.add_any_connection(url)
+            system = await mavsdk.first_autopilot(timeout_s=10.0)
+            return await system.get_system_id()
+
+    return asyncio.run(asyncio.wait_for(connect(), 30))
+
+
 @pytest.mark.copilot(mode="nsc")
-def test_copilot_service_answers_its_api_client_on_its_own_ports(copilot_service):
+def test_copilot_service_answers_its_api_client_and_mavsdk_on_its_own_ports(copilot_service):
     client, port = copilot_service.client, copilot_service.pilot_port
     assert copilot_service.pymavlink_url == f"udpout:127.0.0.1:{port}" and port != 14540
     assert copilot_service.mavsdk_url == f"udpout://127.0.0.1:{port}"
+    assert mavsdk_system_id(copilot_service.mavsdk_url) == 1
     assert client.health()["links"]["pilot0"]["url"] == "udpin:127.0.0.1:0"
     assert client.skills()["mode"] == "nsc"
     assert client.set_mode("md-sc")["mode"] == "md-sc"
