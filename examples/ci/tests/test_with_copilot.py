@@ -22,7 +22,8 @@ def test_our_app_flies_through_the_copilot_untouched(copilot_service):
 
 
 def test_a_novice_is_assisted_in_the_hover():
-    run = fly_lockstep("novice-2", task="A", seed=0)  # vehicle, proxy, co-pilot and pilot on one clock: deterministic
+    # vehicle, proxy, co-pilot and pilot on one clock, deterministic: the take-off and 18 s of task A
+    run = fly_lockstep("novice-2", task="A", seed=0, seconds=30)
     assert_assisted(run, "hover", below=0.7)
     assert_never_unsafe(run)
     assert_byte_identical(run)  # where alpha was 1, the novice's own frames reached the vehicle
