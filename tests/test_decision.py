@@ -214,7 +214,7 @@ def fly(bundle, mode: str, profile: str, ticks: int = 1000, seed: int = 3):
     from sim.tasks import get_task
 
     task = get_task("C")
-    core = DecisionCore(bundle, DecisionConfig(mode=mode))
+    core = DecisionCore(bundle, DecisionConfig(mode=mode).on_simulated_clock())  # a simulated clock
     core.start_session("C", immediate=True)
     pilots = Pilots([get_profile(profile)], task, np.random.default_rng(seed))
 
@@ -232,7 +232,7 @@ def test_assistance_lowers_a_novices_tracking_error_in_closed_loop(bundle):
     alone, _ = fly(bundle, "nsc", "novice-2")
     assisted, core = fly(bundle, "fixed:0.1", "novice-2")
     assert assisted < 0.5 * alone, (assisted, alone)
-    assert core.counts["mpc_failed"] <= 5  # a solve may hit its time limit on a busy machine
+    assert core.counts["mpc_failed"] == 0  # on the simulated clock no solve runs out of time
 
 
 def test_the_shipped_bundle_matches_the_tasks(bundle):

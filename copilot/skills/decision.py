@@ -50,7 +50,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -91,6 +91,10 @@ def parse_mode(text: str) -> str:
     raise ValueError(f"unknown mode {text!r}; choose one of {', '.join(ALL_MODES)} (ALPHA in [0, 1])")
 
 
+UNBOUNDED_S = 1e3
+"""s: a time limit never reached."""
+
+
 @dataclass(frozen=True)
 class DecisionConfig:
     mode: str = "md-sc"
@@ -120,6 +124,12 @@ class DecisionConfig:
             raise ValueError(f"discriminator must be one of {DISCRIMINATORS} and memory one of {MEMORIES} (or None)")
         if self.authority not in AUTHORITIES:
             raise ValueError(f"authority must be one of {', '.join(AUTHORITIES)}; got {self.authority!r}")
+
+    def on_simulated_clock(self) -> DecisionConfig:
+        """This configuration with no wall-clock limit on the MPC, for flights on a simulated clock
+        (lockstep, closed-loop rollouts): there a solve slowed by a busy machine must not change a
+        decision, and the same seed must give the same flight."""
+        return replace(self, mpc=replace(self.mpc, time_limit=UNBOUNDED_S))
 
 
 @dataclass(frozen=True, slots=True)

@@ -20,14 +20,10 @@ vehicle's mission (none of which the decisions read).
 
 from __future__ import annotations
 
-import dataclasses
 import tempfile
 from pathlib import Path
 
-__all__ = ["UNBOUNDED_S", "fly_lockstep"]
-
-UNBOUNDED_S = 1e3
-"""The MPC's time limit and the step's budget here: never reached, so no wall clock decides anything."""
+__all__ = ["fly_lockstep"]
 
 
 def fly_lockstep(profile: str = "novice-2", task: str = "A", seed: int = 0, input: str = "attitude",
@@ -46,7 +42,7 @@ def fly_lockstep(profile: str = "novice-2", task: str = "A", seed: int = 0, inpu
     from copilot.skills.assist import CopilotAssist
     from copilot.skills.blend import VehicleSpec
     from copilot.skills.bundle import load_bundle
-    from copilot.skills.decision import DecisionConfig, DecisionCore
+    from copilot.skills.decision import UNBOUNDED_S, DecisionConfig, DecisionCore
     from copilot.skills.record import DecisionRecorder, read_decisions
     from copilot.testing.flights import FlightFailed
     from copilot.testing.run import Run
@@ -62,9 +58,7 @@ def fly_lockstep(profile: str = "novice-2", task: str = "A", seed: int = 0, inpu
     if bundle is None or isinstance(bundle, (str, Path)):
         bundle = load_bundle(bundle)
     p = MultirotorParams()
-    config = DecisionConfig(mode=mode)
-    config = dataclasses.replace(config, mpc=dataclasses.replace(config.mpc, time_limit=UNBOUNDED_S))
-    core = DecisionCore(bundle, config, VehicleSpec(p.mass, p.gravity, p.max_thrust, p.max_tilt, p.max_yaw_rate))
+    core = DecisionCore(bundle, DecisionConfig(mode=mode).on_simulated_clock(), VehicleSpec(p.mass, p.gravity, p.max_thrust, p.max_tilt, p.max_yaw_rate))
     core.warm_up()
     with tempfile.TemporaryDirectory(prefix="copilot-lockstep-") as folder:
         recorder, tlog = DecisionRecorder(Path(folder)), TlogWriter(Path(folder) / "flight.tlog")
