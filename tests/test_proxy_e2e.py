@@ -67,14 +67,16 @@ def test_pymavlink_pilot_flies_the_sim_and_the_tlog_reads_back(session, tmp_path
         conn.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 6, 0, 0, 0, 0, 0)
         ack = wait_for(conn, "COMMAND_ACK", lambda m: m.command == mavutil.mavlink.MAV_CMD_DO_SET_MODE)
         assert ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED
+        latest = {}  # what the vehicle said last, read as the setpoints stream (a queued frame is old news)
         start = time.monotonic()
-        while time.monotonic() - start < 1.5:  # climb, rolled right
+        while time.monotonic() - start < 1.5 or len(latest) < 3:  # climb, rolled right
             send_attitude(conn, roll=0.2, thrust=0.7)
             time.sleep(0.02)
-        heartbeat = wait_for(conn, "HEARTBEAT", lambda m: m.get_srcSystem() == 1)
+            while (msg := conn.recv_match(type=["HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE"])) is not None:
+                if msg.get_srcSystem() == 1 and msg.get_srcComponent() == 1:
+                    latest[msg.get_type()] = msg
+        heartbeat, position, attitude = latest["HEARTBEAT"], latest["LOCAL_POSITION_NED"], latest["ATTITUDE"]
         assert heartbeat.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED and heartbeat.custom_mode == OFFBOARD
-        position = wait_for(conn, "LOCAL_POSITION_NED")
-        attitude = wait_for(conn, "ATTITUDE")
         assert position.z < -1.0 and position.vz < -1.0  # NED: up is negative
         assert attitude.roll == pytest.approx(0.2, abs=0.05)
         x = session.proxy.core.state.x  # the proxy's own state estimate agrees
