@@ -26,6 +26,7 @@ from websockets.sync.client import connect
 
 from copilot.api import CopilotState
 from copilot.conventions import SCORE_THRESHOLDS
+from copilot.dashboard import PAGES
 from copilot.proxy import ProxyConfig
 
 CHROMIUM = shutil.which("chromium")
@@ -124,6 +125,11 @@ def test_behind_a_token_the_pages_need_none_and_the_data_still_does(bundle):
             assert raw_get(server.server.port, target) == 404, target  # never past the static folder
         with connect(f"ws://127.0.0.1:{server.server.port}/stream?access_token={TOKEN}") as ws:  # as the page does
             assert json.loads(ws.recv(timeout=2))["mode"] == "fixed:0.5"
+        for route in PAGES:  # one header for all: every page, its own link current, the token form
+            text = httpx.get(server.url + route).text
+            assert re.findall(r'<a href="([^"]+)"( aria-current="page")?>', text) == [
+                (path, ' aria-current="page"' if path == route else "") for path in PAGES], route
+            assert 'id="token-form"' in text and "copilot.dashboard.HEADER" not in text, route
 
 
 @needs_chromium
