@@ -14,6 +14,9 @@ One ``Component`` per side (the pilot links, the vehicle link) keeps that side's
 MAVLink library keeps one per channel, so no side sees gaps for frames only the other got. With
 a key, each frame is signed as the component's own stream (link id ``COPILOT_LINK_ID``, rising
 timestamps), never with a timestamp of a frame someone else sent.
+
+A part of the co-pilot that builds whole messages (the mission upload) hands the core a
+``payload(message)`` of each, and the core frames it here once, in the side's sequence.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from .dialect import CRC_EXTRA, msgid_of
 from .framing import IFLAG_SIGNED, MAGIC_V2, SIGNATURE_LEN, with_crc
 from .signing import Signer
 
-__all__ = ["MAV_COMP_ID_ONBOARD_COMPUTER", "Component", "HEARTBEAT", "STATUSTEXT"]
+__all__ = ["MAV_COMP_ID_ONBOARD_COMPUTER", "Component", "HEARTBEAT", "STATUSTEXT", "payload"]
 
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
 MAV_TYPE_ONBOARD_CONTROLLER = 18
@@ -36,6 +39,13 @@ STATUSTEXT = msgid_of("STATUSTEXT")
 _HEARTBEAT_PAYLOAD = struct.pack("<IBBBBB", 0, MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0,
                                  MAV_STATE_ACTIVE, MAVLINK_VERSION)
 _HEADER = 10
+
+
+def payload(message) -> bytes:
+    """The MAVLink 2 payload of a pymavlink message of numeric fields, its trailing zero bytes cut
+    (as pymavlink's own ``pack`` sends it: at least one byte)."""
+    raw = message.unpacker.pack(*(getattr(message, name) for name in message.ordered_fieldnames))
+    return raw.rstrip(b"\0") or raw[:1]
 
 
 class Component:

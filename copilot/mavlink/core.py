@@ -48,9 +48,9 @@ held sticks are the co-pilot's own MANUAL_CONTROL, like its held attitude target
 ``companion`` (None, or an object with ``msgids``, ``address``, ``receive(frame, now)`` and
 ``timer(now)``) is a part of the co-pilot that speaks to the vehicle as its own component
 (``copilot.skills.task_mission``): it sees the vehicle's frames of ``msgids``, and those
-addressed to ``address`` go to it alone; the frames it returns, from ``receive`` and from
-``timer`` on each fixed-rate tick, go to the vehicle re-framed as the co-pilot's own (one
-sequence and one signing stream for all it sends the vehicle).
+addressed to ``address`` go to it alone; the messages it returns, ``(msgid, payload)`` pairs
+from ``receive`` and from ``timer`` on each fixed-rate tick, go to the vehicle framed once, as
+the co-pilot's own (one sequence and one signing stream for all it sends the vehicle).
 
 Gamepad buttons: the ``buttons`` of every pilot MANUAL_CONTROL for our vehicle are read (the
 frame goes on as it came), and a button going down is kept in ``pressed`` until
@@ -497,12 +497,11 @@ class ProxyCore:
         self._fall_back(now, tick.trigger, f"guard: {reason}")
         return None
 
-    def _send_own(self, frames: list[bytes], now: float, out: list) -> None:
-        """The companion's frames to the vehicle, re-framed as the co-pilot's own: one sequence and
+    def _send_own(self, messages: list[tuple[int, bytes]], now: float, out: list) -> None:
+        """The companion's messages to the vehicle, framed as the co-pilot's own: one sequence and
         one signing stream for everything the co-pilot sends the vehicle."""
-        for raw in frames:
-            frame = parse_frame(raw)
-            self._insert(frame.msgid, frame.payload, now, out)
+        for msgid, payload in messages:
+            self._insert(msgid, payload, now, out)
 
     def _send(self, endpoint: str, raw: bytes, out: list) -> None:
         counters = self.counters[endpoint]

@@ -2,16 +2,17 @@
 
 The co-pilot uses it to put the task's path on the vehicle, so that any ground station's
 ordinary mission download shows it (QGroundControl draws the line in its fly view). The
-client speaks as the co-pilot's own component (``COPILOT_COMPONENT`` of the vehicle's system),
-with its own sequence numbers, never in the name of the autopilot or a pilot::
+client returns messages, not frames: ``(msgid, payload)`` pairs that the proxy core frames as
+the co-pilot's own component (``COPILOT_COMPONENT`` of the vehicle's system, its sequence and
+signing stream), never in the name of the autopilot or a pilot::
 
     client -> MISSION_COUNT n                vehicle -> MISSION_REQUEST_INT 0
     client -> MISSION_ITEM_INT 0 ... n-1     vehicle -> MISSION_REQUEST_INT 1 ... MISSION_ACK
 
-``MissionUpload(items, target, source)``: ``start(now)`` returns the first frame,
-``receive(msgid, payload, now)`` the answer to a vehicle frame addressed to ``source``
+``MissionUpload(items, target)``: ``start(now)`` returns the first message,
+``receive(msgid, payload, now)`` the answer to a vehicle frame addressed to the co-pilot
 (an item for each MISSION_REQUEST_INT or MISSION_REQUEST, nothing once it is over),
-``timer(now)`` a repeat of the last frame when no answer came ``retry_s`` after it.
+``timer(now)`` a repeat of the last message when no answer came ``retry_s`` after it.
 ``state`` is ``sending``, then ``done`` (ACK ACCEPTED) or ``failed: <why>`` (another ACK, or
 ``tries`` repeats unanswered). n = 0 clears the vehicle's mission.
 
@@ -27,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from .component import payload
 from .dialect import field_reader, msgid_of
 
 __all__ = ["COPILOT_COMPONENT", "MISSION_ACK", "MISSION_REQUEST", "MISSION_REQUEST_INT", "Home", "MissionUpload",
@@ -78,35 +80,33 @@ def mission_items(points: np.ndarray, home: Home, target: tuple[int, int]) -> li
 
 
 class MissionUpload:
-    """One upload of ``items`` (pymavlink MISSION_ITEM_INT messages) to ``target``, sent as ``source``."""
+    """One upload of ``items`` (pymavlink MISSION_ITEM_INT messages) to ``target``, as ``(msgid, payload)`` pairs."""
 
-    def __init__(self, items: list, target: tuple[int, int], source: tuple[int, int], retry_s: float = 1.0,
-                 tries: int = 5):
+    def __init__(self, items: list, target: tuple[int, int], retry_s: float = 1.0, tries: int = 5):
         self.items, self.target, self.retry_s, self.tries = items, target, retry_s, tries
-        self._mav = mavlink.MAVLink(None, *source)
         self.state = "sending"
-        self._last: bytes | None = None
+        self._last: tuple[int, bytes] | None = None
         self._sent_at = -math.inf
         self._repeats = 0
 
-    def start(self, now: float) -> list[bytes]:
-        count = self._mav.mission_count_encode(*self.target, len(self.items), mavlink.MAV_MISSION_TYPE_MISSION)
+    def start(self, now: float) -> list[tuple[int, bytes]]:
+        count = mavlink.MAVLink_mission_count_message(*self.target, len(self.items), mavlink.MAV_MISSION_TYPE_MISSION)
         return self._send(count, now)
 
-    def receive(self, msgid: int, payload: bytes, now: float) -> list[bytes]:
+    def receive(self, msgid: int, body: bytes, now: float) -> list[tuple[int, bytes]]:
         if self.state != "sending":
             return []
         if msgid == MISSION_ACK:
-            result, mission_type = _ACK(payload)
+            result, mission_type = _ACK(body)
             if mission_type == mavlink.MAV_MISSION_TYPE_MISSION:
                 self.state = "done" if result == mavlink.MAV_MISSION_ACCEPTED else f"failed: {_result_name(result)}"
             return []
-        seq, mission_type = _REQUEST[msgid](payload)
+        seq, mission_type = _REQUEST[msgid](body)
         if mission_type != mavlink.MAV_MISSION_TYPE_MISSION or seq >= len(self.items):
             return []
         return self._send(self.items[seq], now)
 
-    def timer(self, now: float) -> list[bytes]:
+    def timer(self, now: float) -> list[tuple[int, bytes]]:
         if self.state != "sending" or now - self._sent_at < self.retry_s:
             return []
         if self._repeats >= self.tries:
@@ -116,8 +116,8 @@ class MissionUpload:
         self._sent_at = now
         return [self._last]
 
-    def _send(self, msg, now: float) -> list[bytes]:
-        self._last, self._sent_at, self._repeats = msg.pack(self._mav), now, 0
+    def _send(self, msg, now: float) -> list[tuple[int, bytes]]:
+        self._last, self._sent_at, self._repeats = (msg.id, payload(msg)), now, 0
         return [self._last]
 
 

@@ -11,7 +11,8 @@ PX4 mission, through the proxy unchanged.
 
 ``TaskMission`` is the proxy core's companion (``ProxyCore.companion``): it sees the vehicle's
 HOME_POSITION and the mission frames addressed to the co-pilot's own component, and returns
-the frames of its upload (``copilot.mavlink.mission.MissionUpload``) to send to the vehicle.
+the messages of its upload (``copilot.mavlink.mission.MissionUpload``), ``(msgid, payload)``
+pairs that the core frames as its own and sends the vehicle.
 """
 
 from __future__ import annotations
@@ -45,8 +46,8 @@ class TaskMission:
         self.upload: MissionUpload | None = None
         self._shown = None  # (session, home, where the task is flown from) of the last upload; None: none
 
-    def receive(self, frame: Frame, now: float) -> list[bytes]:
-        """A vehicle frame of ``msgids``: the frames to send it back."""
+    def receive(self, frame: Frame, now: float) -> list[tuple[int, bytes]]:
+        """A vehicle frame of ``msgids``: the messages to send it back."""
         if frame.msgid == HOME_POSITION:
             if frame.sysid == self.vehicle[0]:
                 lat, lon, alt, *local = _HOME(frame.payload)
@@ -60,7 +61,7 @@ class TaskMission:
             log.info("task path upload (%d waypoints): %s", len(self.upload.items), self.upload.state)
         return out
 
-    def timer(self, now: float) -> list[bytes]:
+    def timer(self, now: float) -> list[tuple[int, bytes]]:
         """The proxy's 50 Hz tick: a new upload when what the mission should show changed, or a repeat."""
         if self.upload is not None and self.upload.state == "sending":
             return self.upload.timer(now)
@@ -70,7 +71,7 @@ class TaskMission:
         self._shown = want
         items = [] if want is None else mission_items(
             self._placed(want[0].task), self.home, self.vehicle)
-        self.upload = MissionUpload(items, self.vehicle, self.address)
+        self.upload = MissionUpload(items, self.vehicle)
         return self.upload.start(now)
 
     def health(self) -> dict:
