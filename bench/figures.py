@@ -65,6 +65,9 @@ class Figures:
     def flush(self) -> None:
         self._terminal.flush()
 
+    def isatty(self) -> bool:  # asked by loggers that colour a terminal (uvicorn's)
+        return self._terminal.isatty()
+
     def __enter__(self) -> Figures:
         self.header = provenance()
         self._terminal, sys.stdout = sys.stdout, self

@@ -8,7 +8,11 @@ validated and answered there, never between two of the proxy's callbacks. The co
 (``change``: PUT /mode, POST, PUT and DELETE /session) and publishes a fresh ``snapshot()``, the one
 place that builds what the API reads (``read``). A handler reads the latest snapshot, a whole
 object swapped in at once, so it needs no lock; a change waits for the tick that applies it and
-answers its result. Bad requests get a 4xx with a reason and
+answers its result. The tick only copies what /metrics shows (the health it builds anyway, and a
+few counters); the Prometheus text is rendered from that copy when it is read, on the API's
+thread, so no tick pays for text nobody asked for and no read sees a half-updated counter. The
+per-peer rows (up to ``MAX_PEERS`` a link under a flood of spoofed sources) are copied at most
+every ``PEER_ROWS_S``; everything else in a snapshot is of its tick. Bad requests get a 4xx with a reason and
 never touch the flight: a body is a pydantic model (unknown fields, wrong types and values
 outside the schema: 422), over ``MAX_BODY`` bytes it is refused unread (413), and what the core
 still refuses is a 400.
@@ -64,6 +68,7 @@ from copilot.api_models import (MAX_BODY, MAX_MESSAGE, NO_TASK, NO_TRAINEE, NOTH
 from copilot.api_security import BearerAuth, BodyLimit, check_api_token, cut_stalled_writers, document_bearer
 from copilot.conventions import DT, SUBSKILLS, TASKS
 from copilot.dashboard import add_pages, is_public
+from copilot.loop_monitor import loop_metrics
 from copilot.mavlink.guard import REPAIRS
 from copilot.peers import link_limits, peer_stats
 from copilot.skills.decision import ALL_MODES, DecisionCore
@@ -73,6 +78,7 @@ __all__ = ["ApiError", "ApiServer", "CopilotState", "LatencyHistogram", "make_ap
 STREAM_HZ = 20.0
 CHANGE_TIMEOUT_S = 2.0  # a change not applied by then: the co-pilot's loop is not ticking
 MAX_ID = 2**31 - 1  # the store's ids are SQL INTEGERs: a larger one names nobody
+PEER_ROWS_S = 0.2  # s: how old the snapshot's per-peer rows may be (a copy of each peer, every 10th tick)
 
 
 class ApiError(Exception):
@@ -95,6 +101,11 @@ class LatencyHistogram:
     def observe(self, seconds: float) -> None:
         self.counts[bisect_left(self.BUCKETS, seconds)] += 1
         self.total += seconds
+
+    def copy(self) -> LatencyHistogram:
+        kept = LatencyHistogram()
+        kept.counts, kept.total = list(self.counts), self.total
+        return kept
 
     def prometheus(self, name: str) -> list[str]:
         lines, running = [f"# TYPE {name} histogram"], 0
@@ -122,6 +133,60 @@ def bundle_id(manifest: dict | None) -> str | None:
     return hashlib.sha256(json.dumps(manifest, sort_keys=True).encode()).hexdigest()[:12]
 
 
+def metrics_text(health: dict, figures: dict) -> str:
+    """The Prometheus text of a ``CopilotState.health()`` and its ``_metric_figures()``."""
+    lines = ["# TYPE copilot_decisions_total counter",
+             f"copilot_decisions_total {health['decision_counts'].get('ticks', 0)}"]
+    lines.append("# TYPE copilot_decision_events_total counter")
+    lines += [f'copilot_decision_events_total{{event="{k}"}} {v}' for k, v in sorted(health["decision_counts"].items())
+              if k != "ticks"]
+    lines += figures["latency"].prometheus("copilot_decision_latency_seconds")
+    lines += ["# TYPE copilot_alpha gauge", f"copilot_alpha {figures['alpha']}"]
+    if figures["ticks"] is not None:  # with a proxy
+        lines.append("# TYPE copilot_ticks_total counter")
+        lines += [f'copilot_ticks_total{{trigger="{k}"}} {v}' for k, v in sorted(figures["ticks"].items())]
+        lines.append("# TYPE copilot_fallbacks_total counter")
+        lines += [f'copilot_fallbacks_total{{reason="{k}"}} {v}' for k, v in sorted(health["fallbacks"].items())]
+        lines.append("# TYPE copilot_guard_total counter")  # commands the guard dropped or repaired
+        lines += [f'copilot_guard_total{{source="{source}",action="{"repaired" if k in REPAIRS else "dropped"}",reason="{k}"}} {v}'
+                  for source, counts in health["guard"].items() for k, v in sorted(counts.items())]
+        lines.append("# TYPE copilot_signing_drops_total counter")
+        lines += [f'copilot_signing_drops_total{{reason="{k}"}} {v}' for k, v in sorted(health["signing"]["drops"].items())]
+        lines.append("# TYPE copilot_frames_total counter")
+        for name, c in health["links"].items():
+            lines.append(f'copilot_frames_total{{link="{name}",direction="in"}} {c["frames_in"]}')
+            lines.append(f'copilot_frames_total{{link="{name}",direction="out"}} {c["frames_out"]}')
+        lines += _peer_metrics({name: health["links"][name] for name in figures["links"]})
+    if health["progress"] is not None:
+        lines.append("# TYPE copilot_progress_writes_total counter")
+        lines += [f'copilot_progress_writes_total{{result="{k}"}} {health["progress"][k]}' for k in ("stored", "failed")]
+    if health["loop"] is not None:
+        lines += loop_metrics(health["loop"])
+    return "\n".join(lines) + "\n"
+
+
+def _peer_metrics(links: dict) -> list[str]:
+    """Receive buffers per UDP link, evictions and refused connections per link; traffic, drops and rate per peer."""
+    lines = ["# TYPE copilot_receive_buffer_bytes gauge"]
+    lines += [f'copilot_receive_buffer_bytes{{link="{name}"}} {link["receive_buffer"]}'
+              for name, link in links.items() if link["receive_buffer"] is not None]
+    series = {"datagrams": ("copilot_peer_datagrams_total", "counter"),
+              "bytes": ("copilot_peer_bytes_total", "counter"),
+              "dropped": ("copilot_peer_dropped_datagrams_total", "counter"),  # over the flood budget
+              "throttled": ("copilot_peer_throttled_reads_total", "counter"),  # a TCP peer over it
+              "empty": ("copilot_peer_empty_datagrams_total", "counter"),
+              "rate": ("copilot_peer_datagrams_per_second", "gauge")}
+    for key, name in (("peers_evicted", "copilot_peer_evictions_total"),
+                      ("refused_connections", "copilot_refused_connections_total")):
+        lines.append(f"# TYPE {name} counter")
+        lines += [f'{name}{{link="{link_name}"}} {link[key]}' for link_name, link in links.items()]
+    for key, (name, kind) in series.items():
+        lines.append(f"# TYPE {name} {kind}")
+        lines += [f'{name}{{link="{link_name}",peer="{peer}"}} {stats[key]}'
+                  for link_name, link in links.items() for peer, stats in link["peers"].items()]
+    return lines
+
+
 class CopilotState:
     """The API's view of one co-pilot: ``core`` (decision core), ``proxy`` (its ``Proxy``, optional)."""
 
@@ -137,12 +202,18 @@ class CopilotState:
         manifest = None if core.bundle is None else core.bundle.manifest
         self.bundle = {"id": bundle_id(manifest), "metrics": None if manifest is None else manifest.get("metrics")}
         self._paths = {task: path_json(task, reference) for task, reference in core.references.items()}
+        self._peers, self._peers_at = {}, -math.inf  # the snapshots' per-peer rows, and when they were copied
 
     # -- the co-pilot's side: once a tick, on its loop -----------------------------------------
     def snapshot(self) -> dict:
-        """What the API reads, by name: the one place it is built (a new read adds a key here)."""
-        return {"skills": self.skills(), "session": self.session(), "mode": self.mode(), "health": self.health(),
-                "metrics": self.metrics()}
+        """What the API reads, by name: the one place it is built (a new read adds a key here).
+        ``metrics`` is a call that renders the text from figures copied now (``read`` calls it)."""
+        now = self.clock()
+        if now - self._peers_at >= PEER_ROWS_S:
+            self._peers, self._peers_at = peer_stats(getattr(self.proxy, "links", {}), now), now
+        health = self.health(self._peers)
+        return {"skills": self.skills(), "session": self.session(), "mode": self.mode(), "health": health,
+                "metrics": partial(metrics_text, health, self._metric_figures())}
 
     def tick(self) -> None:
         """Apply the queued changes, publish a fresh snapshot, then answer the changes (so a read
@@ -171,7 +242,8 @@ class CopilotState:
         latest = self.latest
         if latest is None:
             raise ApiError(503, "the co-pilot has not ticked yet")
-        return latest[name]
+        value = latest[name]
+        return value() if callable(value) else value
 
     async def change(self, method, *args):
         """``method(*args)`` applied on the co-pilot's loop at its next tick; its result (or its ApiError)."""
@@ -236,13 +308,14 @@ class CopilotState:
     def mode(self) -> dict:
         return {"mode": self.core.mode, "modes": list(ALL_MODES)}
 
-    def health(self) -> dict:
+    def health(self, peers: dict | None = None) -> dict:
+        """The /health of now; ``peers``: per-peer rows copied earlier (None: copied now)."""
         now = self.clock()
         links, fallbacks, guard, age, signing, telemetry, sticks = {}, {}, {}, None, None, None, None
         if self.proxy is not None:
             core = self.proxy.core
             links_by_name = getattr(self.proxy, "links", {})  # UDP links keep per-peer counters
-            peers = peer_stats(links_by_name, now)
+            peers = peer_stats(links_by_name, now) if peers is None else peers
             for name, c in core.counters.items():
                 links[name] = {"url": self.proxy.urls.get(name), "frames_in": c.frames_in, "frames_out": c.frames_out,
                                "parse_errors": c.parse_errors, "drops": c.drops,
@@ -276,60 +349,18 @@ class CopilotState:
         }
 
     def metrics(self) -> str:
-        lines = ["# TYPE copilot_decisions_total counter", f"copilot_decisions_total {self.core.counts['ticks']}"]
-        lines.append("# TYPE copilot_decision_events_total counter")
-        lines += [f'copilot_decision_events_total{{event="{k}"}} {v}' for k, v in sorted(self.core.counts.items())
-                  if k != "ticks"]
-        lines += self.latency.prometheus("copilot_decision_latency_seconds")
-        d = self.core.last
-        lines += ["# TYPE copilot_alpha gauge", f"copilot_alpha {1.0 if d is None else d.alpha}"]
-        if self.proxy is not None:
-            core = self.proxy.core
-            lines.append("# TYPE copilot_ticks_total counter")
-            lines += [f'copilot_ticks_total{{trigger="{k}"}} {v}' for k, v in sorted(core.ticks.items())]
-            lines.append("# TYPE copilot_fallbacks_total counter")
-            lines += [f'copilot_fallbacks_total{{reason="{k}"}} {v}' for k, v in sorted(core.fallback_counts.items())]
-            lines.append("# TYPE copilot_guard_total counter")  # commands the guard dropped or repaired
-            lines += [f'copilot_guard_total{{source="{source}",action="{"repaired" if k in REPAIRS else "dropped"}",reason="{k}"}} {v}'
-                      for source, counts in core.guard_counts.items() for k, v in sorted(counts.items())]
-            lines.append("# TYPE copilot_signing_drops_total counter")
-            lines += [f'copilot_signing_drops_total{{reason="{k}"}} {v}' for k, v in sorted(core.signing_drops.items())]
-            lines.append("# TYPE copilot_frames_total counter")
-            for name, c in core.counters.items():
-                lines.append(f'copilot_frames_total{{link="{name}",direction="in"}} {c.frames_in}')
-                lines.append(f'copilot_frames_total{{link="{name}",direction="out"}} {c.frames_out}')
-            lines += self._peer_metrics()
-        if self.progress is not None:
-            lines.append("# TYPE copilot_progress_writes_total counter")
-            lines += [f'copilot_progress_writes_total{{result="{k}"}} {self.progress.counts[k]}'
-                      for k in ("stored", "failed")]
-        if self.loop_monitor is not None:
-            lines += self.loop_monitor.prometheus()
-        return "\n".join(lines) + "\n"
+        """The Prometheus text of now (the API reads the tick's, ``snapshot``)."""
+        return metrics_text(self.health(), self._metric_figures())
 
-    def _peer_metrics(self) -> list[str]:
-        """Receive buffers per UDP link, evictions and refused connections per link; traffic, drops and rate per peer."""
-        links = getattr(self.proxy, "links", {})
-        lines = ["# TYPE copilot_receive_buffer_bytes gauge"]
-        lines += [f'copilot_receive_buffer_bytes{{link="{name}"}} {link.receive_buffer}'
-                  for name, link in links.items() if hasattr(link, "receive_buffer")]
-        series = {"datagrams": ("copilot_peer_datagrams_total", "counter"),
-                  "bytes": ("copilot_peer_bytes_total", "counter"),
-                  "dropped": ("copilot_peer_dropped_datagrams_total", "counter"),  # over the flood budget
-                  "throttled": ("copilot_peer_throttled_reads_total", "counter"),  # a TCP peer over it
-                  "empty": ("copilot_peer_empty_datagrams_total", "counter"),
-                  "rate": ("copilot_peer_datagrams_per_second", "gauge")}
-        limits = {name: link_limits(link) for name, link in links.items()}
-        for key, name in (("peers_evicted", "copilot_peer_evictions_total"),
-                          ("refused_connections", "copilot_refused_connections_total")):
-            lines.append(f"# TYPE {name} counter")
-            lines += [f'{name}{{link="{link}"}} {counts[key]}' for link, counts in limits.items()]
-        peers = peer_stats(links, self.clock())
-        for key, (name, kind) in series.items():
-            lines.append(f"# TYPE {name} {kind}")
-            lines += [f'{name}{{link="{link}",peer="{peer}"}} {stats[key]}'
-                      for link, by_peer in peers.items() for peer, stats in by_peer.items()]
-        return lines
+    def _metric_figures(self) -> dict:
+        """What /metrics shows beyond ``health``, copied: the text is rendered from it later, on any thread."""
+        d = self.core.last
+        figures = {"latency": self.latency.copy(), "alpha": 1.0 if d is None else d.alpha, "ticks": None,
+                   "links": ()}
+        if self.proxy is not None:
+            figures["ticks"] = dict(self.proxy.core.ticks)
+            figures["links"] = tuple(getattr(self.proxy, "links", {}))  # the open links, in their order
+        return figures
 
     async def trainees(self) -> dict:
         """Trainees with stored sessions; none where this co-pilot stores no sessions."""

@@ -13,7 +13,7 @@ from __future__ import annotations
 import asyncio
 import logging
 
-__all__ = ["LoopMonitor"]
+__all__ = ["LoopMonitor", "loop_metrics"]
 
 log = logging.getLogger(__name__)
 
@@ -57,8 +57,12 @@ class LoopMonitor:
         return {"threshold_s": self.threshold_s, "stalls": self.stalls, "longest_stall_s": self.longest_s,
                 "stalled_s": self.stalled_s, "lag_s": self.lag_s, "max_lag_s": self.max_lag_s}
 
-    def prometheus(self) -> list[str]:
-        return ["# TYPE copilot_loop_stalls_total counter", f"copilot_loop_stalls_total {self.stalls}",
-                "# TYPE copilot_loop_stalled_seconds_total counter", f"copilot_loop_stalled_seconds_total {self.stalled_s:.6f}",
-                "# TYPE copilot_loop_longest_stall_seconds gauge", f"copilot_loop_longest_stall_seconds {self.longest_s:.6f}",
-                "# TYPE copilot_loop_lag_seconds gauge", f"copilot_loop_lag_seconds {self.lag_s:.6f}"]
+
+def loop_metrics(health: dict) -> list[str]:
+    """The Prometheus lines of a ``LoopMonitor.health()``."""
+    return ["# TYPE copilot_loop_stalls_total counter", f"copilot_loop_stalls_total {health['stalls']}",
+            "# TYPE copilot_loop_stalled_seconds_total counter",
+            f"copilot_loop_stalled_seconds_total {health['stalled_s']:.6f}",
+            "# TYPE copilot_loop_longest_stall_seconds gauge",
+            f"copilot_loop_longest_stall_seconds {health['longest_stall_s']:.6f}",
+            "# TYPE copilot_loop_lag_seconds gauge", f"copilot_loop_lag_seconds {health['lag_s']:.6f}"]

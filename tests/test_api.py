@@ -200,3 +200,32 @@ def test_copilot_pilot_sends_the_token_from_the_environment(bundle, monkeypatch)
         monkeypatch.setenv("COPILOT_API_TOKEN", TOKEN)
         start_copilot_session(server.url, "B", "bo")
         assert server.state.session()["task"] == "B"
+
+
+def test_a_snapshot_is_of_its_tick_its_metrics_rendered_on_read_and_its_peer_rows_at_most_a_fifth_of_a_second_old(bundle):
+    from types import SimpleNamespace
+
+    from copilot.api import PEER_ROWS_S
+    from copilot.peers import PeerTable
+    from copilot.proxy import Proxy, ProxyConfig
+
+    proxy = Proxy(ProxyConfig(stats_every_s=0))  # not started: its core and its peer table are fed by hand
+    table, now = PeerTable(), [10.0]
+    links = SimpleNamespace(core=proxy.core, urls=proxy.urls, links={"pilot0": SimpleNamespace(peer_table=table)})
+    state = CopilotState(stepped(bundle), links, clock=lambda: now[0])
+    table.admit(("127.0.0.1", 5000), 21, now[0])
+    state.tick()
+    proxy.core.fallback_counts["late"] += 1  # after the tick: the next one shows it
+    state.latency.observe(0.003)
+    table.admit(("127.0.0.1", 5000), 21, now[0])
+    read = state.read("metrics")
+    assert read == state.latest["metrics"]() and 'reason="late"' not in read
+    assert 'copilot_decision_latency_seconds_count 0' in read and state.read("health")["fallbacks"] == {}
+    assert 'copilot_peer_datagrams_total{link="pilot0",peer="127.0.0.1:5000"} 1' in read
+    for step, datagrams in ((0.6 * PEER_ROWS_S, 1), (0.6 * PEER_ROWS_S, 2)):  # the rows are copied again 0.2 s on
+        now[0] += step
+        state.tick()
+        assert state.read("health")["links"]["pilot0"]["peers"]["127.0.0.1:5000"]["datagrams"] == datagrams
+        assert state.read("health")["fallbacks"] == {"late": 1} and 'reason="late"} 1' in state.read("metrics")
+    assert state.read("metrics") == state.metrics()  # what an eager build of now says
+    proxy.close()

@@ -19,7 +19,7 @@ import pytest
 from test_copilot_e2e import CopilotThread, options
 
 from copilot.api import ApiError, CopilotState
-from copilot.loop_monitor import LoopMonitor
+from copilot.loop_monitor import LoopMonitor, loop_metrics
 from copilot.proxy import ProxyConfig
 from copilot.skills.decision import DecisionConfig, DecisionCore
 
@@ -45,7 +45,7 @@ def test_the_monitor_counts_lags_over_its_threshold_as_stalls_and_keeps_the_long
     assert [monitor.observe(lag) for lag in (0.001, 0.3, 0.02, 0.08)] == [False, True, False, True]
     assert (monitor.samples, monitor.stalls, monitor.longest_s, monitor.lag_s) == (4, 2, 0.3, 0.08)
     assert abs(monitor.stalled_s - 0.38) < 1e-9
-    assert "copilot_loop_stalls_total 2" in monitor.prometheus()
+    assert "copilot_loop_stalls_total 2" in loop_metrics(monitor.health())
 
 
 def test_a_stalled_co_pilot_loop_during_a_real_flight_is_counted_and_the_flight_goes_on(caplog, tmp_path):
