@@ -21,15 +21,14 @@ real PX4. The vehicle keeps ticking, and its failsafe sees only the silence of s
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
-import threading
 import time
 from collections.abc import Hashable, Sequence
 
 from copilot.links import (  # the one transport layer
     PX4_SITL_PEERS, Endpoint, Link, open_link, parse_connection_string, until_signalled,
 )
+from copilot.loop_thread import LoopThread
 from sim.dynamics import DT, MultirotorParams
 from sim.vehicle import ArmingChanged, CommandRejected, Home, InputDropped, ModeChanged, PeerSeen, Vehicle
 
@@ -174,49 +173,17 @@ class VehicleThread:
 
     def __init__(self, vehicle: Vehicle, links: Sequence[str], *, speed: float = 1.0, lockstep: bool = False):
         self.endpoint = VehicleEndpoint(vehicle, links, speed=speed, lockstep=lockstep)
-        self._thread = threading.Thread(target=self._main, name="copilot-vehicle", daemon=True)
-        self._opened = threading.Event()
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._task: asyncio.Task | None = None
-        self._error: BaseException | None = None
+        self._thread = LoopThread(self.endpoint.open, self.endpoint.run, name="copilot-vehicle")
         self.endpoints: list[Endpoint] = []
 
     def start(self) -> list[Endpoint]:
         """Start the thread, wait for the links; returns their endpoints (raises why they did not open)."""
-        self._thread.start()
-        self._opened.wait()
-        if self._error is not None:
-            self._thread.join()
-            raise self._error
+        self.endpoints = self._thread.start()
         return self.endpoints
-
-    def _main(self) -> None:
-        async def main() -> None:
-            self._loop, self._task = asyncio.get_running_loop(), asyncio.current_task()
-            try:
-                self.endpoints = await self.endpoint.open()
-            except BaseException as error:
-                self._error = error
-                raise
-            finally:
-                self._opened.set()
-            await self.endpoint.run()
-
-        try:
-            asyncio.run(main())
-        except asyncio.CancelledError:
-            pass
-        except BaseException as error:  # recorded for start(), or logged if the vehicle failed in flight
-            if self._error is None:
-                log.exception("the vehicle stopped: %s", error)
 
     def stop(self) -> None:
         """Cancel the vehicle's loop and wait for its links to close; safe to call again."""
-        if self._loop is not None and self._thread.is_alive():
-            with contextlib.suppress(RuntimeError):  # its loop closed meanwhile: it has stopped already
-                self._loop.call_soon_threadsafe(self._task.cancel)
-        if self._thread.ident is not None:
-            self._thread.join()
+        self._thread.stop()
 
 
 async def run_vehicle(

@@ -115,60 +115,53 @@ class ProxyThread:
     """
 
     def __init__(self, config, assist=None, vehicle_links=None):
-        import threading
+        from copilot.loop_thread import LoopThread
 
         self.config, self.assist, self.vehicle_links = config, assist, vehicle_links
-        self._ready = threading.Event()
-        self._thread = threading.Thread(target=self._main, daemon=True)
-        self.error: BaseException | None = None
+        self._thread = LoopThread(self._open, self._run)
+        self._vehicle = None
 
-    def _main(self) -> None:
-        import asyncio
-
+    async def _open(self) -> None:
         from copilot.proxy import Proxy
 
-        async def run():
-            self.loop = asyncio.get_running_loop()
-            self.proxy = Proxy(self.config, self.assist)
-            await self.proxy.start()
-            vehicle = None
-            if self.vehicle_links is not None:
-                from sim.endpoint import VehicleThread
-                from sim.vehicle import Vehicle
+        self.proxy = Proxy(self.config, self.assist)
+        await self.proxy.start()
+        if self.vehicle_links is not None:
+            from sim.endpoint import VehicleThread
+            from sim.vehicle import Vehicle
 
-                vehicle = VehicleThread(Vehicle(), [url.format(vehicle_port=self.port("vehicle"))
-                                                    for url in self.vehicle_links])
-                vehicle.start()
-            self.task = asyncio.current_task()
-            self._ready.set()
-            try:
-                await self.proxy.run()
-            finally:
-                if vehicle is not None:
-                    vehicle.stop()
+            self._vehicle = VehicleThread(Vehicle(), [url.format(vehicle_port=self.port("vehicle"))
+                                                      for url in self.vehicle_links])
+            self._vehicle.start()
 
+    async def _run(self) -> None:
         try:
-            asyncio.run(run())
-        except asyncio.CancelledError:
-            pass
-        except BaseException as exc:  # surfaced by __exit__
-            self.error = exc
-            self._ready.set()
+            await self.proxy.run()
+        finally:
+            if self._vehicle is not None:
+                self._vehicle.stop()
+
+    @property
+    def loop(self):
+        return self._thread.loop
+
+    @property
+    def error(self) -> BaseException | None:
+        return self._thread.error
 
     def port(self, name: str) -> int:
         return self.proxy.links[name].address[1]
 
     def __enter__(self) -> "ProxyThread":
-        self._thread.start()
-        if not self._ready.wait(10) or self.error:
-            raise RuntimeError(f"proxy did not start: {self.error!r}")
+        try:
+            self._thread.start(10)
+        except Exception as error:
+            raise RuntimeError(f"proxy did not start: {error!r}") from error
         return self
 
     def __exit__(self, *exc) -> None:
         """Stop (again: a no-op)."""
-        if self._thread.is_alive():
-            self.loop.call_soon_threadsafe(self.task.cancel)
-            self._thread.join(10)
+        self._thread.stop(10)
         if self.error:
             raise self.error
 

@@ -5,7 +5,6 @@ import json
 import os
 import subprocess
 import sys
-import threading
 import time
 
 import httpx
@@ -16,6 +15,7 @@ from websockets.sync.client import connect
 
 from copilot.api import ApiError, ApiServer, CopilotState, make_app, parse_api_address
 from copilot.conventions import DT, SUBSKILLS
+from copilot.loop_thread import LoopThread
 from copilot.skills.bundle import load_bundle
 from copilot.skills.decision import DecisionConfig, DecisionCore
 
@@ -99,45 +99,47 @@ def test_copilot_proxy_takes_the_token_from_the_environment_and_refuses_a_weak_o
 
 
 class ServerThread:
-    """The co-pilot's side in a thread with its own loop: the core stepped at 50 Hz and the state ticked
-    after each step (the API's changes applied, its snapshot published), the ApiServer beside it."""
+    """The co-pilot's side in a thread with its own loop: the state ticked at 50 Hz (the API's changes
+    applied, its snapshot published), after a step of the core each tick unless ``step`` is False,
+    the ApiServer beside it."""
 
-    def __init__(self, state, token=None):
-        self.state, self.token = state, token
-        self.ready = threading.Event()
+    def __init__(self, state, token=None, step=True):
+        self.state, self.token, self.step = state, token, step
+        self.thread = LoopThread(self._open, self._run)
 
     def __enter__(self):
-        self.thread = threading.Thread(target=asyncio.run, args=(self._main(),), daemon=True)
-        self.thread.start()
-        assert self.ready.wait(10)
+        self.thread.start(10)
         return self
 
-    async def _main(self):
-        import torch
+    async def _open(self):
+        if self.step:
+            import torch
 
-        torch.set_num_threads(1)  # per thread (OpenMP's): a new thread's first torch call at two costs up to a second
-        self.state.core.warm_up()  # on the thread that steps, as copilot.service.build_core does
-        self.loop = asyncio.get_running_loop()
+            torch.set_num_threads(1)  # per thread (OpenMP's): a new thread's first torch call at two costs up to a second
+            self.state.core.warm_up()  # on the thread that steps, as copilot.service.build_core does
         self.server = ApiServer(make_app(self.state, self.token), "127.0.0.1", 0)
         self.state.tick()
         await self.server.start()
-        self.stopped = asyncio.Event()
-        self.ready.set()
-        core, x, i = self.state.core, self.state.core.last.x, 0
-        while not self.stopped.is_set():  # the proxy's ticks
-            i += 1
-            core.step(i * DT, x, np.array([0.0, 0.0, 0.0, 14.7]))
-            self.state.tick()
-            await asyncio.sleep(DT)
-        await self.server.stop()
+
+    async def _run(self):
+        core, i = self.state.core, 0
+        x = core.last.x if self.step else None
+        try:
+            while True:  # the proxy's ticks
+                i += 1
+                if self.step:
+                    core.step(i * DT, x, np.array([0.0, 0.0, 0.0, 14.7]))
+                self.state.tick()
+                await asyncio.sleep(DT)
+        finally:
+            await self.server.stop()
 
     @property
     def url(self):
         return f"http://127.0.0.1:{self.server.port}"
 
     def __exit__(self, *exc):
-        self.loop.call_soon_threadsafe(self.stopped.set)
-        self.thread.join(10)
+        self.thread.stop(10)
 
 
 def test_a_real_uvicorn_server_answers_every_route(bundle):

@@ -4,7 +4,6 @@ First a scripted vehicle and pilot (sockets) with injected MPC failures and slow
 `copilot pilot` flies a novice and an expert on task C through the service and the simulator.
 """
 
-import asyncio
 import contextlib
 import dataclasses
 import json
@@ -20,6 +19,7 @@ from bundles import trained_on_the_tasks
 from mavlink_helpers import sender
 from websockets.sync.client import connect
 
+from copilot.loop_thread import LoopThread
 from copilot.mavlink.framing import Frame, FrameParser
 from copilot.proxy import ProxyConfig
 from copilot.rotations import quaternion_from_euler
@@ -33,36 +33,25 @@ class CopilotThread:
 
     def __init__(self, config, options, builtin_vehicle=False, speed=1.0):
         self.args = (config, options, builtin_vehicle, speed)
-        self.ready = threading.Event()
-        self.thread = threading.Thread(target=self._main, daemon=True)
         self.decisions = []
-        self.error = None
+        self.thread = LoopThread(self._open, self._run)
+
+    async def _open(self):
+        self.copilot = Copilot(*self.args)
+        on_step = self.copilot._on_step
+        self.copilot.proxy.runner.assist.on_step = lambda d, s: (self.decisions.append(d), on_step(d, s))
+        await self.copilot.start()
+
+    async def _run(self):
+        await self.copilot.run()
 
     def __enter__(self):
-        self.thread.start()
-        assert self.ready.wait(30), self.error
-        if self.error:
-            raise self.error
+        self.thread.start(30)
         return self
 
-    def _main(self):
-        async def run():
-            self.loop = asyncio.get_running_loop()
-            self.copilot = Copilot(*self.args)
-            on_step = self.copilot._on_step
-            self.copilot.proxy.runner.assist.on_step = lambda d, s: (self.decisions.append(d), on_step(d, s))
-            await self.copilot.start()
-            self.task = asyncio.current_task()
-            self.ready.set()
-            await self.copilot.run()
-
-        try:
-            asyncio.run(run())
-        except asyncio.CancelledError:
-            pass
-        except BaseException as exc:
-            self.error = exc
-            self.ready.set()
+    @property
+    def loop(self):
+        return self.thread.loop
 
     def port(self, name):
         return self.copilot.proxy.links[name].address[1]
@@ -72,8 +61,7 @@ class CopilotThread:
         return self.copilot.api_url
 
     def __exit__(self, *exc):
-        self.loop.call_soon_threadsafe(self.task.cancel)
-        self.thread.join(10)  # closed: the record written, the sockets shut
+        self.thread.stop(10)  # closed: the record written, the sockets shut
 
 
 class Injected:

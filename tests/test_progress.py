@@ -2,7 +2,6 @@
 SQLite file (restart, migrations), its API over a real uvicorn server, a real flight through the service
 storing its session, and `copilot progress` printing and plotting."""
 
-import asyncio
 import dataclasses
 import os
 import pwd
@@ -18,8 +17,9 @@ import httpx
 import numpy as np
 import pytest
 import sqlalchemy as sa
+from test_api import ServerThread
 
-from copilot.api import ApiServer, CopilotState, make_app
+from copilot.api import CopilotState
 from copilot.conventions import DT, SUBSKILLS
 from copilot.progress.recorder import ProgressRecorder
 from copilot.progress.report import format_progress
@@ -203,41 +203,11 @@ def test_a_database_from_a_newer_version_or_no_database_at_all_is_refused_with_t
         ProgressStore("sqlite://:x:/")
 
 
-class ApiThread:
-    """A real uvicorn server over ``state`` on 127.0.0.1:0, and a thread with its own loop ticking the state."""
-
-    def __init__(self, state):
-        self.state, self.ready = state, threading.Event()
-
-    def __enter__(self):
-        self.thread = threading.Thread(target=asyncio.run, args=(self._main(),), daemon=True)
-        self.thread.start()
-        assert self.ready.wait(10)
-        self.client = httpx.Client(base_url=f"http://127.0.0.1:{self.server.port}")
-        return self.client
-
-    async def _main(self):
-        self.loop, self.stopped = asyncio.get_running_loop(), asyncio.Event()
-        self.server = ApiServer(make_app(self.state), "127.0.0.1", 0)
-        self.state.tick()
-        await self.server.start()
-        self.ready.set()
-        while not self.stopped.is_set():  # the co-pilot's ticks: reads see the store the test sets
-            self.state.tick()
-            await asyncio.sleep(0.02)
-        await self.server.stop()
-
-    def __exit__(self, *exc):
-        self.client.close()
-        self.loop.call_soon_threadsafe(self.stopped.set)
-        self.thread.join(10)
-
-
 def test_the_api_lists_trainees_and_refuses_a_bad_trainee_id_with_a_404_over_a_real_server(tmp_path):
     store = ProgressStore(str(tmp_path / "p.db"))
     store.add(summary("ann"))
     state = CopilotState(DecisionCore(None, DecisionConfig(mode="nsc")))
-    with ApiThread(state) as client:
+    with ServerThread(state, step=False) as server, httpx.Client(base_url=server.url) as client:
         assert client.get("/trainees").json() == {"trainees": []}  # no store: nobody stored, and no 5xx
         assert "stores no sessions" in client.get("/trainees/1/progress").json()["detail"]
         state.progress = recorder = ProgressRecorder(store, SessionTracker({}))
@@ -387,12 +357,12 @@ def test_the_progress_page_lists_the_trainees_and_draws_their_curves_in_a_real_b
     state = CopilotState(DecisionCore(None, DecisionConfig(mode="nsc")))
     state.progress = recorder = ProgressRecorder(store, SessionTracker({}))
     errors = []
-    with ApiThread(state) as client, sync_playwright() as playwright:
+    with ServerThread(state, step=False) as server, sync_playwright() as playwright:
         browser = playwright.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
         try:
             page = browser.new_page(viewport={"width": 1200, "height": 900})
             page.on("pageerror", lambda error: errors.append(str(error)))
-            page.goto(f"{client.base_url}/progress")
+            page.goto(f"{server.url}/progress")
             expect(page.locator("#sessions tbody tr")).to_have_count(3)  # the page's CSP allows no eval: locators
             assert page.locator("#trainees button").all_inner_texts() == ["ann", "bo"]
             assert page.locator("#scores canvas").count() == 1 and page.locator("#assist canvas").count() == 1
@@ -401,7 +371,7 @@ def test_the_progress_page_lists_the_trainees_and_draws_their_curves_in_a_real_b
             expect(page.locator("#sessions tbody tr")).to_have_count(1)
             assert "trainee=2" in page.url
             page.screenshot(path=str(tmp_path / "progress-page.png"), full_page=True)
-            page.goto(f"{client.base_url}/progress?trainee=99")
+            page.goto(f"{server.url}/progress?trainee=99")
             expect(page.locator("#status")).to_contain_text("no trainee with id 99")
         finally:
             browser.close()
