@@ -7,6 +7,7 @@ First a scripted vehicle and pilot (sockets) with injected MPC failures and slow
 import contextlib
 import dataclasses
 import json
+import re
 import subprocess
 import sys
 import threading
@@ -149,20 +150,25 @@ def test_a_missing_bundle_stops_copilot_proxy_with_the_reason(tmp_path):
     assert result.returncode == 2 and "not a folder" in result.stderr and "Traceback" not in result.stderr
 
 
-def fly(service, profile: str, seed: int = 1) -> str:
+def pilot(service, profile: str, *extra: str) -> subprocess.Popen:
+    """``copilot pilot`` on task C through ``service``, its output piped."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "copilot.cli", "pilot", "--profile", profile, "--task", "C", "--seed", "1",
+         "--connect", f"udpout:127.0.0.1:{service.port('pilot0')}", "--timeout", "150", *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def fly(service, profile: str) -> str:
     """``copilot pilot`` on task C through ``service``; the session's clock starts when the pilot's
     task does (``POST /session`` with ``"start": "now"``, an instructor's "go"). Returns its output."""
     lines = []
-    with subprocess.Popen(
-            [sys.executable, "-m", "copilot.cli", "pilot", "--profile", profile, "--task", "C", "--seed", str(seed),
-             "--connect", f"udpout:127.0.0.1:{service.port('pilot0')}", "--timeout", "120"],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) as pilot:
-        for line in pilot.stdout:  # the pilot logs each phase as it begins
+    with pilot(service, profile) as flight:
+        for line in flight.stdout:  # the pilot logs each phase as it begins
             lines.append(line)
             if f"{profile}: task (" in line:
                 started = httpx.post(service.api + "/session", json={"task": "C", "trainee": profile, "start": "now"})
                 assert started.status_code == 201, started.text
-    assert pilot.returncode == 0, "".join(lines)
+    assert flight.returncode == 0, "".join(lines)
     return "".join(lines)
 
 
@@ -192,33 +198,62 @@ class Watch:
         self.thread.join(5)
 
 
+def guided(service, profile: str) -> str:
+    """``copilot pilot`` on task C through ``service`` whose session is armed already: the co-pilot
+    guides it to the start, counts it in and says go; no API call. Returns its output."""
+    with pilot(service, profile) as flight:
+        output = flight.communicate()[0]
+    assert flight.returncode == 0, "\n".join(output.splitlines()[-15:])
+    return output
+
+
 @pytest.mark.slow
 @trained_on_the_tasks
 def test_copilot_pilot_flies_a_novice_and_an_expert_through_md_sc(tmp_path):
-    """The done-when flight: md-sc, the shipped bundle, the simulator at 2x, the API answering meanwhile."""
+    """The done-when flight: md-sc, the shipped bundle, the simulator at 2x, the API answering meanwhile.
+
+    The novice flies what ``make demo`` prints, as printed: the session armed on task C at start-up
+    guides it to the start, counts it in and assists it, with no API call. The expert's session is
+    armed and started by an instructor (``POST /session``, ``"start": "now"``) as its task begins."""
     config = ProxyConfig(pilots=["udpin:127.0.0.1:0"], stats_every_s=0)
     mean_alpha, watches = {}, []
-    with CopilotThread(config, options(mode="md-sc", record=tmp_path), builtin_vehicle=True, speed=2.0) as service:
-        for profile in ("novice-2", "expert-1"):
-            first = len(service.decisions)
-            with Watch(service.api) as watch:
-                fly(service, profile)
-            watches.append(watch)
-            assisted = [d.alpha for d in service.decisions[first:] if d.k is not None]
-            assert len(assisted) > 3500, f"{profile}: the session covered {len(assisted)} of 4051 ticks"
-            mean_alpha[profile] = float(np.mean(assisted))
+    with CopilotThread(config, options(mode="md-sc", task="C", trainee="sam", record=tmp_path), builtin_vehicle=True,
+                       speed=2.0) as service:
+        with Watch(service.api) as watch:
+            output = guided(service, "novice-2")
+        watches.append(watch)
+        novice, session = list(service.decisions), service.copilot.core.sessions.current
+        with Watch(service.api) as watch:
+            fly(service, "expert-1")
+        watches.append(watch)
+        expert = service.decisions[len(novice):]
         alphas = {d.alpha for d in service.decisions if d.k is not None}
         fallbacks = dict(service.copilot.proxy.core.fallback_counts)
         guarded = {source: dict(c) for source, c in service.copilot.proxy.core.guard_counts.items()}
+    said = re.findall(r"co-pilot: task C.*", output)  # the co-pilot's messages, as the pilot logged them
+    assert said[:5] == ["co-pilot: task C: fly to the start and hold", "co-pilot: task C in 3", "co-pilot: task C in 2",
+                        "co-pilot: task C in 1", "co-pilot: task C: go"], said
+    guided_ticks = [d for d in novice if d.k is None and d.u is not None]
+    assert len(guided_ticks) > 100, "the co-pilot held the start before the task"
+    flown = [d for d in novice if d.k is not None]
+    # The whole task: the pilot's clock starts on hearing the go, a tick or two from the co-pilot's,
+    # so its landing may end the session a tick before the co-pilot's clock does.
+    assert len(flown) > 4000 and session.state == "ended" and session.trainee == "sam", session
+    assert flown[-1].k >= session.length - 5, session
+    for profile, decisions in (("novice-2", novice), ("expert-1", expert)):
+        assisted = [d.alpha for d in decisions if d.k is not None]
+        assert len(assisted) > 3500, f"{profile}: the session covered {len(assisted)} of 4051 ticks"
+        mean_alpha[profile] = float(np.mean(assisted))
+    assert mean_alpha["novice-2"] < 0.7 and mean_alpha["expert-1"] > mean_alpha["novice-2"], mean_alpha
     assert guarded == {"pilot": {}, "assist": {}}, guarded  # a normal flight trips no guard, nor does the co-pilot
     assert len(alphas) >= 2, alphas
-    assert mean_alpha["expert-1"] > mean_alpha["novice-2"], mean_alpha
     for watch in watches:  # the API answered during each flight, live
         assert any(a["session"] and a["session"]["state"] == "active" for a in watch.answers)
         assert len(watch.streamed) > 100 and len({s["t"] for s in watch.streamed}) > 50
         assert all(set(s) >= {"subskill", "scores", "alpha", "assistance", "session", "t"} for s in watch.streamed)
     assert set(fallbacks) <= {"late", "mpc_failed", "stale_telemetry"}, fallbacks  # a busy machine's, counted
     assert list(tmp_path.glob("decisions-*.parquet"))
+    print(output.splitlines()[-1], f"mean alpha {mean_alpha}")
 
 
 def test_mavproxy_shows_the_co_pilots_announcement(tmp_path):

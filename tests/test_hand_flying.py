@@ -12,8 +12,7 @@ import re
 import numpy as np
 import pytest
 from bundles import trained_on_the_tasks
-from test_copilot_e2e import CopilotThread, options
-from test_session_flight import pilot
+from test_copilot_e2e import CopilotThread, options, pilot
 
 from copilot.mavlink.manual_control import MANUAL_CONTROL
 from copilot.mavlink.tlog import read_tlog

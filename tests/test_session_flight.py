@@ -1,20 +1,17 @@
-"""A session that starts for a person: guided to the task's start, started by the countdown, ended by
-silence; and its task's path in the vehicle's mission, downloaded as QGroundControl downloads it.
+"""A session that starts for a person: started by the gamepad's button, ended by silence or a failsafe;
+and its task's path in the vehicle's mission, downloaded as QGroundControl downloads it. (A novice
+guided to the start and counted in by ``make demo``'s session, with no API call, is the first flight
+of ``tests/test_copilot_e2e.py``'s done-when test.)
 
-Real parts: ``copilot demo``'s service (simulator, proxy, co-pilot, uvicorn API) in a thread, and
-``copilot pilot`` as a subprocess over UDP. No script calls the API.
+Real parts: ``copilot demo``'s service (simulator, proxy, co-pilot, uvicorn API) in a thread, socket
+vehicles and pilots, and a ground station listening as QGroundControl does.
 """
 
-import re
 import socket
-import subprocess
-import sys
 import time
 
 import httpx
 import numpy as np
-import pytest
-from bundles import trained_on_the_tasks
 from ports import free_udp_port
 from mavlink_helpers import sender
 from test_copilot_e2e import OFFBOARD, CopilotThread, options
@@ -25,39 +22,6 @@ from copilot.proxy import ProxyConfig
 from sim.vehicle import Home
 
 MISSION = 0
-
-
-def pilot(service, profile: str, *extra: str) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-m", "copilot.cli", "pilot", "--profile", profile, "--task", "C", "--seed", "1",
-         "--connect", f"udpout:127.0.0.1:{service.port('pilot0')}", "--timeout", "150", *extra],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-
-
-@pytest.mark.slow
-@trained_on_the_tasks
-def test_a_novice_is_guided_to_the_start_counted_in_and_assisted_with_no_api_call():
-    """What ``make demo`` prints, flown as printed: a session armed on task C at start-up, novice-2."""
-    config = ProxyConfig(pilots=["udpin:127.0.0.1:0"], stats_every_s=0)
-    with CopilotThread(config, options(mode="md-sc", task="C", trainee="sam"), builtin_vehicle=True,
-                       speed=2.0) as service:
-        with pilot(service, "novice-2") as flight:
-            output = flight.communicate()[0]
-        session = service.copilot.core.sessions.current
-        decisions = list(service.decisions)
-    assert flight.returncode == 0, "\n".join(output.splitlines()[-15:])
-    said = re.findall(r"co-pilot: task C.*", output)  # the co-pilot's messages, as the pilot logged them
-    assert said[:5] == ["co-pilot: task C: fly to the start and hold", "co-pilot: task C in 3", "co-pilot: task C in 2",
-                        "co-pilot: task C in 1", "co-pilot: task C: go"], said
-    guided = [d for d in decisions if d.k is None and d.u is not None]
-    assert len(guided) > 100, "the co-pilot held the start before the task"
-    flown = [d for d in decisions if d.k is not None]
-    # The whole task: the pilot's clock starts on hearing the go, a tick or two from the co-pilot's,
-    # so its landing may end the session a tick before the co-pilot's clock does.
-    assert len(flown) > 4000 and session.state == "ended" and flown[-1].k >= session.length - 5, session
-    mean_alpha = float(np.mean([d.alpha for d in flown]))
-    assert mean_alpha < 0.7, mean_alpha
-    print(output.splitlines()[-1], f"mean alpha {mean_alpha:.2f}")
 
 
 class SocketRig:
