@@ -21,14 +21,28 @@ def bundle():
     return load_bundle()
 
 
-def test_every_variant_of_a_run_meets_the_same_hand(bundle):
+def _tiny_jobs():
+    from trainer.eval_campaign import plan
+
+    return plan("uneven", [get_profile("uneven-2")], ("A",), 2, ("nsc", "md-sc"))
+
+
+@pytest.fixture(scope="module")
+def alone():
+    """``_tiny_jobs()`` flown in this process: uneven-2 on task A, runs 0 and 1, NSC and MD-SC."""
+    from trainer.eval_campaign import run_jobs
+
+    return run_jobs(_tiny_jobs(), workers=1, progress=False)
+
+
+def test_every_variant_of_a_run_meets_the_same_hand(bundle, alone):
     job = Job("uneven", get_profile("uneven-2"), "A", 0, ("nsc", "fixed-test", "nsc"))
     with pytest.raises(KeyError):
         fly_job(job, bundle)  # an unknown variant is refused, not flown as something else
     nsc, again = fly_job(dataclasses.replace(job, variants=("nsc", "nsc")), bundle)
     np.testing.assert_array_equal(nsc.error, again.error)  # same seed, same pilot noise, same flight
     assert (nsc.alpha == 1.0).all() and np.isnan(nsc.score).all()
-    other = fly_job(dataclasses.replace(job, run=1, variants=("nsc",)), bundle)[0]
+    [other] = [r for r in alone if r.job.run == 1 and r.variant == "nsc"]  # the next run: another hand
     assert not np.allclose(other.error, nsc.error)
 
 
@@ -76,12 +90,6 @@ def test_a_tiny_campaign_writes_the_report_and_results(tmp_path):
     assert again.split("\n", 3)[3] == text.split("\n", 3)[3]
 
 
-def _tiny_jobs():
-    from trainer.eval_campaign import plan
-
-    return plan("uneven", [get_profile("uneven-2")], ("A",), 2, ("nsc", "md-sc"))
-
-
 RAY_SCRIPT = """
 import sys, numpy as np, ray
 from sim.profile_files import get_profile
@@ -93,11 +101,10 @@ np.savez(sys.argv[1], error=np.array([r.error for r in records]), alpha=np.array
 """
 
 
-def test_a_process_pool_and_a_local_ray_fly_what_one_process_flies(tmp_path):
+def test_a_process_pool_and_a_local_ray_fly_what_one_process_flies(tmp_path, alone):
     from trainer.eval_campaign import run_jobs
 
     jobs = _tiny_jobs()
-    alone = run_jobs(jobs, workers=1, progress=False)
     pooled = run_jobs(jobs, workers=2, progress=False)
     assert [(r.job, r.variant) for r in pooled] == [(r.job, r.variant) for r in alone]
     for a, b in zip(alone, pooled):
