@@ -84,14 +84,14 @@ def test_rows_are_what_the_simulator_did_with_the_commands(small):
     assert np.abs(replayed - run.state[1:]).max() < 1e-3
 
 
-def test_same_seed_same_files_other_seed_other(tmp_path):
+def test_same_seed_same_files_other_seed_other(small, tmp_path):
+    """``small``'s uneven set (seed 11, made beside the other three) against it made alone, and another seed."""
     config = dict(datasets=("uneven",), tasks=("A",), runs=1, progress=False)
-    paths = [
-        generate(GenerateConfig(out=tmp_path / str(i), seed=seed, **config))["uneven"][0]
-        for i, seed in enumerate((4, 4, 5))
+    paths = [small[0] / "uneven.parquet"] + [
+        generate(GenerateConfig(out=tmp_path / str(seed), seed=seed, **config))["uneven"][0] for seed in (11, 12)
     ]
     first, again, other = (pq.read_table(p, columns=list(FEATURE_COLUMNS)) for p in paths)
-    assert first.equals(again)
+    assert first.equals(again)  # a dataset's streams are its own: the same whichever others are made with it
     assert not first.equals(other)
 
 
