@@ -11,11 +11,12 @@ object swapped in at once, so it needs no lock; a change waits for the tick that
 answers its result. The tick only copies what /metrics shows (the health it builds anyway, and a
 few counters); the Prometheus text is rendered from that copy when it is read, on the API's
 thread, so no tick pays for text nobody asked for and no read sees a half-updated counter. The
-per-peer rows (up to ``MAX_PEERS`` a link under a flood of spoofed sources) are copied at most
-every ``PEER_ROWS_S``; everything else in a snapshot is of its tick. Bad requests get a 4xx with a reason and
-never touch the flight: a body is a pydantic model (unknown fields, wrong types and values
-outside the schema: 422), over ``MAX_BODY`` bytes it is refused unread (413), and what the core
-still refuses is a 400.
+per-peer rows (up to ``copilot.peers.MAX_PEERS`` a link under a flood of spoofed sources) are
+copied at most every ``PEER_ROWS_S``; everything else in a snapshot is of its tick.
+
+Bad requests get a 4xx with a reason and never touch the flight: a body is a pydantic model
+(unknown fields, wrong types and values outside the schema: 422), over ``MAX_BODY`` bytes it is
+refused unread (413), and what the core still refuses is a 400.
 
     GET  /skills            sub-skill, confidence, scores, alpha, assistance, session, vehicle, t
     GET  /session           the session (or null); POST|PUT {"task", "trainee", "start"} arms one; DELETE ends it
