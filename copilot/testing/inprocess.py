@@ -3,12 +3,12 @@ thread of its own with its own event loop, as ``copilot demo`` runs it, but insi
 
 from __future__ import annotations
 
-import asyncio
-import threading
+from copilot.loop_thread import LoopThread
 
 __all__ = ["CopilotThread"]
 
 START_S = 30.0  # s for the bundle, the MPCs and the links: a loaded CI machine's start-up
+STOP_S = 10.0
 
 
 class CopilotThread:
@@ -16,45 +16,41 @@ class CopilotThread:
     block cancels its loop and waits until it closed (the record written, the sockets shut).
 
     ``decisions`` collects every decision as the core makes it; ``port(name)`` is a link's bound
-    port ("vehicle", "pilot0", ...); ``api`` the API's base URL.
+    port ("vehicle", "pilot0", ...); ``api`` the API's base URL; ``loop`` the service's event loop.
     """
 
     def __init__(self, config, options, builtin_vehicle: bool = False, speed: float = 1.0):
         self.args = (config, options, builtin_vehicle, speed)
-        self.ready = threading.Event()
-        self.thread = threading.Thread(target=self._main, name="copilot-service", daemon=True)
         self.decisions: list = []
-        self.error: BaseException | None = None
+        self.thread = LoopThread(self._open, self._run, name="copilot-service")
 
-    def __enter__(self) -> "CopilotThread":
-        self.thread.start()
-        if not self.ready.wait(START_S):
-            self.__exit__()
-            raise RuntimeError(f"the co-pilot service did not start within {START_S:g} s")
-        if self.error:
-            raise self.error
-        return self
-
-    def _main(self) -> None:
+    async def _open(self) -> None:
         from copilot.service import Copilot
 
-        async def run():
-            self.loop = asyncio.get_running_loop()
-            self.copilot = Copilot(*self.args)
-            on_step = self.copilot._on_step
-            self.copilot.proxy.runner.assist.on_step = lambda d, s: (self.decisions.append(d), on_step(d, s))
-            await self.copilot.start()
-            self.task = asyncio.current_task()
-            self.ready.set()
-            await self.copilot.run()
+        self.copilot = Copilot(*self.args)
+        on_step = self.copilot._on_step
+        self.copilot.proxy.runner.assist.on_step = lambda d, s: (self.decisions.append(d), on_step(d, s))
+        await self.copilot.start()
 
+    async def _run(self) -> None:
+        await self.copilot.run()
+
+    def __enter__(self) -> CopilotThread:
         try:
-            asyncio.run(run())
-        except asyncio.CancelledError:
-            pass
-        except BaseException as exc:  # surfaced by __enter__ (start-up) or __exit__ (in flight)
-            self.error = exc
-            self.ready.set()
+            self.thread.start(START_S)
+        except TimeoutError:
+            self.__exit__()
+            raise
+        return self
+
+    @property
+    def loop(self):
+        return self.thread.loop
+
+    @property
+    def error(self) -> BaseException | None:
+        """What ended the service while it ran, if anything did."""
+        return self.thread.error
 
     def port(self, name: str) -> int:
         return self.copilot.proxy.links[name].address[1]
@@ -65,7 +61,4 @@ class CopilotThread:
 
     def __exit__(self, *exc) -> None:
         """Stop (again: a no-op)."""
-        if self.thread.is_alive() and getattr(self, "task", None) is not None:
-            self.loop.call_soon_threadsafe(self.task.cancel)
-        if self.thread.ident is not None:
-            self.thread.join(10)
+        self.thread.stop(STOP_S)
