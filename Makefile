@@ -27,7 +27,7 @@ sim: $(STAMP)
 	$(BIN)/copilot sim
 
 test: $(STAMP) chromium
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --durations=25
 
 # The dashboard's browser test drives Debian's chromium: install it where we may (root with
 # apt-get); elsewhere tests/test_dashboard.py skips and says why.
