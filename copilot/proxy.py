@@ -159,7 +159,10 @@ class ProxyConfig:
     tlog: Path | None = None
     """Write every frame of the session, both directions, to this .tlog."""
     max_thrust: float = DEFAULT_MAX_THRUST
-    """N; the vehicle's thrust at normalised thrust 1.0 (to read u_h in newtons)."""
+    """N; the vehicle's thrust at normalised thrust 1.0, where it publishes no hover thrust (to read u_h in newtons)."""
+    assume_defaults: bool = False
+    """Use the documented defaults for what the vehicle does not publish (its mass, say); without, the
+    co-pilot passes the pilot's commands through until it knows them (``copilot.mavlink.vehicle_model``)."""
     vehicle_sysid: int = 1
     """MAVLink system id of the vehicle whose telemetry feeds the state estimate."""
     tick_hz: float = 50.0
@@ -212,6 +215,7 @@ class Proxy:
             heartbeat=assist is not None,
             record=self._record if self.tlog else None,
             sticks=Px4Sticks(config.max_thrust),
+            assume_defaults=config.assume_defaults,
         )
         self.urls = dict(zip(pilot_names, config.pilots)) | {"vehicle": config.vehicle}
         check = self.core.signature_check

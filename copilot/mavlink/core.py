@@ -57,6 +57,18 @@ frame goes on as it came), and a button going down is kept in ``pressed`` until
 ``take_pressed()`` (the co-pilot's "go" button, ``copilot.service``).
 
 ``announce(text, now)`` makes a STATUSTEXT from the co-pilot's component for every pilot link.
+
+The vehicle (``copilot.mavlink.vehicle_model``). ``model`` reads the vehicle autopilot's
+HEARTBEAT and the parameters that pass: attitude targets are decoded and encoded as that
+autopilot flies them (PX4 or ArduPilot), with the vehicle's own hover thrust and limits, which
+every ``Tick`` carries (``limits``, ``vertical``) for the assist. On the first heartbeat of an
+autopilot the core asks it, as its own component, for the parameters the model reads. What the
+model cannot read (another autopilot, a fixed wing, an unknown mode, unpublished parameters the
+user did not confirm defaults for) passes through untouched (fallback ``passthrough: why``), and
+the reason goes to the pilot links once, as a STATUSTEXT, when it first holds on a heartbeat.
+With ``assume_defaults`` None the core presumes the built-in PX4 vehicle of ``max_thrust``
+whatever heartbeats say, and asks for nothing: the sans-IO tests' vehicle (the proxy always
+says True or False).
 """
 
 from __future__ import annotations
@@ -68,7 +80,7 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from .attitude import SET_ATTITUDE_TARGET, attitude_payload, decode_attitude_target
+from .attitude import SET_ATTITUDE_TARGET
 from .component import Component
 from .dialect import field_reader
 from .framing import Frame, FrameDropped, FrameParser, parse_frame
@@ -78,15 +90,17 @@ from .params import PARAM_REQUEST_READ, PARAM_VALUE, VehicleParams, request_read
 from .payload import with_payload
 from .routing import Router, frame_target
 from .signing import SignatureCheck, check_key, resign
-from .state import STATE_MSGIDS, StateEstimate
+from .state import HEARTBEAT, STATE_MSGIDS, StateEstimate
+from .vehicle_model import Limits, VehicleModel
 
 __all__ = ["ProxyCore", "Transmit", "Tick", "Fallback", "EndpointCounters", "StickCodec"]
 
 _BUTTONS = field_reader(MANUAL_CONTROL, ("buttons", "target"))
-MAV_SEVERITY_INFO = 6
+MAV_SEVERITY_WARNING, MAV_SEVERITY_INFO = 4, 6
 HEARTBEAT_PERIOD = 1.0  # s, the co-pilot's HEARTBEAT to the pilot links
 _COMMANDS = frozenset((SET_ATTITUDE_TARGET, MANUAL_CONTROL))  # what the assist may change
 PARAM_RETRY = 1.0  # s between the co-pilot's requests for the stick parameters it lacks
+PARAM_WAIT = 2.0  # s after asking for the vehicle's parameters before their absence is announced
 
 
 class Transmit(NamedTuple):  # a tuple: made for every frame forwarded, so it must be cheap
@@ -105,9 +119,11 @@ class Tick:
     trigger: str  # "pilot": a pilot frame to transform; "timer": the fixed-rate tick
     x_age: float = float("inf")  # s since the older part of x was updated
     armed: bool = False  # the vehicle's last heartbeat said armed
-    custom_mode: int | None = None  # and this mode (PX4: main mode in bits 16-23)
+    custom_mode: int | None = None  # and this mode, as PX4 encodes it (main mode in bits 16-23; ``VehicleModel``)
     input: str = "attitude"  # what the pilot flies: "attitude" (SET_ATTITUDE_TARGET) or "sticks" (MANUAL_CONTROL)
     stick_mode: str | None = None  # sticks: how the vehicle reads them ("stabilized", "altitude")
+    vertical: str = "thrust"  # attitude targets: u_h's last entry is "thrust" (N) or "climb_rate" (m/s, up)
+    limits: Limits | None = None  # the vehicle's limits as the model knows them now
 
     # Both triggers come: a 50 Hz pilot gives a pilot tick per frame and timer ticks between
     # them, a 20 Hz one mostly timer ticks. An assist acting once per 20 ms can skip timer
@@ -169,6 +185,7 @@ class ProxyCore:
         heartbeat: bool = False,
         record=None,
         sticks: StickCodec | None = None,
+        assume_defaults: bool | None = None,
     ):
         """``record(raw)`` is called once per frame received and per frame the core makes.
 
@@ -176,6 +193,8 @@ class ProxyCore:
 
         ``unix_offset``: Unix time minus ``now`` (s), the signing timestamps' wall clock.
         ``heartbeat``: the co-pilot heartbeats (a proxy with a co-pilot; a bare one adds nothing).
+        ``assume_defaults``: whether the user confirmed the documented defaults for what the vehicle
+        does not publish; None: presume the built-in PX4 vehicle (module docstring).
         """
         self.vehicle = vehicle
         self.pilots = frozenset(pilots)
@@ -198,6 +217,11 @@ class ProxyCore:
         self.state = StateEstimate(vehicle_sysid)
         self.params = VehicleParams(vehicle_sysid)
         self.sticks = sticks
+        self.model = VehicleModel(self.params.values, assume_defaults=assume_defaults is not False,
+                                  presume_px4=assume_defaults is None, limits=Limits(max_thrust=max_thrust))
+        self._ask_vehicle = assume_defaults is not None
+        self._model_asked_at = -math.inf
+        self._said: str | None = None  # the pass-through reason last announced
         self.counters = {e: EndpointCounters() for e in self.router.endpoints}
         self.fallbacks: deque[Fallback] = deque(maxlen=1000)
         self.fallback_counts: Counter[str] = Counter()
@@ -244,7 +268,8 @@ class ProxyCore:
             if self._record is not None:
                 self._record(item.raw)
             if from_vehicle and item.msgid in STATE_MSGIDS:
-                self.state.update(item, now)
+                if self.state.update(item, now) and item.msgid == HEARTBEAT:
+                    self._vehicle_heartbeat(item, now, out)
             elif from_vehicle and item.msgid == PARAM_VALUE:
                 self.params.update(item)
             elif item.msgid == MANUAL_CONTROL and endpoint in self.pilots:
@@ -324,7 +349,7 @@ class ProxyCore:
         frame, self._pending, self._pending_frame = self._pending_frame, None, None
         self.ticks[tick.trigger] += 1
         if fallback is None and u is not None:
-            u, reasons = check_command(u, self.max_thrust)
+            u, reasons = check_command(u, *self._thrust_range(tick))
             self.guard_counts["assist"].update(reasons)
             if u is None:
                 fallback = "bad_command"
@@ -344,6 +369,12 @@ class ProxyCore:
         return out
 
     # -- inside --------------------------------------------------------------------------
+    def _thrust_range(self, tick: Tick) -> tuple[float, float]:
+        """(high, low) of the co-pilot's last command entry: thrust in newtons, or a climb rate (the encoding clamps)."""
+        if tick.vertical == "climb_rate":
+            return math.inf, -math.inf
+        return self.max_thrust if tick.limits is None else tick.limits.max_thrust, 0.0
+
     def _fall_back(self, now: float, trigger: str, reason: str) -> None:
         self.fallbacks.append(Fallback(now, trigger, reason))
         self.fallback_counts[reason.split(":")[0]] += 1
@@ -388,19 +419,41 @@ class ProxyCore:
         if now - self._params_asked_at < PARAM_RETRY:
             return
         self._params_asked_at = now
+        self._request(self.params.missing(self.sticks.params), now, out)
+
+    def _request(self, names, now: float, out: list) -> None:
         target = (self.state.sysid, self.state.compid)
-        for name in self.params.missing(self.sticks.params):
+        for name in names:
             raw = self._own["vehicle"].frame(PARAM_REQUEST_READ, request_read(name, target), now + self.unix_offset)
             self._send(self.vehicle, self._recorded(raw), out)
+
+    def _vehicle_heartbeat(self, frame: Frame, now: float, out: list) -> None:
+        """The model learns the autopilot; a new one is asked for its parameters, a new pass-through reason said."""
+        model = self.model
+        if model.heartbeat(frame):
+            self.params.bytewise = model.bytewise
+            if self._ask_vehicle:
+                self._model_asked_at = now
+                self._request(model.unknown, now, out)
+        reason = model.passthrough
+        if reason is None or (model.unknown and now - self._model_asked_at < PARAM_WAIT):
+            self._said = None if reason is None else self._said
+        elif reason != self._said:
+            self._said = reason
+            out += self.announce(f"co-pilot off: {reason}", now, MAV_SEVERITY_WARNING)
 
     def _decode(self, frame: Frame, attitude: bool) -> tuple[np.ndarray | None, str | None, str | None]:
         """(u_h, stick mode, None) of a pilot's command, or (None, None, why it cannot be read)."""
         if frame.msgid == SET_ATTITUDE_TARGET:
+            if (why := self.model.passthrough) is not None:
+                return None, None, f"passthrough: {why}"
             yaw = None if (x := self.state.x) is None else x[8]
-            u_h = decode_attitude_target(frame, self.max_thrust, yaw) if attitude else None
+            u_h = self.model.decode(frame, yaw) if attitude else None
             if u_h is None or not all(map(math.isfinite, u_h)):
-                return None, None, "non_finite_pilot" if attitude else "rate_command"
+                return None, None, "non_finite_pilot" if attitude and u_h is not None else "rate_command"
             return u_h, None, None
+        if (why := self.model.stick_passthrough) is not None:
+            return None, None, f"passthrough: {why}"
         if self.sticks is None:
             return None, None, "no_stick_mapping"
         if self.params.missing(self.sticks.params):
@@ -473,8 +526,9 @@ class ProxyCore:
     def _tick(self, now: float, u_h: np.ndarray, x: np.ndarray | None, age: float, trigger: str) -> Tick:
         state = self.state
         sticks = self._pilot_frame.msgid == MANUAL_CONTROL
-        return Tick(now, u_h, x, age, trigger, state.age(now), state.armed, state.custom_mode,
-                    "sticks" if sticks else "attitude", self._stick_mode if sticks else None)
+        return Tick(now, u_h, x, age, trigger, state.age(now), state.armed, self.model.px4_custom_mode,
+                    "sticks" if sticks else "attitude", self._stick_mode if sticks else None,
+                    "thrust" if sticks else self.model.vertical, self.model.limits)
 
     def _encode(self, frame: Frame, u: np.ndarray, tick: Tick, now: float) -> bytes | None:
         """``frame``'s payload with ``u`` encoded in; ``None`` (a recorded fallback) if the guard would not send that as it is.
@@ -488,7 +542,7 @@ class ProxyCore:
             payload = axes_payload(frame, axes)
         else:
             yaw = None if tick.x is None else tick.x[8]
-            payload = attitude_payload(frame, u, self.max_thrust, yaw)
+            payload = self.model.encode(frame, u, yaw)
         verdict = self._verdict(frame.msgid, payload)
         if verdict.drop is None and not verdict.repairs:
             return payload

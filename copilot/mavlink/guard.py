@@ -135,14 +135,17 @@ def check_manual_control(payload: bytes) -> Verdict:
     return _PASS
 
 
-def check_command(u, max_thrust: float) -> tuple[np.ndarray | None, tuple[str, ...]]:
-    """The co-pilot's command u (4,) made safe to encode: ``(u, repairs)``, or ``(None, (reason,))``."""
+def check_command(u, max_thrust: float, min_thrust: float = 0.0) -> tuple[np.ndarray | None, tuple[str, ...]]:
+    """The co-pilot's command u (4,) made safe to encode: ``(u, repairs)``, or ``(None, (reason,))``.
+
+    Its last entry is clamped to [min_thrust, max_thrust] (a climb rate: +-inf, its encoding clamps it).
+    """
     u = np.asarray(u, dtype=float)
     if u.shape != (4,):
         return None, ("bad_shape",)
     if not np.isfinite(u).all():
         return None, ("non_finite",)
-    thrust = _clamp(float(u[3]), 0.0, max_thrust)
+    thrust = _clamp(float(u[3]), min_thrust, max_thrust)
     if thrust == u[3]:
         return u, ()
     return np.array([u[0], u[1], u[2], thrust]), ("thrust_clamped",)

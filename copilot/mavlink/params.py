@@ -4,7 +4,8 @@ Every PARAM_VALUE the vehicle's autopilot sends (to a ground station's list down
 answer to anyone's PARAM_REQUEST_READ, a PARAM_SET echo) passes the proxy; ``update`` keeps
 the value it carries, so the co-pilot reads the sticks with the vehicle's *own* settings and
 never with assumed ones. Integer parameters travel bytewise in the float field (PX4's and the
-built-in vehicle's encoding, MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE) and are decoded so.
+built-in vehicle's encoding, MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE) and are decoded so,
+unless ``bytewise`` is off: ArduPilot sends an integer's value as the float itself.
 ``request_read(name)`` is the payload of the PARAM_REQUEST_READ that asks for one.
 """
 
@@ -31,6 +32,7 @@ class VehicleParams:
     def __init__(self, sysid: int = 1):
         self.sysid = sysid
         self.values: dict[str, float] = {}
+        self.bytewise = True  # integers travel bytewise in the float (PX4), or as its value (ArduPilot)
 
     def update(self, frame: Frame) -> bool:
         """Fold in a PARAM_VALUE from our vehicle; returns whether it was one."""
@@ -38,7 +40,7 @@ class VehicleParams:
             return False
         value, raw_id, kind = _READ(frame.payload)
         name = raw_id.split(b"\0", 1)[0].decode("ascii", "replace")
-        if kind in _BYTEWISE:
+        if self.bytewise and kind in _BYTEWISE:
             value = struct.unpack_from("<" + _BYTEWISE[kind], struct.pack("<f", value))[0]
         self.values[name] = float(value)
         return True
