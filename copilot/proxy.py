@@ -215,7 +215,7 @@ class Proxy:
             heartbeat=assist is not None,
             record=self._record if self.tlog else None,
             sticks=Px4Sticks(config.max_thrust),
-            assume_defaults=config.assume_defaults,
+            assume_defaults=config.assume_defaults if assist is not None else None,  # a bare proxy asks nothing
         )
         self.urls = dict(zip(pilot_names, config.pilots)) | {"vehicle": config.vehicle}
         check = self.core.signature_check

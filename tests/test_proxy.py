@@ -49,7 +49,7 @@ def recv_frames(sock, count) -> list[bytes]:
 
 
 def udp_proxy(vehicle: socket.socket, **options) -> ProxyConfig:
-    return ProxyConfig(vehicle=f"udpout:127.0.0.1:{vehicle.getsockname()[1]}", pilots=["udpin:127.0.0.1:0"],
+    return ProxyConfig(vehicle=f"udpout:127.0.0.1:{vehicle.getsockname()[1]}", pilots=["udpin:127.0.0.1:0"], assume_defaults=True,
                        stats_every_s=0, **options)
 
 

@@ -152,7 +152,7 @@ def received(sock) -> list[bytes]:
 @pytest.mark.parametrize("vehicle_key", [None, OTHER_KEY], ids=["one key", "two keys"])
 def test_through_the_proxy_only_good_frames_reach_the_vehicle_and_pymavlink_accepts_every_signature(vehicle_key):
     vehicle, pilot_sock = udp_socket(), udp_socket()
-    config = ProxyConfig(vehicle=f"udpout:127.0.0.1:{vehicle.getsockname()[1]}", pilots=["udpin:127.0.0.1:0"],
+    config = ProxyConfig(vehicle=f"udpout:127.0.0.1:{vehicle.getsockname()[1]}", pilots=["udpin:127.0.0.1:0"], assume_defaults=True,
                          stats_every_s=0, pilot_key=KEY, vehicle_key=vehicle_key, require_signing=True)
     with vehicle, pilot_sock, ProxyThread(config, Assisting()) as proxy:
         address = ("127.0.0.1", proxy.port("pilot0"))

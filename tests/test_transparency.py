@@ -60,7 +60,7 @@ def test_every_frame_the_co_pilot_does_not_change_goes_through_byte_for_byte(ses
         sock.bind(("127.0.0.1", 0))
         sock.settimeout(3.0)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
-    config = ProxyConfig(vehicle=f"udpout:127.0.0.1:{vehicle.getsockname()[1]}", pilots=["udpin:127.0.0.1:0"],
+    config = ProxyConfig(vehicle=f"udpout:127.0.0.1:{vehicle.getsockname()[1]}", pilots=["udpin:127.0.0.1:0"], assume_defaults=True,
                          stats_every_s=0)
     autopilot, gcs = sender(2, 1, 1), sender(2, 255, 190)
     telemetry, commands, others = [], [], []
@@ -89,7 +89,9 @@ def test_every_frame_the_co_pilot_does_not_change_goes_through_byte_for_byte(ses
     # vehicle -> pilot: the telemetry as sent, with only the co-pilot's own frames between
     assert [f.raw for f in at_pilot if (f.sysid, f.compid) != COPILOT] == telemetry + ends[:1]
     said = own_stream(at_pilot)
-    assert {f.msgid for f in said} == {0, 253} and sum(f.msgid == 253 for f in said) == 15  # heartbeats, announcements
+    texts = [f.payload[1:].split(b"\0")[0].decode() for f in said if f.msgid == 253]
+    assert {f.msgid for f in said} == {0, 253} and sum(t.startswith("co-pilot: turn") for t in texts) == 15  # heartbeats, announcements
+    assert all(t.startswith(("co-pilot: turn", "co-pilot off: ")) for t in texts)  # and why a random autopilot is not assisted
     # pilot -> vehicle: every other frame as sent; commands as sent, or blended under the pilot's own header
     from_pilot = [f for f in at_vehicle if (f.sysid, f.compid) == (255, 190)]
     assert [f.raw for f in from_pilot if f.msgid != SET_ATTITUDE_TARGET] == others + ends[1:]

@@ -178,8 +178,8 @@ class VehicleModel:
     def passthrough(self) -> str | None:
         """Why the co-pilot must not touch attitude targets now (None: it may read them)."""
         flavour = self.flavour
-        if flavour is None:
-            return "no heartbeat from the vehicle yet"
+        if flavour is None:  # confirmed defaults: the built-in PX4 vehicle's semantics until a heartbeat
+            return None if self.assume_defaults else "no heartbeat from the vehicle yet"
         if flavour == "other":
             return f"{_name(_AUTOPILOTS, self.autopilot, 'autopilot')}: semantics unknown"
         if self.mav_type not in MULTIROTORS:
@@ -260,7 +260,8 @@ class VehicleModel:
             "autopilot": self.flavour, "type": None if self.mav_type is None else MULTIROTORS.get(
                 self.mav_type, _TYPES.get(self.mav_type, str(self.mav_type))),
             "mode": self.mode_name, "vertical": self.vertical, "passthrough": self.passthrough,
-            "unknown": self.unknown, "assumed": self.unknown if self.assume_defaults else [],
+            "unknown": self.unknown,
+            "assumed": ([] if self.flavour else ["autopilot: px4"]) + self.unknown if self.assume_defaults else [],
             "limits": None if limits is None else {
                 "mass_kg": limits.mass, "max_thrust_n": round(limits.max_thrust, 4),
                 "max_tilt_deg": round(math.degrees(limits.max_tilt), 3),
