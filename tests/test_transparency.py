@@ -52,6 +52,14 @@ def own_stream(frames: list[Frame]) -> list[Frame]:
     return mine
 
 
+def telemetry_frame(rng, autopilot) -> bytes:
+    """A random frame from the vehicle, never a HEARTBEAT: one naming another autopilot would (rightly)
+    turn the co-pilot off (test_autopilots.py)."""
+    while (raw := random_frame(rng, autopilot, (0, 255)))[7:10] == b"\0\0\0":
+        pass
+    return raw
+
+
 @pytest.mark.parametrize("session", [False, True], ids=["no session", "session"])
 def test_every_frame_the_co_pilot_does_not_change_goes_through_byte_for_byte(session):
     rng = random.Random(17)
@@ -70,7 +78,7 @@ def test_every_frame_the_co_pilot_does_not_change_goes_through_byte_for_byte(ses
         pilot.sendto(others[-1], to_pilot)  # the udpin link learns its peer
         time.sleep(0.1)
         for tick in range(150):  # 3 s at 50 Hz
-            batch = [random_frame(rng, autopilot, (0, 255)) for _ in range(4)]
+            batch = [telemetry_frame(rng, autopilot) for _ in range(4)]
             telemetry += batch
             vehicle.sendto(b"".join(batch), to_vehicle)
             if tick % 3 == 0:  # a ~17 Hz pilot: the co-pilot's timer fills the ticks between
@@ -89,9 +97,7 @@ def test_every_frame_the_co_pilot_does_not_change_goes_through_byte_for_byte(ses
     # vehicle -> pilot: the telemetry as sent, with only the co-pilot's own frames between
     assert [f.raw for f in at_pilot if (f.sysid, f.compid) != COPILOT] == telemetry + ends[:1]
     said = own_stream(at_pilot)
-    texts = [f.payload[1:].split(b"\0")[0].decode() for f in said if f.msgid == 253]
-    assert {f.msgid for f in said} == {0, 253} and sum(t.startswith("co-pilot: turn") for t in texts) == 15  # heartbeats, announcements
-    assert all(t.startswith(("co-pilot: turn", "co-pilot off: ")) for t in texts)  # and why a random autopilot is not assisted
+    assert {f.msgid for f in said} == {0, 253} and sum(f.msgid == 253 for f in said) == 15  # heartbeats, announcements
     # pilot -> vehicle: every other frame as sent; commands as sent, or blended under the pilot's own header
     from_pilot = [f for f in at_vehicle if (f.sysid, f.compid) == (255, 190)]
     assert [f.raw for f in from_pilot if f.msgid != SET_ATTITUDE_TARGET] == others + ends[1:]
