@@ -17,7 +17,8 @@ still refuses is a 400.
     GET  /session           the session (or null); POST|PUT {"task", "trainee", "start"} arms one; DELETE ends it
     POST /session/start     the instructor's "go": the armed session's task starts now (409 if none waits)
     GET  /mode              the mode; PUT {"mode": "sd-sc"} changes it
-    GET  /health            links (receive buffers, per-peer counters), telemetry age and refused (non-finite)
+    GET  /health            the vehicle (autopilot, limits, what it did not publish, why it passes through),
+                            links (receive buffers, per-peer counters), telemetry age and refused (non-finite)
                             telemetry, fallbacks, guard drops/repairs and signing drops by reason, bundle id
                             and metrics, loop stalls, the vehicle parameters the co-pilot still lacks to read
                             sticks, the task-path upload
@@ -188,7 +189,10 @@ class CopilotState:
         d, session = self.core.last, self.core.sessions.current
         scores = (None,) * len(SUBSKILLS) if d is None else d.scores
         note = NOTES[None if session is None else session.state]
-        if self.core.mode == "nsc":
+        off = None if self.proxy is None else self.proxy.core.model.passthrough
+        if off is not None:  # the co-pilot cannot read this vehicle: it passes everything through
+            note = f"no assistance: {off}"
+        elif self.core.mode == "nsc":
             note = "mode nsc: no assistance"
         elif session is not None and session.state == "ended":
             note += f" ({session.end_reason})"
@@ -238,7 +242,7 @@ class CopilotState:
 
     def health(self) -> dict:
         now = self.clock()
-        links, fallbacks, guard, age, signing, telemetry, sticks = {}, {}, {}, None, None, None, None
+        links, fallbacks, guard, age, signing, telemetry, sticks, vehicle = {}, {}, {}, None, None, None, None, None
         if self.proxy is not None:
             core = self.proxy.core
             links_by_name = getattr(self.proxy, "links", {})  # UDP links keep per-peer counters
@@ -252,6 +256,7 @@ class CopilotState:
             if core.sticks is not None:  # what the co-pilot still lacks to read MANUAL_CONTROL
                 sticks = {"missing_params": core.params.missing(core.sticks.params)}
             guard = {source: dict(counts) for source, counts in core.guard_counts.items()}
+            vehicle = core.model.health()  # the autopilot, what it published, what passes through and why
             age = core.state.age(now)
             telemetry = {"refused": dict(core.state.refused), "refusing": core.state.refusing}
             check = core.signature_check
@@ -267,6 +272,7 @@ class CopilotState:
             "guard": guard,
             "signing": signing,
             "sticks": sticks,
+            "vehicle": vehicle,
             "decision_counts": dict(self.core.counts),
             "bundle": self.bundle,
             "mode": self.core.mode,

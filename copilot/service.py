@@ -66,7 +66,7 @@ class Copilot:
     """
 
     def __init__(self, config: ProxyConfig, options: CopilotOptions, builtin_vehicle: bool = False,
-                 speed: float = 1.0):
+                 speed: float = 1.0, autopilot: str = "px4"):
         from copilot.api import ApiServer, CopilotState, make_app, parse_api_address
         from copilot.loop_monitor import LoopMonitor
         from copilot.skills.announce import Announcer
@@ -75,7 +75,7 @@ class Copilot:
         from copilot.skills.task_mission import TaskMission
 
         host, port = parse_api_address(options.api, options.api_token)
-        self.config, self.options, self.speed, self.params = config, options, speed, None
+        self.config, self.options, self.speed, self.params, self.autopilot = config, options, speed, None, autopilot
         vehicle = VehicleSpec(max_thrust=config.max_thrust)
         if builtin_vehicle:
             import sim.endpoint  # noqa: F401 (imported now, not on the loop in start(): an import is a first call too)
@@ -157,11 +157,10 @@ class Copilot:
         gc.freeze()
         self._watch = asyncio.create_task(self._watch_pilot())
         if self.params is not None:
-            from sim.endpoint import VehicleThread
-            from sim.vehicle import Vehicle
+            from sim.endpoint import VehicleThread, make_vehicle
 
             link = f"udpout:127.0.0.1:{self.proxy.links['vehicle'].address[1]}"
-            self._vehicle = VehicleThread(Vehicle(self.params), [link], speed=self.speed)
+            self._vehicle = VehicleThread(make_vehicle(self.autopilot, self.params), [link], speed=self.speed)
             self._vehicle.start()
 
     async def run(self) -> None:
@@ -192,19 +191,21 @@ class Copilot:
 
 
 async def serve(config: ProxyConfig, options: CopilotOptions, builtin_vehicle: bool = False, speed: float = 1.0,
-                announce=print) -> None:
-    """Run the co-pilot until cancelled (``copilot proxy``; ``copilot demo`` with the built-in vehicle)."""
-    copilot = Copilot(config, options, builtin_vehicle, speed)
+                announce=print, autopilot: str = "px4") -> None:
+    """Run the co-pilot until cancelled (``copilot proxy``; ``copilot demo`` with the built-in vehicle, ``autopilot``'s)."""
+    copilot = Copilot(config, options, builtin_vehicle, speed, autopilot)
     try:
         await copilot.start()
-        announce(banner(config, copilot.options, copilot.api_url, builtin_vehicle))
+        announce(banner(config, copilot.options, copilot.api_url, builtin_vehicle, autopilot))
         await copilot.run()
     finally:
         await copilot.close()
 
 
-def banner(config: ProxyConfig, options: CopilotOptions, api_url: str, builtin_vehicle: bool) -> str:
-    head = ("skill-copilot demo: a simulated PX4 quadrotor (system 1) behind the MAVLink co-pilot."
+def banner(config: ProxyConfig, options: CopilotOptions, api_url: str, builtin_vehicle: bool,
+           autopilot: str = "px4") -> str:
+    flavour = "ArduCopter" if autopilot == "ardupilot" else "PX4"
+    head = (f"skill-copilot demo: a simulated {flavour} quadrotor (system 1) behind the MAVLink co-pilot."
             if builtin_vehicle else f"skill-copilot: the MAVLink co-pilot between the pilots and {config.vehicle}.")
     lines = [head, f"Co-pilot: mode {options.mode}, authority {options.authority}, "
              + (f"session armed on task {options.task}" if options.task else "no session (POST /session to arm one)"),

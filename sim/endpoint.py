@@ -33,7 +33,7 @@ from copilot.links import (  # the one transport layer
 from sim.dynamics import DT, MultirotorParams
 from sim.vehicle import ArmingChanged, CommandRejected, Home, InputDropped, ModeChanged, PeerSeen, Vehicle
 
-__all__ = ["DEFAULT_LINKS", "VehicleEndpoint", "VehicleThread", "run_vehicle", "serve"]
+__all__ = ["DEFAULT_LINKS", "VehicleEndpoint", "VehicleThread", "make_vehicle", "run_vehicle", "serve"]
 
 log = logging.getLogger("sim.endpoint")
 
@@ -227,10 +227,24 @@ async def run_vehicle(
     params: MultirotorParams = MultirotorParams(),
     home: Home = Home(),
     lockstep: bool = False,
+    autopilot: str = "px4",
+    guid_options: int = 0,
 ) -> None:
-    """Run one simulated PX4 vehicle on ``links`` until cancelled (for ``copilot demo`` in-process)."""
-    vehicle = Vehicle(params, system_id=system_id, home=home)
+    """Run one simulated vehicle (``make_vehicle``'s flavour) on ``links`` until cancelled."""
+    vehicle = make_vehicle(autopilot, params, system_id=system_id, home=home, guid_options=guid_options)
     await VehicleEndpoint(vehicle, links, speed=speed, lockstep=lockstep).run()
+
+
+def make_vehicle(autopilot: str = "px4", params: MultirotorParams = MultirotorParams(), *, guid_options: int = 0,
+                 **options) -> Vehicle:
+    """The built-in vehicle as ``autopilot`` ("px4" or "ardupilot": ``sim.ardupilot``) flies it."""
+    if autopilot == "px4":
+        return Vehicle(params, **options)
+    if autopilot == "ardupilot":
+        from sim.ardupilot import ArduCopter
+
+        return ArduCopter(params, guid_options=guid_options, **options)
+    raise ValueError(f"autopilot must be px4 or ardupilot, got {autopilot!r}")
 
 
 def serve(links: Sequence[str], **options) -> None:

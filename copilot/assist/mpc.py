@@ -302,6 +302,16 @@ class Mpc:
         self._precision_triu = 2.0 * precision[:, _TRIU_ROWS, _TRIU_COLS]
         self.reset()
 
+    def set_vehicle(self, vehicle: VehicleLimits) -> None:
+        """Plan for another vehicle's limits (the vehicle's parameters arrived or changed): new bounds, same solver."""
+        lower, upper = accel_bounds(vehicle, self.config.min_thrust_fraction)
+        n = self.config.horizon
+        self._solver.update(l=np.concatenate([np.zeros(6 * n), np.tile(lower, n)]),
+                            u=np.concatenate([np.zeros(6 * n), np.tile(upper, n)]))
+        self.vehicle, self.lower, self.upper = vehicle, lower, upper
+        self.hover_thrust = vehicle.mass * vehicle.gravity
+        self.reset()
+
     def reset(self) -> None:
         """Forget the warm start: the next solve starts from coasting (d = 0, U = 0, zero duals)."""
         self._warm = False

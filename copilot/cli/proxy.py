@@ -8,6 +8,7 @@ import os
 from copilot import vehicle_defaults
 from copilot.cli.progress import DB_EXAMPLE, DEFAULT_DB
 from copilot.cli.shared import TASKS, fail, link, positive
+from copilot.cli.sim import autopilot_option
 from copilot.conventions import CONFIDENCE_RULES
 from copilot.links import PX4_SITL_PEERS
 from copilot.options import DEFAULT_API, DEFAULT_VEHICLE, CopilotOptions
@@ -53,6 +54,7 @@ def _demo_parser(sub) -> None:
     _proxy_options(parser, default_task=DEMO_TASK)
     parser.add_argument("--speed", type=positive, default=1.0,
                         help="simulated seconds per wall second (default: %(default)g, real time)")
+    autopilot_option(parser)
     parser.set_defaults(func=_demo)
 
 
@@ -64,6 +66,10 @@ def _proxy_options(parser, default_task: str | None = None) -> None:
     parser.add_argument("--max-thrust", type=positive, default=None, metavar="N",
                         help="vehicle thrust at normalised thrust 1.0, newtons "
                         f"(default: the simulator's, {vehicle_defaults.MAX_THRUST:.2f})")
+    parser.add_argument("--assume-vehicle-defaults", action="store_true",
+                        help="use the documented defaults for what the vehicle does not publish (a real PX4 publishes "
+                        "no mass: 1.5 kg, hover at MPC_THR_HOVER); without, the co-pilot passes the commands through "
+                        "and /health lists what it lacks (docs/autopilots.md)")
     parser.add_argument("--stats-every", type=float, default=10.0, metavar="S",
                         help="log the per-endpoint frame counters every S seconds, 0 never (default: %(default)g)")
     signing = parser.add_argument_group(
@@ -131,6 +137,7 @@ def _proxy_config(args):
         raise ValueError("--signing-state keeps what --pilot-key checks: it needs --pilot-key FILE")
     config = ProxyConfig(pilots=args.pilot or list(DEFAULT_PILOTS), tlog=args.tlog,
                          stats_every_s=args.stats_every, require_signing=args.require_signing,
+                         assume_defaults=args.assume_vehicle_defaults,
                          pilot_key=load_key(args.pilot_key) if args.pilot_key else None,
                          vehicle_key=load_key(args.vehicle_key) if args.vehicle_key else None,
                          signing_state=Path(args.signing_state or default_path(args.pilot_key)) if args.pilot_key else None)
@@ -167,7 +174,8 @@ def _proxy(args, builtin_vehicle: bool = False) -> int:
 
     try:
         asyncio.run(until_signalled(serve(_proxy_config(args), _copilot_options(args), builtin_vehicle,
-                                          speed=getattr(args, "speed", 1.0))))
+                                          speed=getattr(args, "speed", 1.0),
+                                          autopilot=getattr(args, "autopilot", "px4"))))
     except (ValueError, OSError) as error:  # a bad bundle, API address or busy port: say so, no traceback
         return fail(f"copilot {args.command}", error)
     return 0

@@ -16,9 +16,13 @@ time limit, below the proxy's 10 ms budget. A step over ``budget_s`` still count
 but its command is dropped (the runner records "late") and the pilot frames after it go out
 unchanged until a step makes the budget again: a late answer is never used.
 
-Sticks in ALTCTL (``tick.stick_mode == "altitude"``): u_h's last channel is a climb rate. The
-core sees it as the thrust the vehicle's altitude loop would ask for, and the answer's last
-channel is the blended climb rate (``climb.py``).
+Sticks in ALTCTL (``tick.stick_mode == "altitude"``), and ArduCopter's attitude targets in its
+default climb-rate semantics (``tick.vertical == "climb_rate"``): u_h's last channel is a climb
+rate. The core sees it as the thrust the vehicle's altitude loop would ask for, and the answer's
+last channel is the blended climb rate (``climb.py``).
+
+The vehicle's limits come with every tick (``tick.limits``, from its parameters): when they
+change, the core's blend and MPCs take them (``DecisionCore.set_vehicle``).
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -62,9 +66,12 @@ class CopilotAssist:
         self._interval = DT  # s, the pilot's mean frame interval (a tick-rate pilot until seen otherwise)
         self._frame_at: float | None = None  # when the latest pilot frame arrived
         self._timer_at = -math.inf  # the previous timer tick
+        self._limits = None  # the vehicle's limits the core was last given
 
     def command(self, tick: Tick) -> CopilotAnswer:
-        climb = tick.stick_mode == "altitude"
+        if tick.limits is not None and tick.limits != self._limits:
+            self._follow(tick.limits)
+        climb = tick.stick_mode == "altitude" or tick.vertical == "climb_rate"
         u_h = as_thrust(tick.u_h, tick.x, self.core.vehicle) if climb else tick.u_h
         if tick.trigger == "pilot":
             if self._frame_at is not None:
@@ -83,6 +90,16 @@ class CopilotAssist:
         # A fresh pilot frame of this tick went out (blended) already: send nothing more.
         u = decision.u if self._gap(tick) else None
         return CopilotAnswer(self._as_climb(u, tick) if climb else u, decision.fallback)
+
+    def _follow(self, limits) -> None:
+        """The vehicle's limits changed (its parameters arrived): the core plans and blends with them."""
+        self._limits = limits
+        spec = self.core.vehicle
+        try:
+            self.core.set_vehicle(replace(spec, mass=limits.mass, gravity=limits.gravity, max_thrust=limits.max_thrust,
+                                          max_tilt=limits.max_tilt, max_yaw_rate=limits.max_yaw_rate))
+        except ValueError:  # limits the MPC cannot plan with (too little thrust to tilt): keep the last ones
+            self.core.counts["unplannable_vehicle"] += 1
 
     def _gap(self, tick: Tick) -> bool:
         """Whether the pilot left this timer tick's period without a frame of its own (module docstring)."""

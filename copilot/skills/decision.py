@@ -180,6 +180,13 @@ class DecisionCore:
         self._probs: np.ndarray | None = None
         self._flying: tuple[str, str | None] = ("attitude", None)  # this step's pilot input and vehicle mode
 
+    def set_vehicle(self, vehicle: VehicleSpec) -> None:
+        """The vehicle's limits as it published them: the blend and every MPC's thrust map use them from now."""
+        self.vehicle = vehicle
+        for mpc in self.mpcs.values():
+            if hasattr(mpc, "set_vehicle"):  # an injected test MPC may plan for no vehicle
+                mpc.set_vehicle(vehicle)
+
     def warm_up(self) -> None:
         """Run the classifier and each MPC once, so the first real ticks do not pay for first calls."""
         if self.bundle is not None:
