@@ -37,6 +37,11 @@ Stabilized, sent every 40 ms of the vehicle's clock: QGroundControl's 25 Hz, tru
 1/1000 steps.
 The weakness model is the same; only the wire differs.
 
+Against an ArduCopter (its HEARTBEAT says ``MAV_AUTOPILOT_ARDUPILOTMEGA``) the pilot speaks its
+dialect: it asks for the parameters ``copilot.mavlink.vehicle_model`` reads, switches to GUIDED
+(mode 4), and writes each command as ArduCopter reads it (all body rates given, the yaw rate as
+feed-forward; thrust, or the climb rate that asks for it, per ``GUID_OPTIONS``).
+
 Whatever goes wrong ends in ``FAILED`` with the reason in ``report.error``: a refused
 command, no vehicle within ``CONNECT_TIMEOUT``, telemetry silent for ``TELEMETRY_TIMEOUT``,
 or the vehicle leaving OFFBOARD (STABILIZED) mid-flight (its failsafe). Messages from other systems are ignored.
@@ -55,13 +60,17 @@ from pymavlink.dialects.v20 import common as mavlink
 from copilot.mavlink.framing import parse_frame
 from copilot.mavlink.params import VehicleParams
 from copilot.mavlink.sticks import PARAM_NAMES, StickParams
+from copilot.mavlink.vehicle_model import VehicleModel
 from copilot.conventions import go_text, guide_text
 from copilot.rotations import quaternion_from_euler
+from sim.control import VEL_GAIN
 from sim.dynamics import DT, MultirotorParams
 from sim.joystick import JOYSTICK_HZ, joystick_axes
 from sim.pilots import PilotProfile, Pilots
 from sim.tasks import SUBSKILLS, Task, takeoff
 from sim.vehicle import IGNORE_PITCH_RATE, IGNORE_ROLL_RATE, FlightMode
+
+GUIDED = 4  # the ArduCopter mode an attitude-target pilot flies in
 
 __all__ = ["FlightReport", "Phase", "PilotSession"]
 
@@ -146,7 +155,8 @@ class PilotSession:
         self.profile, self.task, self.params = profile, task, params
         self.input = input
         self.flight_mode = FlightMode.STABILIZED if input == "manual" else FlightMode.OFFBOARD
-        self.vehicle_params = VehicleParams()  # what the vehicle told of its parameters (manual input)
+        self.vehicle_params = VehicleParams()  # what the vehicle told of its parameters (manual input, ArduPilot)
+        self.model = VehicleModel(self.vehicle_params.values)  # the autopilot the setpoints are written for
         self._stick_params: StickParams | None = None
         self._params_asked_at = -math.inf
         self._next_stick_ms = -1  # the vehicle's time_boot_ms from which the next MANUAL_CONTROL is due
@@ -192,13 +202,15 @@ class PilotSession:
         if kind == "HEARTBEAT":
             self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             self.mode = msg.custom_mode
+            self.model.heartbeat(parse_frame(bytes(msg.get_msgbuf())))
+            self.vehicle_params.bytewise = self.model.bytewise
         elif kind == "ATTITUDE":
             self._attitude = (msg.time_boot_ms, np.array([msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed, msg.yawspeed]))
         elif kind == "LOCAL_POSITION_NED":
             self._position = (msg.time_boot_ms, np.array([msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz]))
         elif kind == "COMMAND_ACK":
             self._on_ack(msg)
-        elif kind == "PARAM_VALUE" and self.input == "manual":
+        elif kind == "PARAM_VALUE" and (self.input == "manual" or self.ardupilot):
             self.vehicle_params.sysid = self.target[0]
             self.vehicle_params.update(parse_frame(bytes(msg.get_msgbuf())))
         if kind in ("ATTITUDE", "LOCAL_POSITION_NED"):
@@ -270,6 +282,8 @@ class PilotSession:
         self._advance_phase(now)
         if self.phase is Phase.ARMING and self.input == "manual" and self._stick_params is None:
             out += self._ask_stick_params(now)
+        if self.phase is Phase.ARMING and self.ardupilot and self.model.unknown:
+            out += self._ask_params(self.model.unknown, now)
         if self._fresh and self.phase in (Phase.ARMING, Phase.TAKEOFF, Phase.TASK):
             out += self._setpoint()
             self._fresh = False
@@ -283,15 +297,21 @@ class PilotSession:
             ))
         return out
 
+    @property
+    def ardupilot(self) -> bool:
+        """The vehicle is an ArduCopter: GUIDED (4) instead of OFFBOARD, its attitude-target semantics."""
+        return self.model.flavour == "ardupilot"
+
     def _advance_phase(self, now: float) -> None:
-        flying = self.flight_mode.custom_mode
+        flying = GUIDED if self.ardupilot else self.flight_mode.custom_mode
         if self.phase is Phase.CONNECTING and self.target is not None and self._state is not None:
             self.phase = Phase.ARMING
         elif self.phase is Phase.ARMING:
             ready = self._idle_sent >= IDLE_SETPOINTS and (self.input == "attitude" or self._stick_params is not None)
+            ready = ready and not (self.ardupilot and self.model.unknown)
             if ready and self._pending is None and not (self.armed and self.mode == flying):
                 if self.mode != flying:
-                    main_mode = float(self.flight_mode.value[0])
+                    main_mode = float(flying if self.ardupilot else self.flight_mode.value[0])
                     self._pending = _Command(mavlink.MAV_CMD_DO_SET_MODE, (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main_mode))
                 else:
                     self._pending = _Command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))
@@ -331,6 +351,9 @@ class PilotSession:
         if not missing:
             self._stick_params = StickParams.from_params(self.vehicle_params.values)
             return []
+        return self._ask_params(missing, now)
+
+    def _ask_params(self, missing: list[str], now: float) -> list:
         if now - self._params_asked_at < COMMAND_RETRY:
             return []
         self._params_asked_at = now
@@ -362,10 +385,22 @@ class PilotSession:
         if self.phase is Phase.ARMING:
             self._idle_sent += 1
         q = quaternion_from_euler(float(roll), float(pitch), float(state[8]))
+        if self.ardupilot:
+            return [self._ardupilot_setpoint(q, float(roll), float(pitch), float(yaw_rate), float(thrust))]
         return [self._mav.set_attitude_target_encode(
             self._state_ms, *self.target, SETPOINT_MASK, q, 0.0, 0.0, float(yaw_rate),
             min(max(float(thrust) / self.params.max_thrust, 0.0), 1.0),
         )]
+
+    def _ardupilot_setpoint(self, q, roll: float, pitch: float, yaw_rate: float, thrust: float):
+        """ArduCopter's GUIDED target: the heading held, the yaw rate as feed-forward (all body rates given,
+        as it needs), thrust as thrust or (GUID_OPTIONS) as the climb rate its altitude loop turns into it."""
+        last = thrust
+        if self.model.vertical == "climb_rate":
+            p, lift = self.params, max(math.cos(roll) * math.cos(pitch), 0.1)
+            last = -self._state[5] + (thrust * lift / p.mass - p.gravity) / VEL_GAIN
+        return self._mav.set_attitude_target_encode(
+            self._state_ms, *self.target, 0, q, 0.0, 0.0, yaw_rate, self.model.thrust_field(last, roll, pitch))
 
     def _record(self, state: np.ndarray, k: int) -> None:
         k = self.task.at(k)

@@ -152,6 +152,8 @@ class VehicleModel:
     @property
     def param_names(self) -> tuple[str, ...]:
         """The parameters this flavour reads (what the proxy asks the vehicle for after connect)."""
+        if self.mav_type not in MULTIROTORS:
+            return ()
         return tuple({"px4": PX4_PARAMS, "ardupilot": ARDUPILOT_PARAMS}.get(self.flavour, ()))
 
     @property
@@ -183,11 +185,11 @@ class VehicleModel:
         if flavour == "other":
             return f"{_name(_AUTOPILOTS, self.autopilot, 'autopilot')}: semantics unknown"
         if self.mav_type not in MULTIROTORS:
-            return f"{_name(_TYPES, self.mav_type, 'vehicle type')}: not a multirotor"
+            return f"{_TYPES.get(self.mav_type, f'vehicle type {self.mav_type}')}: not a multirotor"
         if self._custom_enabled and self.mode_name is None:
             return f"{flavour} custom mode {self.custom_mode}: unknown"
         if flavour == "ardupilot" and self.custom_mode not in ARDUCOPTER_GUIDED:
-            return f"ArduCopter {self.mode_name}: flies no attitude targets"
+            return f"{self.mode_name}: ArduCopter ignores targets"
         if self.unknown and not self.assume_defaults:
             return f"not published: {', '.join(self.unknown)} (confirm defaults: --assume-vehicle-defaults)"
         if self.limits is None:
@@ -304,12 +306,16 @@ class VehicleModel:
             heading = 0.0 if yaw is None else ARDUPILOT_YAW_P * wrap_angle(yaw_sp - yaw)
             struct.pack_into("<f", p, _RATES + 8, yaw_rate - heading)
         struct.pack_into("<4f", p, _Q, *quaternion_from_euler(roll, pitch, yaw_sp))
+        struct.pack_into("<f", p, _THRUST, self.thrust_field(last, roll, pitch))
+        return bytes(p)
+
+    def thrust_field(self, last: float, roll: float, pitch: float) -> float:
+        """ArduCopter: the SET_ATTITUDE_TARGET ``thrust`` (0..1) that asks for u's last entry at this tilt."""
         if self.vertical == "thrust":
-            thrust = last * self._boost(roll, pitch) / limits.max_thrust
+            thrust = last * self._boost(roll, pitch) / self.limits.max_thrust
         else:
             thrust = self._thrust_of_climb(last)
-        struct.pack_into("<f", p, _THRUST, min(max(thrust, 0.0), 1.0))
-        return bytes(p)
+        return min(max(thrust, 0.0), 1.0)
 
     def _boost(self, roll: float, pitch: float) -> float:
         """What ArduPilot's angle boost divides the thrust by (1: no boost)."""
