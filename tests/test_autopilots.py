@@ -275,16 +275,18 @@ def test_arducopter_parameters_travel_as_plain_floats_and_are_read_so():
 
 
 def fly(vehicle, bundle, profile="novice-2", task="A"):
-    """``profile`` flies ``task`` through the core and an md-sc co-pilot; (pilot's RMSE, mean alpha)."""
+    """``profile`` flies ``task`` through the core and an md-sc co-pilot (guided to the start, its go, the task,
+    landing); (the pilot's RMSE, mean alpha over the task, the bench)."""
     from copilot.skills.assist import CopilotAssist
     from copilot.skills.decision import DecisionConfig, DecisionCore
     from sim.pilot_session import Phase, PilotSession
-    from sim.pilots import get_profile
+    from sim.profile_files import get_profile
     from sim.tasks import get_task
 
     core = DecisionCore(bundle, DecisionConfig(mode="md-sc"))
     core.start_session(task, "ann")
-    assist = CopilotAssist(core, budget_s=10.0)
+    alphas = []  # the authority of every tick of the task
+    assist = CopilotAssist(core, lambda d, _: alphas.append(d.alpha) if d.k is not None else None, budget_s=10.0)
     bench = Bench(vehicle, assist.command, announce=core.sessions.take)
     session = PilotSession(get_profile(profile), get_task(task), seed=3)
     parser, seen = common.MAVLink(None), 0
@@ -298,7 +300,7 @@ def fly(vehicle, bundle, profile="novice-2", task="A"):
         for msg in session.poll(bench.now):
             bench.send(msg)
     assert session.phase is Phase.DONE, session.report.error
-    alphas = [d.alpha for d in [core.last] if d is not None]
+    assert len(alphas) > 0.9 * len(get_task(task))
     return session.report.rmse, float(np.mean(alphas)), bench
 
 
@@ -308,8 +310,13 @@ def test_the_same_novice_gets_the_same_assistance_behind_px4_and_arducopter():
     from copilot.skills.bundle import load_bundle
 
     bundle = load_bundle()
-    px4, _, px4_bench = fly(Vehicle(), bundle)
-    ardupilot, _, ap_bench = fly(ArduCopter(), bundle)
+    px4, px4_alpha, px4_bench = fly(Vehicle(), bundle)
+    ardupilot, ap_alpha, ap_bench = fly(ArduCopter(), bundle)
     assert px4_bench.core.model.flavour == "px4" and ap_bench.core.model.flavour == "ardupilot"
     assert ap_bench.core.model.vertical == "climb_rate"
+    print(f"assisted RMSE: PX4 {px4:.3f} m, ArduCopter {ardupilot:.3f} m; mean alpha {px4_alpha:.2f}, {ap_alpha:.2f}")
+    assert px4_alpha < 0.9 and ap_alpha < 0.9  # the novice is assisted behind both
     assert abs(ardupilot - px4) <= 0.1 * px4, (px4, ardupilot)
+    for bench in (px4_bench, ap_bench):  # passed through: only the idle setpoints before the parameters came
+        fallbacks = bench.core.fallback_counts
+        assert set(fallbacks) <= {"mpc_failed", "passthrough"} and fallbacks["passthrough"] <= 5, fallbacks
