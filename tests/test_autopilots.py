@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import math
 import struct
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,6 +26,7 @@ from copilot.rotations import quaternion_from_euler
 from copilot.vehicle_defaults import MAX_THRUST
 from sim.ardupilot import ArduCopter
 from sim.vehicle import Vehicle
+from test_vehicle_udp import sim_process  # noqa: F401 (the fixture)
 
 MAV_SEVERITY_WARNING = 4
 STATUSTEXT = 253
@@ -320,3 +323,32 @@ def test_the_same_novice_gets_the_same_assistance_behind_px4_and_arducopter():
     for bench in (px4_bench, ap_bench):  # passed through: only the idle setpoints before the parameters came
         fallbacks = bench.core.fallback_counts
         assert set(fallbacks) <= {"mpc_failed", "passthrough"} and fallbacks["passthrough"] <= 5, fallbacks
+
+
+def test_mavproxy_connects_to_the_arducopter_flavour_and_names_its_modes(sim_process):
+    """`copilot sim --autopilot ardupilot` under MAVProxy: it detects an ArduCopter and prompts with its modes."""
+    from ports import free_udp_port
+    from test_vehicle_udp import Process
+
+    _, sim_port = sim_process("--autopilot", "ardupilot")
+    pilot_port = free_udp_port()
+    mavproxy = Process(
+        [str(Path(sys.executable).with_name("mavproxy.py")), f"--master=udpout:127.0.0.1:{sim_port}",
+         f"--out=udpout:127.0.0.1:{pilot_port}", "--non-interactive", "--no-state", "--default-modules="],
+        stream="stdout",
+    )
+    try:
+        mavproxy.wait_for(r"Detected vehicle 1:1")
+        mavproxy.wait_for(r"Mode LOITER")
+        pilot = mavutil.mavlink_connection(f"udpin:127.0.0.1:{pilot_port}", source_system=254, source_component=190)
+        try:
+            beat = pilot.wait_heartbeat(timeout=10)
+            assert beat.autopilot == common.MAV_AUTOPILOT_ARDUPILOTMEGA and pilot.flightmode == "LOITER"
+            pilot.mav.command_long_send(1, 1, common.MAV_CMD_DO_SET_MODE, 0, 1, 20, 0, 0, 0, 0, 0)
+            ack = pilot.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
+            assert ack is not None and ack.result == common.MAV_RESULT_ACCEPTED
+            mavproxy.wait_for(r"^GUIDED_NOGPS> ")  # its prompt is the vehicle's mode, by ArduCopter's name
+        finally:
+            pilot.close()
+    finally:
+        mavproxy.stop()
