@@ -44,7 +44,6 @@ from sim.vehicle import CommandRejected, FlightMode, Vehicle, _Param, _Rejected
 
 __all__ = ["ArduCopter", "ARDUCOPTER_MODES"]
 
-ARDUCOPTER_VERSION = (4, 5, 7)  # the ArduCopter release the semantics follow
 _FLOWN_AS = {0: FlightMode.STABILIZED, 2: FlightMode.ALTCTL, 4: FlightMode.OFFBOARD, 5: FlightMode.HOLD,
              6: FlightMode.RETURN, 9: FlightMode.LAND, 16: FlightMode.POSCTL, 20: FlightMode.OFFBOARD}
 _NUMBER = {FlightMode.STABILIZED: 0, FlightMode.MANUAL: 0, FlightMode.ALTCTL: 2, FlightMode.OFFBOARD: 4,
@@ -57,6 +56,14 @@ class ArduCopter(Vehicle):
     """One simulated ArduCopter; see the module docstring. ``guid_options``: GUID_OPTIONS at boot."""
 
     _handlers = dict(Vehicle._handlers)
+    version = (4, 5, 7)  # the ArduCopter release the semantics follow
+    capabilities = (  # ArduCopter's: parameters as C casts, not bytewise
+        mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+        | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+        | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+    )
 
     def __init__(self, *args, guid_options: int = 0, **kwargs):
         self._guid_options, self._next_number = guid_options, None  # the mode number a command asked for
@@ -99,28 +106,18 @@ class ArduCopter(Vehicle):
         for name in self.model.param_names:
             self._reads.values[name] = self.params_table[name].value
 
-    def _send_param(self, name: str, index: int | None = None) -> None:
-        param = self.params_table[name]
-        index = list(self.params_table).index(name) if index is None else index
-        kind = mavlink.MAV_PARAM_TYPE_INT32 if param.is_int else mavlink.MAV_PARAM_TYPE_REAL32
-        self._send(self._mav.param_value_encode(name.encode(), param.value, kind, len(self.params_table), index))
+    @staticmethod
+    def _wire_value(param: _Param) -> tuple[float, int]:
+        """ArduPilot's encoding: an integer's value is the float itself."""
+        return param.value, mavlink.MAV_PARAM_TYPE_INT32 if param.is_int else mavlink.MAV_PARAM_TYPE_REAL32
 
-    def _on_param_set(self, msg, now, link) -> None:
-        """PARAM_SET with ArduPilot's encoding: an integer's value is the float itself."""
-        if not self._for_me(msg.target_system, msg.target_component):
-            return
-        param = self.params_table.get(msg.param_id)
-        if param is None:
-            return self._drop("unknown_param")
-        value = round(msg.param_value) if param.is_int and math.isfinite(msg.param_value) else msg.param_value
-        if not math.isfinite(value):
-            self._drop("non_finite_param")
-        elif param.writable:
-            self._set_param(msg.param_id, param, float(value))
-            self._learn_params()
-        else:
-            self.counters["read_only_param"] += 1
-        self._send_param(msg.param_id)
+    @staticmethod
+    def _value_of(param: _Param, wire: float) -> float:
+        return float(round(wire)) if param.is_int and math.isfinite(wire) else wire
+
+    def _set_param(self, name: str, param: _Param, value: float) -> None:
+        super()._set_param(name, param, value)
+        self._learn_params()
 
     # -- modes ------------------------------------------------------------------------------
     def _heartbeat(self):
@@ -236,18 +233,4 @@ class ArduCopter(Vehicle):
         q = quaternion_from_euler(roll, pitch, self._angle[2])
         return self._mav.attitude_target_encode(self._boot_ms, 0, q, 0.0, 0.0, yaw_rate, thrust / self.params.max_thrust)
 
-    def _autopilot_version(self):
-        major, minor, patch = ARDUCOPTER_VERSION
-        capabilities = (
-            mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-            | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-            | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-            | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-            | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
-        )
-        version = major << 24 | minor << 16 | patch << 8 | 255
-        return self._mav.autopilot_version_encode(
-            capabilities, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.system_id)
-
-    _handlers.update({"SET_ATTITUDE_TARGET": _on_set_attitude_target, "SET_MODE": _on_set_mode,
-                      "PARAM_SET": _on_param_set})
+    _handlers.update({"SET_ATTITUDE_TARGET": _on_set_attitude_target, "SET_MODE": _on_set_mode})

@@ -586,7 +586,7 @@ class Vehicle:
         param = self.params_table.get(msg.param_id)
         if param is None:
             return self._drop("unknown_param")
-        value = struct.unpack("<i", struct.pack("<f", msg.param_value))[0] if param.is_int else msg.param_value
+        value = self._value_of(param, msg.param_value)
         if not math.isfinite(value):
             self._drop("non_finite_param")
         elif param.writable:
@@ -800,15 +800,22 @@ class Vehicle:
         return sticks, limits
 
     def _send_param(self, name: str, index: int | None = None) -> None:
-        param = self.params_table[name]
         if index is None:
             index = list(self.params_table).index(name)
-        if param.is_int:  # PX4 sends integers bytewise in the float field
-            value = struct.unpack("<f", struct.pack("<i", int(param.value)))[0]
-            kind = mavlink.MAV_PARAM_TYPE_INT32
-        else:
-            value, kind = param.value, mavlink.MAV_PARAM_TYPE_REAL32
+        value, kind = self._wire_value(self.params_table[name])
         self._send(self._mav.param_value_encode(name.encode(), value, kind, len(self.params_table), index))
+
+    @staticmethod
+    def _wire_value(param: _Param) -> tuple[float, int]:
+        """PARAM_VALUE's (value, type) of a parameter: PX4 sends integers bytewise in the float field."""
+        if param.is_int:
+            return struct.unpack("<f", struct.pack("<i", int(param.value)))[0], mavlink.MAV_PARAM_TYPE_INT32
+        return param.value, mavlink.MAV_PARAM_TYPE_REAL32
+
+    @staticmethod
+    def _value_of(param: _Param, wire: float) -> float:
+        """The value a PARAM_SET's float carries for ``param`` (PX4: an integer's bytes)."""
+        return struct.unpack("<i", struct.pack("<f", wire))[0] if param.is_int else wire
 
     # ------------------------------------------------------------------ telemetry
 
@@ -888,18 +895,20 @@ class Vehicle:
             state = mavlink.MAV_LANDED_STATE_IN_AIR
         return self._mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, state)
 
+    version = PX4_VERSION  # what AUTOPILOT_VERSION reports, and its capabilities
+    capabilities = (
+        mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+        | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+        | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT  # as PX4: QGroundControl then loads the fence and
+        | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE  # rally lists too (sim.missions answers all three)
+        | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+    )
+
     def _autopilot_version(self):
-        major, minor, patch = PX4_VERSION
-        capabilities = (
-            mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-            | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-            | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-            | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-            | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT  # as PX4: QGroundControl then loads the fence and
-            | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE  # rally lists too (sim.missions answers all three)
-            | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
-        )
+        major, minor, patch = self.version
         version = major << 24 | minor << 16 | patch << 8 | 255  # 255: FIRMWARE_VERSION_TYPE_OFFICIAL
         return self._mav.autopilot_version_encode(
-            capabilities, version, version, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.system_id
+            self.capabilities, version, version, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.system_id
         )

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import math
 import struct
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -320,35 +318,21 @@ def test_the_same_novice_gets_the_same_assistance_behind_px4_and_arducopter():
     print(f"assisted RMSE: PX4 {px4:.3f} m, ArduCopter {ardupilot:.3f} m; mean alpha {px4_alpha:.2f}, {ap_alpha:.2f}")
     assert px4_alpha < 0.9 and ap_alpha < 0.9  # the novice is assisted behind both
     assert abs(ardupilot - px4) <= 0.1 * px4, (px4, ardupilot)
-    for bench in (px4_bench, ap_bench):  # passed through: only the idle setpoints before the parameters came
-        fallbacks = bench.core.fallback_counts
-        assert set(fallbacks) <= {"mpc_failed", "passthrough"} and fallbacks["passthrough"] <= 5, fallbacks
+    for bench in (px4_bench, ap_bench):  # passed through: only idle setpoints before GUIDED and the parameters
+        assert set(bench.core.fallback_counts) <= {"mpc_failed", "passthrough"}, bench.core.fallback_counts
+        passed = [f.now for f in bench.core.fallbacks if f.reason.startswith("passthrough")]
+        assert max(passed, default=0.0) < bench.ticks[0].now
 
 
 def test_mavproxy_connects_to_the_arducopter_flavour_and_names_its_modes(sim_process):
     """`copilot sim --autopilot ardupilot` under MAVProxy: it detects an ArduCopter and prompts with its modes."""
-    from ports import free_udp_port
-    from test_vehicle_udp import Process
+    from test_vehicle_udp import through_mavproxy
 
     _, sim_port = sim_process("--autopilot", "ardupilot")
-    pilot_port = free_udp_port()
-    mavproxy = Process(
-        [str(Path(sys.executable).with_name("mavproxy.py")), f"--master=udpout:127.0.0.1:{sim_port}",
-         f"--out=udpout:127.0.0.1:{pilot_port}", "--non-interactive", "--no-state", "--default-modules="],
-        stream="stdout",
-    )
-    try:
-        mavproxy.wait_for(r"Detected vehicle 1:1")
-        mavproxy.wait_for(r"Mode LOITER")
-        pilot = mavutil.mavlink_connection(f"udpin:127.0.0.1:{pilot_port}", source_system=254, source_component=190)
-        try:
-            beat = pilot.wait_heartbeat(timeout=10)
-            assert beat.autopilot == common.MAV_AUTOPILOT_ARDUPILOTMEGA and pilot.flightmode == "LOITER"
-            pilot.mav.command_long_send(1, 1, common.MAV_CMD_DO_SET_MODE, 0, 1, 20, 0, 0, 0, 0, 0)
-            ack = pilot.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
-            assert ack is not None and ack.result == common.MAV_RESULT_ACCEPTED
-            mavproxy.wait_for(r"^GUIDED_NOGPS> ")  # its prompt is the vehicle's mode, by ArduCopter's name
-        finally:
-            pilot.close()
-    finally:
-        mavproxy.stop()
+    with through_mavproxy(sim_port) as (mavproxy, pilot):
+        beat = pilot.wait_heartbeat(timeout=10)
+        assert beat.autopilot == common.MAV_AUTOPILOT_ARDUPILOTMEGA and pilot.flightmode == "LOITER"
+        pilot.mav.command_long_send(1, 1, common.MAV_CMD_DO_SET_MODE, 0, 1, 20, 0, 0, 0, 0, 0)
+        ack = pilot.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
+        assert ack is not None and ack.result == common.MAV_RESULT_ACCEPTED
+        mavproxy.wait_for(r"^GUIDED_NOGPS> ")  # its prompt is the vehicle's mode, by ArduCopter's name

@@ -60,9 +60,11 @@ SOURCED = {
                  "input": parameter(PilotSession, "input")},
     ("eval",): {"out": EVAL.out, "tasks": list(EVAL.tasks), "seed": EVAL.seed},
     ("sim",): {"speed": parameter(run_vehicle, "speed"), "system_id": parameter(run_vehicle, "system_id"),
-               "home": dataclasses.astuple(Home())},
+               "home": dataclasses.astuple(Home()), "autopilot": parameter(run_vehicle, "autopilot"),
+               "guid_options": parameter(run_vehicle, "guid_options")},
     ("proxy",): {"vehicle": PROXY.vehicle, **COPILOT},
-    ("demo",): {"speed": parameter(serve, "speed"), "task": DEMO_TASK, **COPILOT},
+    ("demo",): {"speed": parameter(serve, "speed"), "task": DEMO_TASK, "autopilot": parameter(serve, "autopilot"),
+                **COPILOT},
 }
 """Each command's defaults that belong to other code, with the value that code holds."""
 

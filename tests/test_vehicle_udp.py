@@ -1,6 +1,7 @@
 """The simulated vehicle over real UDP, flown by pymavlink, MAVSDK-Python and seen by MAVProxy."""
 
 import asyncio
+import contextlib
 import math
 import os
 import re
@@ -265,9 +266,10 @@ def test_mavsdk_offboard_attitude_flight():
     asyncio.run(flight())
 
 
-def test_mavproxy_sees_the_vehicle_and_its_modes(sim_process):
-    """MAVProxy, non-interactive, routes a pymavlink pilot to the sim and reports the mode."""
-    _, sim_port = sim_process()
+@contextlib.contextmanager
+def through_mavproxy(sim_port: int):
+    """MAVProxy, non-interactive, between the sim listening on ``sim_port`` and a pymavlink pilot; yields
+    (MAVProxy, the pilot's connection) once MAVProxy has detected the vehicle and printed its mode."""
     pilot_port = free_udp_port()
     mavproxy = Process(
         [str(Path(sys.executable).with_name("mavproxy.py")), f"--master=udpout:127.0.0.1:{sim_port}",
@@ -279,21 +281,28 @@ def test_mavproxy_sees_the_vehicle_and_its_modes(sim_process):
         mavproxy.wait_for(r"Mode LOITER")
         pilot = mavutil.mavlink_connection(f"udpin:127.0.0.1:{pilot_port}", source_system=254, source_component=190)
         try:
-            assert pilot.wait_heartbeat(timeout=10).autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4
-            q = quaternion_from_euler(0.0, 0.0, 0.0)
-            for _ in range(10):
-                pilot.mav.set_attitude_target_send(0, 1, 1, 0b111, q, 0.0, 0.0, 0.0, 0.0)
-                time.sleep(DT)
-            pilot.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 6, 0, 0, 0, 0, 0)
-            ack = pilot.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
-            assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED
-            mavproxy.wait_for(r"^OFFBOARD> ")  # its prompt is the vehicle's mode
-            # The stream stopped: the failsafe's HOLD (PX4 AUTO.LOITER) and its STATUSTEXT show up too.
-            mavproxy.wait_for(r"^LOITER> AP: HOLD: failsafe", timeout=10)
+            yield mavproxy, pilot
         finally:
             pilot.close()
     finally:
         mavproxy.stop()
+
+
+def test_mavproxy_sees_the_vehicle_and_its_modes(sim_process):
+    """MAVProxy, non-interactive, routes a pymavlink pilot to the sim and reports the mode."""
+    _, sim_port = sim_process()
+    with through_mavproxy(sim_port) as (mavproxy, pilot):
+        assert pilot.wait_heartbeat(timeout=10).autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4
+        q = quaternion_from_euler(0.0, 0.0, 0.0)
+        for _ in range(10):
+            pilot.mav.set_attitude_target_send(0, 1, 1, 0b111, q, 0.0, 0.0, 0.0, 0.0)
+            time.sleep(DT)
+        pilot.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 6, 0, 0, 0, 0, 0)
+        ack = pilot.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
+        assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED
+        mavproxy.wait_for(r"^OFFBOARD> ")  # its prompt is the vehicle's mode
+        # The stream stopped: the failsafe's HOLD (PX4 AUTO.LOITER) and its STATUSTEXT show up too.
+        mavproxy.wait_for(r"^LOITER> AP: HOLD: failsafe", timeout=10)
 
 
 class Gamepad:
