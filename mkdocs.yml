@@ -34,6 +34,7 @@ nav:
       - "Sessions: guided start, countdown, the task in QGC": sessions.md
       - Vehicles, ground stations and scripts: flying.md
       - The vehicle's manual modes: manual-modes.md
+      - "Autopilots: PX4, ArduPilot, pass-through": autopilots.md
       - The trainee's view: fly-page.md
   - The co-pilot and its API: copilot.md
   - Safety: safety.md

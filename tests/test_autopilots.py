@@ -132,7 +132,7 @@ def test_health_and_skills_say_why_a_vehicle_is_not_assisted():
     assert skills["note"] == "no assistance: fixed wing: not a multirotor" and skills["alpha"] == 1.0
 
 
-def test_a_px4_that_publishes_no_mass_is_passed_through_until_the_user_confirms_the_default():
+def test_a_px4_that_has_not_published_its_limits_is_passed_through_unless_the_user_confirms_the_defaults():
     vehicle = common.MAVLink(None, 1, 1)
     beat = vehicle.heartbeat_encode(2, common.MAV_AUTOPILOT_PX4, 1, 6 << 16, 4).pack(vehicle)
     hover = vehicle.param_value_encode(b"MPC_THR_HOVER", 0.45, 9, 4, 0).pack(vehicle)
@@ -142,9 +142,11 @@ def test_a_px4_that_publishes_no_mass_is_passed_through_until_the_user_confirms_
         names = {common.MAVLink(None).parse_char(raw).param_id for raw in asked}  # asked once, as its own component
         assert names == {"MPC_THR_HOVER", "MPC_MAN_TILT_MAX", "MPC_MAN_Y_MAX", "SIM_MASS"}
         core.receive("vehicle", hover, 0.1)
-        assert "SIM_MASS" in core.model.unknown
+        assert core.model.unknown == ["MPC_MAN_TILT_MAX", "MPC_MAN_Y_MAX"]  # a mass is not needed
         assert (core.model.passthrough is None) == confirmed
-    assert core.model.health()["assumed"] == ["MPC_MAN_TILT_MAX", "MPC_MAN_Y_MAX", "SIM_MASS"]
+    health = core.model.health()
+    assert health["assumed"] == ["MPC_MAN_TILT_MAX", "MPC_MAN_Y_MAX"] and health["mass"].startswith("the model's")
+    assert health["limits"]["max_thrust_n"] == pytest.approx(1.5 * 9.81 / 0.45, abs=1e-3)
 
 
 # ------------------------------------------------------------------------------- the vehicle's parameters
@@ -284,7 +286,10 @@ def fly(vehicle, bundle, profile="novice-2", task="A"):
     from sim.profile_files import get_profile
     from sim.tasks import get_task
 
-    core = DecisionCore(bundle, DecisionConfig(mode="md-sc"))
+    from copilot.assist.mpc import MpcConfig
+
+    # no solve fails for a busy machine's clock (the limit is the real-time service's): the flight repeats exactly
+    core = DecisionCore(bundle, DecisionConfig(mode="md-sc", mpc=MpcConfig(time_limit=1.0)))
     core.start_session(task, "ann")
     alphas = []  # the authority of every tick of the task
     assist = CopilotAssist(core, lambda d, _: alphas.append(d.alpha) if d.k is not None else None, budget_s=10.0)

@@ -67,9 +67,10 @@ def _proxy_options(parser, default_task: str | None = None) -> None:
                         help="vehicle thrust at normalised thrust 1.0, newtons "
                         f"(default: the simulator's, {vehicle_defaults.MAX_THRUST:.2f})")
     parser.add_argument("--assume-vehicle-defaults", action="store_true",
-                        help="use the documented defaults for what the vehicle does not publish (a real PX4 publishes "
-                        "no mass: 1.5 kg, hover at MPC_THR_HOVER); without, the co-pilot passes the commands through "
-                        "and /health lists what it lacks (docs/autopilots.md)")
+                        help="use the documented defaults for what the vehicle does not publish (hover thrust, tilt "
+                        "and yaw-rate limits, ArduCopter's GUID_OPTIONS; a vehicle that sends no heartbeat is taken "
+                        "for PX4); without, the co-pilot passes the commands through and /health lists what it lacks "
+                        "(docs/autopilots.md)")
     parser.add_argument("--stats-every", type=float, default=10.0, metavar="S",
                         help="log the per-endpoint frame counters every S seconds, 0 never (default: %(default)g)")
     signing = parser.add_argument_group(

@@ -434,7 +434,7 @@ class ProxyCore:
             self.params.bytewise = model.bytewise
             if self._ask_vehicle:
                 self._model_asked_at = now
-                self._request(model.unknown, now, out)
+                self._request(self.params.missing(model.param_names), now, out)
         reason = model.passthrough
         if reason is None or (model.unknown and now - self._model_asked_at < PARAM_WAIT):
             self._said = None if reason is None else self._said

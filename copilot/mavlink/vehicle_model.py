@@ -12,7 +12,7 @@ Flavours (``flavour``):
 * ``px4`` (MAV_AUTOPILOT_PX4): ``thrust`` is normalised thrust, the yaw rate ``body_yaw_rate``
   or a heading (``copilot.mavlink.attitude``); hover thrust ``MPC_THR_HOVER``, tilt
   ``MPC_MAN_TILT_MAX`` (deg), yaw rate ``MPC_MAN_Y_MAX`` (deg/s), mass ``SIM_MASS`` where the
-  vehicle publishes it (the built-in simulator does; a real PX4 does not).
+  vehicle publishes it (the built-in simulator does; a real PX4 does not, and needs none: below).
 * ``ardupilot`` (MAV_AUTOPILOT_ARDUPILOTMEGA), as ArduCopter's ``handle_message_set_attitude_target``
   and ``ModeGuided::angle_control_run`` fly it, in GUIDED (4) and GUIDED_NOGPS (20) only:
   ``thrust`` is a climb-rate demand (0.5 holds, 1 climbs at ``WPNAV_SPEED_UP``, 0 descends at
@@ -31,7 +31,8 @@ u_h is ``[roll, pitch, yaw_rate, thrust_N]``; where the vehicle reads the thrust
 climb rate, ``vertical`` is ``"climb_rate"`` and u_h's last entry is that climb rate (m/s, up),
 as for sticks in PX4's ALTCTL. Thrust in newtons is ``thrust / hover * mass * g``: the thrust map
 needs only thrust per weight, so ``max_thrust = mass g / hover`` is consistent with the model's
-mass whatever the real one is.
+mass whatever the real one is (and u_h stays on the scale the skill models were trained on);
+``/health`` says whether the mass was published or is the model's.
 
 Unknown quantities: what the vehicle does not publish is listed in ``unknown`` (``/health``). The
 documented defaults (``copilot.vehicle_defaults``) stand in for them only when the user confirmed
@@ -163,8 +164,8 @@ class VehicleModel:
 
     @property
     def unknown(self) -> list[str]:
-        """The parameters this flavour reads that the vehicle has not published (yet)."""
-        return [name for name in self.param_names if name not in self.params]
+        """The parameters this flavour needs that the vehicle has not published (yet); a mass is not needed."""
+        return [name for name in self.param_names if name not in self.params and name != "SIM_MASS"]
 
     @property
     def mode_name(self) -> str | None:
@@ -264,6 +265,7 @@ class VehicleModel:
             "mode": self.mode_name, "vertical": self.vertical, "passthrough": self.passthrough,
             "unknown": self.unknown,
             "assumed": ([] if self.flavour else ["autopilot: px4"]) + self.unknown if self.assume_defaults else [],
+            "mass": "published" if "SIM_MASS" in self.params else "the model's: thrust is read per weight",
             "limits": None if limits is None else {
                 "mass_kg": limits.mass, "max_thrust_n": round(limits.max_thrust, 4),
                 "max_tilt_deg": round(math.degrees(limits.max_tilt), 3),
