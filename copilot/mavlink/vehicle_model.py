@@ -84,12 +84,11 @@ _BOOST_FLOOR = 0.1  # ArduPilot's angle boost divides by cos(tilt) no smaller th
 _SPEC = spec(SET_ATTITUDE_TARGET)
 _Q, _RATES, _THRUST = _SPEC.fields["q"].offset, _SPEC.fields["body_roll_rate"].offset, _SPEC.fields["thrust"].offset
 _MASK = _SPEC.fields["type_mask"].offset
-_RATES_IGNORE, _YAW_RATE_IGNORE, _THROTTLE_IGNORE, _ATTITUDE_IGNORE = 7, 4, 64, 128
+_RATES_IGNORE, _THROTTLE_IGNORE, _ATTITUDE_IGNORE = 7, 64, 128  # type_mask: all body rates, thrust, attitude
 
-PX4_PARAMS = {"MPC_THR_HOVER": "hover", "MPC_MAN_TILT_MAX": "tilt", "MPC_MAN_Y_MAX": "yaw_rate", "SIM_MASS": "mass"}
-ARDUPILOT_PARAMS = {"MOT_THST_HOVER": "hover", "ANGLE_MAX": "tilt", "PILOT_Y_RATE": "yaw_rate",
-                    "GUID_OPTIONS": "guided options", "WPNAV_SPEED_UP": "climb rate", "WPNAV_SPEED_DN": "descent rate",
-                    "ATC_ANGLE_BOOST": "angle boost"}
+PX4_PARAMS = ("MPC_THR_HOVER", "MPC_MAN_TILT_MAX", "MPC_MAN_Y_MAX", "SIM_MASS")
+ARDUPILOT_PARAMS = ("MOT_THST_HOVER", "ANGLE_MAX", "PILOT_Y_RATE", "GUID_OPTIONS", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN",
+                    "ATC_ANGLE_BOOST")
 _DEFAULTS = {  # ArduCopter's defaults for what is not a limit (``Limits`` holds the limits' defaults)
     "GUID_OPTIONS": 0.0, "WPNAV_SPEED_UP": 250.0, "WPNAV_SPEED_DN": 150.0, "ATC_ANGLE_BOOST": 1.0,
 }
@@ -104,10 +103,6 @@ class Limits:
     max_thrust: float = vehicle_defaults.MAX_THRUST  # N at full thrust
     max_tilt: float = vehicle_defaults.MAX_TILT  # rad
     max_yaw_rate: float = vehicle_defaults.MAX_YAW_RATE  # rad/s
-
-
-def _name(table: dict, value: int, kind: str) -> str:
-    return f"{kind} {table.get(value, value)}"
 
 
 class VehicleModel:
@@ -155,7 +150,7 @@ class VehicleModel:
         """The parameters this flavour reads (what the proxy asks the vehicle for after connect)."""
         if self.mav_type not in MULTIROTORS:
             return ()
-        return tuple({"px4": PX4_PARAMS, "ardupilot": ARDUPILOT_PARAMS}.get(self.flavour, ()))
+        return {"px4": PX4_PARAMS, "ardupilot": ARDUPILOT_PARAMS}.get(self.flavour, ())
 
     @property
     def bytewise(self) -> bool:
@@ -184,7 +179,7 @@ class VehicleModel:
         if flavour is None:  # confirmed defaults: the built-in PX4 vehicle's semantics until a heartbeat
             return None if self.assume_defaults else "no heartbeat from the vehicle yet"
         if flavour == "other":
-            return f"{_name(_AUTOPILOTS, self.autopilot, 'autopilot')}: semantics unknown"
+            return f"autopilot {_AUTOPILOTS.get(self.autopilot, self.autopilot)}: semantics unknown"
         if self.mav_type not in MULTIROTORS:
             return f"{_TYPES.get(self.mav_type, f'vehicle type {self.mav_type}')}: not a multirotor"
         if self._custom_enabled and self.mode_name is None:
