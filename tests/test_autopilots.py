@@ -140,12 +140,12 @@ def test_a_px4_that_has_not_published_its_limits_is_passed_through_unless_the_us
         core = ProxyCore(["pilot"], "vehicle", max_thrust=MAX_THRUST, assume_defaults=confirmed, heartbeat=True)
         asked = [item.data for item in core.receive("vehicle", beat, 0.0) if item.endpoint == "vehicle"]
         names = {common.MAVLink(None).parse_char(raw).param_id for raw in asked}  # asked once, as its own component
-        assert names == {"MPC_THR_HOVER", "MPC_MAN_TILT_MAX", "MPC_MAN_Y_MAX", "SIM_MASS"}
+        assert names == {"MPC_THR_HOVER", "MPC_MAN_TILT_MAX", "MC_YAWRATE_MAX", "SIM_MASS"}
         core.receive("vehicle", hover, 0.1)
-        assert core.model.unknown == ["MPC_MAN_TILT_MAX", "MPC_MAN_Y_MAX"]  # a mass is not needed
+        assert core.model.unknown == ["MPC_MAN_TILT_MAX", "MC_YAWRATE_MAX"]  # a mass is not needed
         assert (core.model.passthrough is None) == confirmed
     health = core.model.health()
-    assert health["assumed"] == ["MPC_MAN_TILT_MAX", "MPC_MAN_Y_MAX"] and health["mass"].startswith("the model's")
+    assert health["assumed"] == ["MPC_MAN_TILT_MAX", "MC_YAWRATE_MAX"] and health["mass"].startswith("the model's")
     assert health["limits"]["max_thrust_n"] == pytest.approx(1.5 * 9.81 / 0.45, abs=1e-3)
 
 

@@ -11,7 +11,8 @@ Flavours (``flavour``):
 
 * ``px4`` (MAV_AUTOPILOT_PX4): ``thrust`` is normalised thrust, the yaw rate ``body_yaw_rate``
   or a heading (``copilot.mavlink.attitude``); hover thrust ``MPC_THR_HOVER``, tilt
-  ``MPC_MAN_TILT_MAX`` (deg), yaw rate ``MPC_MAN_Y_MAX`` (deg/s), mass ``SIM_MASS`` where the
+  ``MPC_MAN_TILT_MAX`` (deg), yaw rate ``MC_YAWRATE_MAX`` (deg/s: the attitude loop's bound, which
+  an offboard command meets; ``MPC_MAN_Y_MAX`` is only full stick), mass ``SIM_MASS`` where the
   vehicle publishes it (the built-in simulator does; a real PX4 does not, and needs none: below).
 * ``ardupilot`` (MAV_AUTOPILOT_ARDUPILOTMEGA), as ArduCopter's ``handle_message_set_attitude_target``
   and ``ModeGuided::angle_control_run`` fly it, in GUIDED (4) and GUIDED_NOGPS (20) only:
@@ -86,7 +87,7 @@ _Q, _RATES, _THRUST = _SPEC.fields["q"].offset, _SPEC.fields["body_roll_rate"].o
 _MASK = _SPEC.fields["type_mask"].offset
 _RATES_IGNORE, _THROTTLE_IGNORE, _ATTITUDE_IGNORE = 7, 64, 128  # type_mask: all body rates, thrust, attitude
 
-PX4_PARAMS = ("MPC_THR_HOVER", "MPC_MAN_TILT_MAX", "MPC_MAN_Y_MAX", "SIM_MASS")
+PX4_PARAMS = ("MPC_THR_HOVER", "MPC_MAN_TILT_MAX", "MC_YAWRATE_MAX", "SIM_MASS")
 ARDUPILOT_PARAMS = ("MOT_THST_HOVER", "ANGLE_MAX", "PILOT_Y_RATE", "GUID_OPTIONS", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN",
                     "ATC_ANGLE_BOOST")
 _DEFAULTS = {  # ArduCopter's defaults for what is not a limit (``Limits`` holds the limits' defaults)
@@ -234,7 +235,7 @@ class VehicleModel:
     def _limits(self) -> Limits | None:
         d, published = self.defaults, self.params
         if self.flavour == "px4":
-            hover, tilt, yaw_rate, scale = "MPC_THR_HOVER", "MPC_MAN_TILT_MAX", "MPC_MAN_Y_MAX", 1.0
+            hover, tilt, yaw_rate, scale = "MPC_THR_HOVER", "MPC_MAN_TILT_MAX", "MC_YAWRATE_MAX", 1.0
             mass = published.get("SIM_MASS", d.mass)
         else:
             hover, tilt, yaw_rate, scale = "MOT_THST_HOVER", "ANGLE_MAX", "PILOT_Y_RATE", 100.0
