@@ -232,7 +232,8 @@ def test_arducopter_drops_a_mask_it_refuses_and_the_co_pilot_does_not_read_it():
         bench.send(attitude_target(bench, 0.1, 0.0, 0.0, 0.0, 0.5, mask))
         bench.step()
     assert len(bench.ticks) == before and bench.vehicle.counters["mask_refused"] == 2
-    assert bench.vehicle.counters["non_finite_setpoint"] == 0
+    assert bench.core.fallback_counts["refused_mask"] == 1 and bench.core.fallback_counts["rate_command"] == 1
+    assert bench.core.guard_counts["pilot"]["bad_mask"] == 1  # no thrust: the guard drops it for every vehicle
 
 
 def test_arducopter_levels_and_holds_its_altitude_when_the_targets_stop():

@@ -137,7 +137,8 @@ class Fallback:
     now: float
     trigger: str
     reason: str  # "late", "busy", "raised: ...", "bad_command", "non_finite_pilot", "signed_no_key",
-    # "rate_command" (a body-rate command: the co-pilot blends attitudes), "guard: ..." (its encoding failed the guard),
+    # "rate_command" (a body-rate command: the co-pilot blends attitudes), "refused_mask" (one the vehicle refuses),
+    # "passthrough: ..." (a vehicle the co-pilot cannot read), "guard: ..." (its encoding failed the guard),
     # sticks: "no_stick_mapping", "no_stick_params", "bad_stick_params", "not_stick_mode", "invalid_axis"
     # (module docstring)
 
@@ -448,9 +449,13 @@ class ProxyCore:
             if (why := self.model.passthrough) is not None:
                 return None, None, f"passthrough: {why}"
             yaw = None if (x := self.state.x) is None else x[8]
-            u_h = self.model.decode(frame, yaw) if attitude else None
-            if u_h is None or not all(map(math.isfinite, u_h)):
-                return None, None, "non_finite_pilot" if attitude and u_h is not None else "rate_command"
+            if not attitude:
+                return None, None, "rate_command"
+            u_h = self.model.decode(frame, yaw)
+            if u_h is None:  # a mask the vehicle refuses (ArduCopter: some body rates ignored, not all)
+                return None, None, "refused_mask"
+            if not all(map(math.isfinite, u_h)):
+                return None, None, "non_finite_pilot"
             return u_h, None, None
         if (why := self.model.stick_passthrough) is not None:
             return None, None, f"passthrough: {why}"
