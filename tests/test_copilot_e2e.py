@@ -103,7 +103,7 @@ def scripted(mode: str, seconds: float = 3.0, pilot_every: int = 1, mpcs=None, m
         s.bind(("127.0.0.1", 0))
         s.settimeout(0.5)
     config = ProxyConfig(vehicle=f"udpout:127.0.0.1:{vehicle.getsockname()[1]}", pilots=["udpin:127.0.0.1:0"],
-                         stats_every_s=0)
+                         stats_every_s=0, assume_defaults=True)  # the socket vehicle publishes no parameters
     with vehicle, pilot, CopilotThread(config, options(mode=mode, task="C")) as service, meanwhile(service.api):
         core = service.copilot.core
         if mpcs is not None:

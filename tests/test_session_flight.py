@@ -69,7 +69,8 @@ class SocketRig:
         for s in (self.vehicle, self.pilot):
             s.bind(("127.0.0.1", 0))
         config = ProxyConfig(vehicle=f"udpout:127.0.0.1:{self.vehicle.getsockname()[1]}",
-                             pilots=["udpin:127.0.0.1:0"], stats_every_s=0)
+                             pilots=["udpin:127.0.0.1:0"], stats_every_s=0,
+                             assume_defaults=True)  # the socket vehicle publishes no parameters
         self.service = CopilotThread(config, options(mode="md-sc", task="C", **option))
         self.car, self.mav = sender(2, 1, 1), sender()
 
