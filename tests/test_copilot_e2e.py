@@ -21,6 +21,7 @@ from mavlink_helpers import sender
 from websockets.sync.client import connect
 
 from copilot.mavlink.framing import Frame, FrameParser
+from copilot.mavlink.params import PARAM_REQUEST_READ
 from copilot.proxy import ProxyConfig
 from copilot.rotations import quaternion_from_euler
 from copilot.service import Copilot, CopilotOptions
@@ -126,7 +127,8 @@ def scripted(mode: str, seconds: float = 3.0, pilot_every: int = 1, mpcs=None, m
             time.sleep(0.02)
         with contextlib.suppress(TimeoutError):
             while True:
-                got += [f.raw for f in parser.feed(vehicle.recv(65536)) if isinstance(f, Frame)]
+                got += [f.raw for f in parser.feed(vehicle.recv(65536))  # beside the co-pilot's questions for
+                        if isinstance(f, Frame) and f.msgid != PARAM_REQUEST_READ]  # parameters it never answers
         return sent, got, dict(service.copilot.proxy.core.fallback_counts), core.sessions.current
 
 
