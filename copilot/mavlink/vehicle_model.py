@@ -90,6 +90,8 @@ _RATES_IGNORE, _THROTTLE_IGNORE, _ATTITUDE_IGNORE = 7, 64, 128  # type_mask: all
 PX4_PARAMS = ("MPC_THR_HOVER", "MPC_MAN_TILT_MAX", "MC_YAWRATE_MAX", "SIM_MASS")
 ARDUPILOT_PARAMS = ("MOT_THST_HOVER", "ANGLE_MAX", "PILOT_Y_RATE", "GUID_OPTIONS", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN",
                     "ATC_ANGLE_BOOST")
+_PARAMS = {"px4": PX4_PARAMS, "ardupilot": ARDUPILOT_PARAMS}
+_FLAVOURS = {MAV_AUTOPILOT_PX4: "px4", MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot"}
 _DEFAULTS = {  # ArduCopter's defaults for what is not a limit (``Limits`` holds the limits' defaults)
     "GUID_OPTIONS": 0.0, "WPNAV_SPEED_UP": 250.0, "WPNAV_SPEED_DN": 150.0, "ATC_ANGLE_BOOST": 1.0,
 }
@@ -140,18 +142,21 @@ class VehicleModel:
 
     # -- what the vehicle is -------------------------------------------------------------------
     @property
-    def flavour(self) -> str | None:
+    def autopilot(self) -> int | None:
+        return self._autopilot
+
+    @autopilot.setter
+    def autopilot(self, value: int | None) -> None:
+        self._autopilot = value
+        self.flavour = None if value is None else _FLAVOURS.get(value, "other")
         """"px4", "ardupilot", "other", or None before the vehicle's first heartbeat."""
-        if self.autopilot is None:
-            return None
-        return {MAV_AUTOPILOT_PX4: "px4", MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot"}.get(self.autopilot, "other")
 
     @property
     def param_names(self) -> tuple[str, ...]:
         """The parameters this flavour reads (what the proxy asks the vehicle for after connect)."""
         if self.mav_type not in MULTIROTORS:
             return ()
-        return {"px4": PX4_PARAMS, "ardupilot": ARDUPILOT_PARAMS}.get(self.flavour, ())
+        return _PARAMS.get(self.flavour, ())
 
     @property
     def bytewise(self) -> bool:
