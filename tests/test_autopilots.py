@@ -342,3 +342,34 @@ def test_mavproxy_connects_to_the_arducopter_flavour_and_names_its_modes(sim_pro
         ack = pilot.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
         assert ack is not None and ack.result == common.MAV_RESULT_ACCEPTED
         mavproxy.wait_for(r"^GUIDED_NOGPS> ")  # its prompt is the vehicle's mode, by ArduCopter's name
+
+
+def test_mavsdk_takes_the_arducopter_flavour_for_an_arducopter():
+    """MAVSDK maps the modes with ArduCopter's table: LOITER is its HOLD, GUIDED its OFFBOARD (read as PX4
+    modes, both would be UNKNOWN)."""
+    import asyncio
+
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.telemetry import FlightMode as MavsdkMode
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+    from ports import free_udp_port
+    from sim.endpoint import VehicleEndpoint
+    from test_vehicle_udp import _wait_for
+
+    async def connect():
+        port = free_udp_port()
+        vehicle, gcs = ArduCopter(), common.MAVLink(None, 255, 190)
+        runner = asyncio.create_task(VehicleEndpoint(vehicle, [f"udpout:127.0.0.1:{port}"]).run())
+        async with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as mavsdk:
+            await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+            telemetry = TelemetryAsync(await mavsdk.first_autopilot(timeout_s=10.0))
+            await _wait_for(telemetry.subscribe_flight_mode(), lambda mode: mode == MavsdkMode.HOLD, 5.0)
+            vehicle.receive(gcs.command_long_encode(1, 1, common.MAV_CMD_DO_SET_MODE, 0, 1, 4, 0, 0, 0, 0, 0)
+                            .pack(gcs), vehicle.time)
+            await _wait_for(telemetry.subscribe_flight_mode(), lambda mode: mode == MavsdkMode.OFFBOARD, 5.0)
+        runner.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await runner
+
+    asyncio.run(connect())
