@@ -108,6 +108,14 @@ def test_altitude_mode_reads_the_throttle_as_a_climb_rate():
     assert read_axes(parse_frame(raw))[2] == 500  # zero climb rate: the centred stick
 
 
+def test_a_descent_the_co_pilot_asks_in_altitude_mode_reaches_the_vehicle():
+    core, pilot, _ = flying(ALTCTL)
+    (tick,) = ticks(core.receive("pilot", manual(pilot, z=500), 0.01))
+    assert tick.vertical == "climb_rate"  # so the guard does not clamp it as a thrust to >= 0
+    (raw,) = sent(core.finish(tick, tick.u_h - [0, 0, 0, 1.0], 0.011))  # 1 m/s down
+    assert read_axes(parse_frame(raw))[2] < 450 and core.guard_counts["assist"] == {}
+
+
 def test_sticks_in_another_mode_or_with_an_invalid_axis_pass_with_the_reason():
     core, pilot, vehicle = flying(OFFBOARD)
     frame = manual(pilot)

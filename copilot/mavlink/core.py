@@ -122,7 +122,7 @@ class Tick:
     custom_mode: int | None = None  # and this mode, as PX4 encodes it (main mode in bits 16-23; ``VehicleModel``)
     input: str = "attitude"  # what the pilot flies: "attitude" (SET_ATTITUDE_TARGET) or "sticks" (MANUAL_CONTROL)
     stick_mode: str | None = None  # sticks: how the vehicle reads them ("stabilized", "altitude")
-    vertical: str = "thrust"  # attitude targets: u_h's last entry is "thrust" (N) or "climb_rate" (m/s, up)
+    vertical: str = "thrust"  # u_h's last entry: "thrust" (N) or "climb_rate" (m/s, up: ALTCTL sticks, ArduCopter)
     limits: Limits | None = None  # the vehicle's limits as the model knows them now
 
     # Both triggers come: a 50 Hz pilot gives a pilot tick per frame and timer ticks between
@@ -533,7 +533,13 @@ class ProxyCore:
         sticks = self._pilot_frame.msgid == MANUAL_CONTROL
         return Tick(now, u_h, x, age, trigger, state.age(now), state.armed, self.model.px4_custom_mode,
                     "sticks" if sticks else "attitude", self._stick_mode if sticks else None,
-                    "thrust" if sticks else self.model.vertical, self.model.limits)
+                    self._vertical(sticks), self.model.limits)
+
+    def _vertical(self, sticks: bool) -> str:
+        """What u_h's last entry is: an attitude target's per the vehicle model, ALTCTL's throttle a climb rate."""
+        if sticks:
+            return "climb_rate" if self._stick_mode == "altitude" else "thrust"
+        return self.model.vertical
 
     def _encode(self, frame: Frame, u: np.ndarray, tick: Tick, now: float) -> bytes | None:
         """``frame``'s payload with ``u`` encoded in; ``None`` (a recorded fallback) if the guard would not send that as it is.
