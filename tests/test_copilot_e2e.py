@@ -21,6 +21,7 @@ from mavlink_helpers import sender
 from websockets.sync.client import connect
 
 from copilot.mavlink.framing import Frame, FrameParser
+from copilot.mavlink.params import PARAM_REQUEST_READ
 from copilot.proxy import ProxyConfig
 from copilot.rotations import quaternion_from_euler
 from copilot.service import CopilotOptions
@@ -56,7 +57,7 @@ def scripted(mode: str, seconds: float = 3.0, pilot_every: int = 1, mpcs=None, m
         s.bind(("127.0.0.1", 0))
         s.settimeout(0.5)
     config = ProxyConfig(vehicle=f"udpout:127.0.0.1:{vehicle.getsockname()[1]}", pilots=["udpin:127.0.0.1:0"],
-                         stats_every_s=0)
+                         stats_every_s=0, assume_defaults=True)  # the socket vehicle publishes no parameters
     with vehicle, pilot, CopilotThread(config, options(mode=mode, task="C")) as service, meanwhile(service.api):
         core = service.copilot.core
         if mpcs is not None:
@@ -79,7 +80,8 @@ def scripted(mode: str, seconds: float = 3.0, pilot_every: int = 1, mpcs=None, m
             time.sleep(0.02)
         with contextlib.suppress(TimeoutError):
             while True:
-                got += [f.raw for f in parser.feed(vehicle.recv(65536)) if isinstance(f, Frame)]
+                got += [f.raw for f in parser.feed(vehicle.recv(65536))  # beside the co-pilot's questions for
+                        if isinstance(f, Frame) and f.msgid != PARAM_REQUEST_READ]  # parameters it never answers
         return sent, got, dict(service.copilot.proxy.core.fallback_counts), core.sessions.current
 
 

@@ -52,6 +52,14 @@ def own_stream(frames: list[Frame]) -> list[Frame]:
     return mine
 
 
+def telemetry_frame(rng, autopilot) -> bytes:
+    """A random frame from the vehicle, never a HEARTBEAT: one naming another autopilot would (rightly)
+    turn the co-pilot off (test_autopilots.py)."""
+    while (raw := random_frame(rng, autopilot, (0, 255)))[7:10] == b"\0\0\0":
+        pass
+    return raw
+
+
 @pytest.mark.parametrize("session", [False, True], ids=["no session", "session"])
 def test_every_frame_the_co_pilot_does_not_change_goes_through_byte_for_byte(session):
     rng = random.Random(17)
@@ -60,7 +68,7 @@ def test_every_frame_the_co_pilot_does_not_change_goes_through_byte_for_byte(ses
         sock.bind(("127.0.0.1", 0))
         sock.settimeout(3.0)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
-    config = ProxyConfig(vehicle=f"udpout:127.0.0.1:{vehicle.getsockname()[1]}", pilots=["udpin:127.0.0.1:0"],
+    config = ProxyConfig(vehicle=f"udpout:127.0.0.1:{vehicle.getsockname()[1]}", pilots=["udpin:127.0.0.1:0"], assume_defaults=True,
                          stats_every_s=0)
     autopilot, gcs = sender(2, 1, 1), sender(2, 255, 190)
     telemetry, commands, others = [], [], []
@@ -70,7 +78,7 @@ def test_every_frame_the_co_pilot_does_not_change_goes_through_byte_for_byte(ses
         pilot.sendto(others[-1], to_pilot)  # the udpin link learns its peer
         time.sleep(0.1)
         for tick in range(150):  # 3 s at 50 Hz
-            batch = [random_frame(rng, autopilot, (0, 255)) for _ in range(4)]
+            batch = [telemetry_frame(rng, autopilot) for _ in range(4)]
             telemetry += batch
             vehicle.sendto(b"".join(batch), to_vehicle)
             if tick % 3 == 0:  # a ~17 Hz pilot: the co-pilot's timer fills the ticks between
