@@ -353,7 +353,7 @@ def test_mavsdk_takes_the_arducopter_flavour_for_an_arducopter():
     from mavsdk.asyncio.plugins.telemetry import FlightMode as MavsdkMode
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
-    from ports import free_udp_port
+    from copilot.testing.ports import free_udp_port
     from sim.endpoint import VehicleEndpoint
     from test_vehicle_udp import _wait_for
 
