@@ -282,18 +282,16 @@ def fly(vehicle, bundle, profile="novice-2", task="A"):
     """``profile`` flies ``task`` through the core and an md-sc co-pilot (guided to the start, its go, the task,
     landing); (the pilot's RMSE, mean alpha over the task, the bench)."""
     from copilot.skills.assist import CopilotAssist
-    from copilot.skills.decision import DecisionConfig, DecisionCore
+    from copilot.skills.decision import UNBOUNDED_S, DecisionConfig, DecisionCore
     from sim.pilot_session import Phase, PilotSession
     from sim.profile_files import get_profile
     from sim.tasks import get_task
 
-    from copilot.assist.mpc import MpcConfig
-
     # no solve fails for a busy machine's clock (the limit is the real-time service's): the flight repeats exactly
-    core = DecisionCore(bundle, DecisionConfig(mode="md-sc", mpc=MpcConfig(time_limit=1.0)))
+    core = DecisionCore(bundle, DecisionConfig(mode="md-sc").on_simulated_clock())
     core.start_session(task, "ann")
     alphas = []  # the authority of every tick of the task
-    assist = CopilotAssist(core, lambda d, _: alphas.append(d.alpha) if d.k is not None else None, budget_s=10.0)
+    assist = CopilotAssist(core, lambda d, _: alphas.append(d.alpha) if d.k is not None else None, budget_s=UNBOUNDED_S)
     bench = Bench(vehicle, assist.command, announce=core.sessions.take)
     session = PilotSession(get_profile(profile), get_task(task), seed=3)
     parser, seen = common.MAVLink(None), 0
