@@ -94,11 +94,12 @@ np.savez(sys.argv[1], error=np.array([r.error for r in records]), alpha=np.array
 
 
 def test_a_process_pool_and_a_local_ray_fly_what_one_process_flies(tmp_path):
+    """Each core stepped alone, in one process; lockstep batches of one job over two processes; on Ray, one batch."""
     from trainer.eval_campaign import run_jobs
 
     jobs = _tiny_jobs()
-    alone = run_jobs(jobs, workers=1, progress=False)
-    pooled = run_jobs(jobs, workers=2, progress=False)
+    alone = run_jobs(jobs, workers=1, progress=False, batch=0)
+    pooled = run_jobs(jobs, workers=2, progress=False, batch=1)
     assert [(r.job, r.variant) for r in pooled] == [(r.job, r.variant) for r in alone]
     for a, b in zip(alone, pooled):
         np.testing.assert_array_equal(a.error, b.error)

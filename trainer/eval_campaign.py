@@ -10,9 +10,13 @@ draw on every vehicle, so every variant of a run meets the same hand, and NSC is
 "no autonomous correction" flight of paper Fig. 3. NSC passes every command through, so its
 core runs without the models (a session would not change it).
 
-Jobs run in a process pool (one bundle per worker, torch on one thread), or on a Ray cluster
-through Ray's drop-in ``multiprocessing.Pool``, the same code path, and come back as
-:class:`RunRecord` arrays in job order; :mod:`trainer.eval_report` turns them into tables
+Jobs of one task fly side by side in lockstep batches (``batch`` jobs, every variant of each):
+the cores step as one :class:`copilot.skills.batch.DecisionBatch`, so one classifier step and
+one call per discriminator serve every vehicle of the batch, and each core decides exactly
+what it would alone (the MPC stays per run). Batches run in a process pool (one bundle per
+worker, torch on one thread), or on a Ray cluster through Ray's drop-in
+``multiprocessing.Pool``, the same code path, and come back as :class:`RunRecord` arrays in
+job order, the same whatever the batch size; :mod:`trainer.eval_report` turns them into tables
 and figures.
 """
 
@@ -32,7 +36,13 @@ from sim.pilots import PilotProfile, Pilots
 from sim.rollout import rollout, start_state
 from sim.tasks import TASK_NAMES, get_task
 
-__all__ = ["VARIANTS", "Job", "RunRecord", "fly_job", "plan", "run_jobs"]
+__all__ = ["BATCH", "VARIANTS", "Job", "RunRecord", "batches", "fly_job", "fly_jobs", "plan", "run_jobs"]
+
+BATCH = 16
+"""Jobs flown in one lockstep batch by default (``bench/eval.py --campaign`` measures the gain)."""
+OFFLINE_MPC_TIME_LIMIT = 1.0
+"""s: offline the MPC stops at its iteration limit, never at the proxy's real-time limit (6 ms): that
+one depends on how busy the machine is, so a loaded machine would fly other runs from the same seeds."""
 
 VARIANTS: dict[str, dict] = {
     "nsc": {"mode": "nsc"},
@@ -95,6 +105,7 @@ def plan(scenario: str, profiles: Sequence[PilotProfile], tasks: Iterable[str], 
 
 
 def _config(variant: str):
+    """The variant's decision config, its MPC bounded by iterations alone (``OFFLINE_MPC_TIME_LIMIT``)."""
     from copilot.skills.decision import DecisionConfig
     from copilot.skills.scores import ScoreConfig
 
@@ -103,45 +114,64 @@ def _config(variant: str):
     confidence = fields.pop("confidence", None)
     if confidence is not None:
         fields["scores"] = ScoreConfig(confidence=confidence)
-    return DecisionConfig(**fields)
+    return DecisionConfig(**fields, mpc=replace(DecisionConfig.mpc, time_limit=OFFLINE_MPC_TIME_LIMIT))
 
 
-class _SameHand:
-    """A random source whose every row draws the same numbers: one pilot's hand on N vehicles."""
+class _Hands:
+    """A random source for a batch of jobs: job j's rows all draw job j's numbers (one hand on its vehicles)."""
 
-    def __init__(self, rng: np.random.Generator):
-        self.rng = rng
+    def __init__(self, rngs: Sequence[np.random.Generator], rows: Sequence[int]):
+        self.rngs, self.rows = rngs, rows
 
     def standard_normal(self, shape: tuple[int, int]) -> np.ndarray:
-        return np.repeat(self.rng.standard_normal((1, *shape[1:])), shape[0], axis=0)
+        return np.concatenate([np.repeat(rng.standard_normal((1, *shape[1:])), n, axis=0)
+                               for rng, n in zip(self.rngs, self.rows)])
 
 
-def fly_job(job: Job, bundle, x0: np.ndarray | None = None) -> list[RunRecord]:
-    """Fly one job under each of its variants, each through a fresh decision core on ``bundle``.
-
-    ``x0`` (12,): where the run starts (default: at rest at the task's start).
-    """
+def _core(job: Job, variant: str, bundle):
+    """A fresh decision core for one variant of ``job``, its session started (NSC: no models, no session)."""
     from copilot.skills.decision import DecisionCore
 
-    task, n = get_task(job.task), len(job.variants)
+    passive = VARIANTS[variant]["mode"] == "nsc"
+    core = DecisionCore(None if passive else bundle, _config(variant))
+    if "tuning" in VARIANTS[variant]:
+        core.authority = replace(core.authority, **VARIANTS[variant]["tuning"])
+    if not passive:
+        core.start_session(job.task, immediate=True)
+    return core
+
+
+def fly_jobs(jobs: Sequence[Job], bundle, x0: np.ndarray | None = None, lockstep: bool = True) -> list[RunRecord]:
+    """Fly jobs of one task side by side, each under each of its variants through a fresh decision core.
+
+    ``lockstep``: the cores step as one :class:`copilot.skills.batch.DecisionBatch` (one model call
+    per tick for all of them); else each core steps alone (the per-run path, the batch's reference).
+    Either way every core decides the same. ``x0`` (12,): where the runs start (default: at rest
+    at the task's start). Records in job order, each job's in variant order.
+    """
+    from threadpoolctl import threadpool_limits
+
+    from copilot.skills.batch import DecisionBatch
+
+    tasks = {job.task for job in jobs}
+    if len(tasks) != 1:
+        raise ValueError(f"jobs flown side by side fly one task; got {sorted(tasks)}")
+    task = get_task(tasks.pop())
     ticks = len(task)
-    pilots = Pilots([job.profile] * n, task, _SameHand(np.random.default_rng(job.pilot_seed())))
-    cores = []
-    for variant in job.variants:
-        passive = VARIANTS[variant]["mode"] == "nsc"
-        core = DecisionCore(None if passive else bundle, _config(variant))
-        if "tuning" in VARIANTS[variant]:
-            core.authority = replace(core.authority, **VARIANTS[variant]["tuning"])
-        if not passive:
-            core.start_session(job.task, immediate=True)
-        cores.append(core)
+    flights = [(job, variant) for job in jobs for variant in job.variants]
+    n = len(flights)
+    pilots = Pilots([job.profile for job, _ in flights], task,
+                    _Hands([np.random.default_rng(job.pilot_seed()) for job in jobs], [len(j.variants) for j in jobs]))
+    cores = [_core(job, variant, bundle) for job, variant in flights]
+    batch = DecisionBatch(cores) if lockstep else None
     alpha, score = np.ones((n, ticks)), np.full((n, ticks), np.nan)
     subskill = np.full((n, ticks), -1, dtype=np.int8)
 
     def controller(k: int, x: np.ndarray) -> np.ndarray:
         u = pilots.command(x, k)
-        for i, core in enumerate(cores):
-            d = core.step(k * DT, x[i], u[i])
+        decisions = batch.step(k * DT, x, u) if lockstep else [core.step(k * DT, x[i], u[i])
+                                                               for i, core in enumerate(cores)]
+        for i, d in enumerate(decisions):
             alpha[i, k] = d.alpha
             if d.score is not None:
                 score[i, k] = d.score
@@ -152,10 +182,24 @@ def fly_job(job: Job, bundle, x0: np.ndarray | None = None) -> list[RunRecord]:
         return u
 
     start = start_state(task, n) if x0 is None else np.tile(x0, (n, 1))
-    trace = rollout(start, controller, ticks)
+    with threadpool_limits(1, user_api="blas"):  # OpenBLAS threads on these small products: 4x slower on 2 cores
+        trace = rollout(start, controller, ticks)
     error = np.linalg.norm(trace.states[:, :, :3] - task.position, axis=2)
     return [RunRecord(job, v, error[i], alpha[i], score[i], subskill[i], dict(cores[i].counts))
-            for i, v in enumerate(job.variants)]
+            for i, (job, v) in enumerate(flights)]
+
+
+def fly_job(job: Job, bundle, x0: np.ndarray | None = None) -> list[RunRecord]:
+    """Fly one job under each of its variants (:func:`fly_jobs` of one)."""
+    return fly_jobs([job], bundle, x0)
+
+
+def batches(jobs: Sequence[Job], size: int) -> list[list[int]]:
+    """Indices of ``jobs`` in lockstep batches: up to ``size`` jobs of one task each, in job order."""
+    by_task: dict[str, list[int]] = {}
+    for i, job in enumerate(jobs):
+        by_task.setdefault(job.task, []).append(i)
+    return [indices[start:start + size] for indices in by_task.values() for start in range(0, len(indices), size)]
 
 
 _worker_bundle = None
@@ -171,8 +215,9 @@ def _init_worker(bundle_path: str | None) -> None:
     _worker_bundle = load_bundle(bundle_path)
 
 
-def _fly_in_worker(job: Job) -> list[RunRecord]:
-    return fly_job(job, _worker_bundle)
+def _fly_in_worker(flight: tuple[Sequence[Job], bool]) -> list[RunRecord]:
+    jobs, lockstep = flight
+    return fly_jobs(jobs, _worker_bundle, lockstep=lockstep)
 
 
 def _pool(workers: int, path: str | None, ray_address: str | None):
@@ -193,29 +238,38 @@ def _pool(workers: int, path: str | None, ray_address: str | None):
 
 
 def run_jobs(jobs: Sequence[Job], bundle_path: str | Path | None = None, workers: int | None = None,
-             progress: bool = True, ray_address: str | None = None) -> list[RunRecord]:
-    """Fly every job, ``workers`` at once (default: every core); results in job order.
+             progress: bool = True, ray_address: str | None = None, batch: int = BATCH) -> list[RunRecord]:
+    """Fly every job in lockstep batches of up to ``batch`` jobs (:func:`batches`), ``workers`` batches at
+    once (default: every core); results in job order, the same whatever the batch size.
 
-    ``ray_address`` (``auto``, ``ray://HOST:PORT``, or ``local`` for a fresh local instance)
-    runs the same jobs on a Ray cluster through the same pool interface.
+    ``batch`` 0 flies one job at a time with each core stepped alone: the per-run path, the
+    batches' reference. ``ray_address`` (``auto``, ``ray://HOST:PORT``, or ``local`` for a fresh
+    local instance) runs the same batches on a Ray cluster through the same pool interface.
     """
     from tqdm import tqdm
 
+    if batch < 0:
+        raise ValueError(f"batch must be 0 (each core alone) or a number of jobs; got {batch}")
     workers = workers or os.cpu_count() or 1
     path = None if bundle_path is None else str(bundle_path)
+    groups = batches(jobs, max(batch, 1))
+    flights = [([jobs[i] for i in group], batch > 0) for group in groups]
     total = sum(len(get_task(j.task)) * len(j.variants) for j in jobs)
-    records: list[RunRecord] = []
+    flown: list[list[RunRecord]] = []
     with tqdm(total=total, unit="vehicle-tick", unit_scale=True, desc="evaluating", disable=not progress,
               smoothing=0.05) as bar:
         if workers == 1 and ray_address is None:
             _init_worker(path)
-            for job in jobs:
-                flown = _fly_in_worker(job)
-                records += flown
-                bar.update(sum(len(r.error) for r in flown))
-            return records
-        with _pool(min(workers, len(jobs)), path, ray_address) as pool:
-            for flown in pool.imap(_fly_in_worker, jobs, chunksize=1):
-                records += flown
-                bar.update(sum(len(r.error) for r in flown))
-    return records
+            for records in map(_fly_in_worker, flights):
+                flown.append(records)
+                bar.update(sum(len(r.error) for r in records))
+        else:
+            with _pool(min(workers, len(flights)), path, ray_address) as pool:
+                for records in pool.imap(_fly_in_worker, flights, chunksize=1):
+                    flown.append(records)
+                    bar.update(sum(len(r.error) for r in records))
+    by_job: dict[int, list[RunRecord]] = {}
+    for group, records in zip(groups, flown):
+        for i in group:
+            by_job[i], records = records[:len(jobs[i].variants)], records[len(jobs[i].variants):]
+    return [r for i in range(len(jobs)) for r in by_job[i]]

@@ -33,7 +33,7 @@ from copilot.conventions import SUBSKILLS
 from sim.pilots import PilotProfile
 from sim.profile_files import profile_sets
 from sim.tasks import TASK_NAMES
-from trainer.eval_campaign import VARIANTS, RunRecord, plan, run_jobs
+from trainer.eval_campaign import BATCH, VARIANTS, RunRecord, plan, run_jobs
 from trainer.eval_figures import (
     plot_assistance_by_profile,
     plot_error_vs_assistance,
@@ -93,6 +93,8 @@ class EvalConfig:
     """processes (default: every core)"""
     ray: str | None = None
     """run on Ray: ``auto``, ``ray://HOST:PORT`` or ``local`` (default: a local process pool)"""
+    batch: int = BATCH
+    """jobs of one task flown side by side in one lockstep batch; 0: each decision core alone (the per-run path)"""
     progress: bool = True
     """show a progress bar"""
     levels: tuple[int, ...] | None = None
@@ -225,7 +227,7 @@ def evaluate(config: EvalConfig) -> Path:
 
     bundle = load_bundle(config.bundle)  # a bad bundle fails here, before any flying
     started = time.perf_counter()
-    records = run_jobs(_jobs(config), config.bundle, config.workers, config.progress, config.ray)
+    records = run_jobs(_jobs(config), config.bundle, config.workers, config.progress, config.ray, config.batch)
     elapsed = time.perf_counter() - started
     config.out.mkdir(parents=True, exist_ok=True)
     write_parquet(config.out, records, [summarise(r) for r in records])

@@ -232,6 +232,10 @@ def solver_settings(config: MpcConfig) -> dict:
         scaling=0,
         # Adapt ADMM's rho on a 2x (not 5x) mismatch: halves the p99 iteration count here.
         adaptive_rho_tolerance=2.0,
+        # Every 50 iterations, the interval OSQP's default (0) picks on a quiet machine: that rule
+        # times the first solve against the setup, so under load a solver picked another interval
+        # and the same state gave another command (evaluations did not repeat bit for bit).
+        adaptive_rho_interval=50,
     )
 
 

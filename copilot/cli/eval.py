@@ -29,6 +29,9 @@ def register(sub) -> None:
     parser.add_argument("--workers", type=count, default=None, help="processes (default: every core)")
     parser.add_argument("--ray", default=None, metavar="ADDRESS",
                         help="run on a Ray cluster: auto, ray://HOST:PORT, or local (needs the [ray] extra)")
+    parser.add_argument("--batch", type=int, default=None, metavar="JOBS",
+                        help="runs of one task flown side by side, one model call per tick for all of them "
+                        "(default: EvalConfig.batch; 0: each run's decision core alone; the results are the same)")
     parser.add_argument("--quick", action="store_true",
                         help="a tiny campaign for CI: 1 run, task A, levels 1/4/7/10, nsc/sd-sc/md-sc")
     parser.add_argument("--report-only", action="store_true",
@@ -64,6 +67,8 @@ def _eval(args) -> int:
                                      fig4=("A", "uneven-2", 0))
     if args.runs:
         config = dataclasses.replace(config, runs=dict.fromkeys(config.runs, args.runs))
+    if args.batch is not None:
+        config = dataclasses.replace(config, batch=args.batch)
     try:
         report = report_again(config) if args.report_only else evaluate(config)
     except ValueError as error:

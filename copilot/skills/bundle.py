@@ -157,9 +157,10 @@ class Bundle:
         return tuple(self.manifest["subskills"])
 
     # --- the classifier
-    def streaming(self, min_ticks: int = 1) -> StreamingClassifier:
-        """A fresh streaming classifier (the online one): p(z) per pushed tick once ``min_ticks`` were pushed."""
-        return StreamingClassifier(self._lstm, self.features, min_ticks, self.window)
+    def streaming(self, min_ticks: int = 1, streams: int = 1) -> StreamingClassifier:
+        """A fresh streaming classifier (the online one): p(z) per pushed tick once ``min_ticks`` were pushed;
+        ``streams`` runs in lockstep (``push_rows``)."""
+        return StreamingClassifier(self._lstm, self.features, min_ticks, self.window, streams=streams)
 
     def classify(self, window: np.ndarray) -> np.ndarray:
         """(5,) sub-skill probabilities after the last tick of ``window`` (n, 16) raw ``[x, u]``, oldest first."""
@@ -172,23 +173,31 @@ class Bundle:
         """(B, 5) probabilities for a batch of equal-length windows (B, n, 16)."""
         return window_probabilities(self.classifier, self.features, windows)
 
-    # --- the discriminators, one tick
+    # --- the discriminators, one tick of one run or of a batch of runs
     def score_conditional(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """(5,) MD-SC score of this tick under each sub-skill, in [0, 1]."""
-        return self._under_each("conditional", self.features(np.concatenate([x, u])))
+        return self.score_rows("conditional", x[None], u[None])[0]
 
     def score_unconditioned(self, x: np.ndarray, u: np.ndarray) -> float:
         """The SD-SC score of this tick, in [0, 1]."""
-        return float(self._forward["unconditioned"](self.features(np.concatenate([x, u]))[None])[0])
+        return float(self.score_rows("unconditioned", x[None], u[None])[0, 0])
 
     def score_reference(self, x: np.ndarray, u: np.ndarray, error: np.ndarray) -> np.ndarray:
         """(5,) reference-aware score under each sub-skill; ``error`` (7,) as :func:`features.tracking_error`."""
-        inputs = np.concatenate([self.features(np.concatenate([x, u])), self.errors(error)])
-        return self._under_each("reference", inputs)
+        return self.score_rows("reference", x[None], u[None], error[None])[0]
 
-    def _under_each(self, name: str, inputs: np.ndarray) -> np.ndarray:
-        rows = np.hstack([np.broadcast_to(inputs, (len(SUBSKILLS), inputs.size)), self._conditions])
-        return self._forward[name](rows)
+    def score_rows(self, name: str, x: np.ndarray, u: np.ndarray, error: np.ndarray | None = None) -> np.ndarray:
+        """(n, 5) scores of discriminator ``name`` on n runs' ticks (n, 12), (n, 4), errors (n, 7) for the
+        reference-aware one: under each sub-skill, or the unconditioned score in every column.
+        Each row is the same whatever n (``rowwise.py``)."""
+        inputs = self.features(np.hstack([x, u]))
+        if name == "reference":
+            inputs = np.hstack([inputs, self.errors(error)])
+        k = len(SUBSKILLS)
+        if not DISCRIMINATORS[name].conditions:
+            return np.repeat(self._forward[name](inputs)[:, None], k, axis=1)
+        rows = np.hstack([np.repeat(inputs, k, axis=0), np.tile(self._conditions, (len(inputs), 1))])
+        return self._forward[name](rows).reshape(len(inputs), k)
 
     # --- the discriminators, many ticks (evaluation)
     def score_ticks(self, name: str, xu: np.ndarray, subskill: np.ndarray | None = None,

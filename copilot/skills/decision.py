@@ -64,7 +64,7 @@ from copilot.skills.plan import PlannedSubskill
 from copilot.skills.scores import ScoreConfig, SmoothedScore, SubskillScores
 from copilot.skills.session import Session, Sessions
 
-__all__ = ["ALL_MODES", "PLAN_MODE", "Decision", "DecisionConfig", "DecisionCore", "parse_mode"]
+__all__ = ["ALL_MODES", "PLAN_MODE", "Decision", "DecisionConfig", "DecisionCore", "Pending", "parse_mode"]
 
 REFERENCE_MODE = "md-sc-ref"
 PLAN_MODE = "md-sc-plan"
@@ -149,6 +149,24 @@ class Decision:
         return 1.0 - self.alpha
 
 
+@dataclass(frozen=True, slots=True)
+class Pending:
+    """A tick between ``DecisionCore.begin`` and ``finish``: its state and what the skill models must score.
+
+    ``x`` is the state from where the vehicle took off; ``discriminator`` the one to run (None: no bundle,
+    nothing to run), ``error`` its tracking error input (the reference-aware one's, else None).
+    """
+
+    now: float
+    clock: float
+    x: np.ndarray
+    u_h: np.ndarray
+    x_age: float
+    session: Session | None
+    discriminator: str | None
+    error: np.ndarray | None
+
+
 class DecisionCore:
     """See the module docstring. ``bundle`` None is allowed only in mode nsc (no scores then).
 
@@ -230,7 +248,22 @@ class DecisionCore:
         """One 50 Hz tick (module docstring). ``armed`` None: no vehicle status (offline).
 
         ``pilot_input`` and ``custom_mode`` are recorded in the decision: what and in which mode the pilot flies.
+        A tick is ``begin``, the skill models on what it asks (``Pending``), ``finish``: ``batch.py``
+        runs the models of many cores' ticks in one call between the same two halves.
         """
+        pending = self.begin(now, x, u_h, x_age, armed, custom_mode, pilot_input)
+        if isinstance(pending, Decision):
+            return pending
+        if pending.discriminator is None:
+            return self.finish(pending, None, None)
+        error = None if pending.error is None else pending.error[None]
+        d = self.bundle.score_rows(pending.discriminator, pending.x[None], u_h[None], error)[0]
+        return self.finish(pending, self.classifier.push(pending.x, u_h), d)
+
+    def begin(self, now: float, x: np.ndarray | None, u_h: np.ndarray, x_age: float = 0.0,
+              armed: bool | None = None, custom_mode: int | None = None,
+              pilot_input: str = "attitude") -> Decision | Pending:
+        """The tick up to the skill models: its decision if it needs none (no telemetry), else what they must score."""
         self._flying = (pilot_input, main_mode_name(custom_mode))
         clock = self.counts["ticks"] * DT  # the core's own time, s
         self.counts["ticks"] += 1
@@ -238,7 +271,17 @@ class DecisionCore:
             return self._decide(now, x, u_h, 1.0, None, None, None, fallback="no_telemetry")
         session = self.sessions.tick(now, x, armed, custom_mode)
         x = self.sessions.relative(x)  # from where the vehicle took off: as the models and tasks see it
-        z, score, scores = self._score(clock, x, u_h, session)
+        if self.bundle is None:
+            return Pending(now, clock, x, u_h, x_age, session, None, None)
+        discriminator = self.score_path(session)[0]
+        error = (tracking_error(x, self.references[session.task][min(session.k, session.length - 1)])
+                 if discriminator == "reference" else None)
+        return Pending(now, clock, x, u_h, x_age, session, discriminator, error)
+
+    def finish(self, pending: Pending, probs: np.ndarray | None, d: np.ndarray | None) -> Decision:
+        """The rest of the tick from the classifier's ``probs`` (5,) or None and the discriminator's ``d`` (5,)."""
+        now, x, u_h, session = pending.now, pending.x, pending.u_h, pending.session
+        z, score, scores = self._fold(pending.clock, probs, d, session)
         judged = dict(z=z, score=score, session=session, scores=scores)
         mode = self._mode
         if session is not None:
@@ -252,10 +295,10 @@ class DecisionCore:
         elif mode.startswith("fixed:"):
             alpha = float(mode[6:])
         else:
-            alpha = self.authority.update(score, clock)
+            alpha = self.authority.update(score, pending.clock)
         if alpha >= 1.0:
             return self._decide(now, x, u_h, 1.0, **judged)
-        if x_age > self.config.stale_after_s:
+        if pending.x_age > self.config.stale_after_s:
             return self._decide(now, x, u_h, alpha, fallback="stale_telemetry", **judged)
         result = self.mpcs[task].solve(x, k)
         u_a = np.asarray(result.command, dtype=float)
@@ -291,23 +334,16 @@ class DecisionCore:
             discriminator = "conditional"
         return discriminator, self.config.memory or preset[1]
 
-    def _score(self, clock: float, x: np.ndarray, u_h: np.ndarray, session: Session | None):
-        """Classify, score and smooth: (z index or None, the score alpha comes from, the five scores)."""
+    def _fold(self, clock: float, probs: np.ndarray | None, d: np.ndarray | None, session: Session | None):
+        """Fold the models' answers into the scores: (z index or None, the score alpha comes from, the five scores)."""
         bundle = self.bundle
         if bundle is None:
             return None, None, (None,) * len(SUBSKILLS)
-        probs = self._probs = self.classifier.push(x, u_h)
+        self._probs = probs
         if self._mode == PLAN_MODE and session is not None:
             planned = int(bundle.expert[session.task].subskill[min(session.k, session.length - 1)])
             probs = self._probs = self.plan.probs(planned, probs)
         discriminator, memory = path = self.score_path(session)
-        if discriminator == "unconditioned":
-            d = np.full(len(SUBSKILLS), bundle.score_unconditioned(x, u_h))
-        elif discriminator == "reference":
-            error = tracking_error(x, self.references[session.task][min(session.k, session.length - 1)])
-            d = bundle.score_reference(x, u_h, error)
-        else:
-            d = bundle.score_conditional(x, u_h)
         z = None if probs is None else int(np.argmax(probs))
         if memory == "global":  # one score: D itself if unconditioned, else D under z
             score = self._memories.setdefault(path, SmoothedScore(self.config.scores.tau_s))

@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from copilot.skills.rowwise import narrow, product
+
 __all__ = ["LstmState", "NumpyLstm"]
 
 
@@ -28,8 +30,8 @@ class LstmState:
     rows: list[np.ndarray]
     c: list[np.ndarray]
 
-    def restart(self, sequence: int) -> None:
-        """Sequence ``sequence`` back to the zero state (its next step is its first)."""
+    def restart(self, sequence: int | slice) -> None:
+        """Sequence(s) ``sequence`` back to the zero state (its next step is its first)."""
         for rows, c in zip(self.rows, self.c):
             rows[sequence] = 0.0
             c[sequence] = 0.0
@@ -51,7 +53,7 @@ class NumpyLstm:
             stacked = np.hstack([w_ih, w_hh]) * half[:, None]  # (4 hidden, in + hidden)
             self.weights.append(np.ascontiguousarray(stacked.T, dtype=np.float32))
             self.biases.append(((b_ih + b_hh) * half).astype(np.float32))
-        self.head_weight = np.ascontiguousarray(state["head.weight"].T, dtype=np.float32)
+        self.head_weight = np.ascontiguousarray(state["head.weight"], dtype=np.float32)  # (classes, hidden)
         self.head_bias = np.asarray(state["head.bias"], dtype=np.float32)
 
     def zeros(self, batch: int) -> LstmState:
@@ -60,11 +62,11 @@ class NumpyLstm:
                          [np.zeros((batch, self.hidden), dtype=np.float32) for _ in self.weights])
 
     def step(self, inputs: np.ndarray, state: LstmState) -> None:
-        """Feed one normalised tick ``inputs`` (features,), the same to every sequence of ``state``."""
+        """Feed one normalised tick: ``inputs`` (features,) to every sequence of ``state``, or (sequences, features)."""
         n = self.hidden
         state.rows[0][:, :self.inputs] = inputs
         for layer, (rows, c) in enumerate(zip(state.rows, state.c)):
-            gates = np.tanh(rows @ self.weights[layer] + self.biases[layer])  # i, f, o halved: sig = (1 + t) / 2
+            gates = np.tanh(product(rows, self.weights[layer]) + self.biases[layer])  # i, f, o halved: sig = (1 + t) / 2
             sig = 0.5 * gates + 0.5
             c *= sig[:, n:2 * n]
             c += sig[:, :n] * gates[:, 2 * n:3 * n]
@@ -73,6 +75,6 @@ class NumpyLstm:
             if layer + 1 < len(state.rows):
                 state.rows[layer + 1][:, :n] = h
 
-    def logits(self, state: LstmState, sequence: int) -> np.ndarray:
-        """(classes,) head output on sequence ``sequence``'s last-layer h."""
-        return state.rows[-1][sequence, -self.hidden:] @ self.head_weight + self.head_bias
+    def logits(self, state: LstmState, sequence: int | slice) -> np.ndarray:
+        """(classes,) head output on sequence ``sequence``'s last-layer h; (n, classes) for a slice of n."""
+        return narrow(state.rows[-1][sequence, -self.hidden:], self.head_weight) + self.head_bias

@@ -10,14 +10,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from copilot.skills.rowwise import narrow, product
+
 __all__ = ["NumpyMlp"]
 
 
 class NumpyMlp:
-    """ReLU layers then a sigmoid, float64: ``(B, in) -> (B,)`` in (0, 1)."""
+    """ReLU layers then a sigmoid, float64: ``(B, in) -> (B,)`` in (0, 1), each row the same whatever B."""
 
     def __init__(self, weights: list[np.ndarray], biases: list[np.ndarray]):
-        self.weights = [np.ascontiguousarray(w.T, dtype=np.float64) for w in weights]  # (in, out)
+        self.weights = [np.ascontiguousarray(w.T, dtype=np.float64) for w in weights[:-1]]  # (in, out)
+        self.last = np.asarray(weights[-1], dtype=np.float64)  # (1, in): a narrow product (``rowwise``)
         self.biases = [np.asarray(b, dtype=np.float64) for b in biases]
 
     @classmethod
@@ -28,7 +31,7 @@ class NumpyMlp:
 
     def __call__(self, inputs: np.ndarray) -> np.ndarray:
         h = inputs
-        for w, b in zip(self.weights[:-1], self.biases[:-1]):
-            h = np.maximum(h @ w + b, 0.0)
-        logit = (h @ self.weights[-1] + self.biases[-1])[:, 0]
+        for w, b in zip(self.weights, self.biases):
+            h = np.maximum(product(h, w) + b, 0.0)
+        logit = (narrow(h, self.last) + self.biases[-1])[:, 0]
         return 1.0 / (1.0 + np.exp(-logit))
