@@ -15,12 +15,14 @@
    against direct UDP, with ``--mode fixed:0.5`` (every frame blended) and ``--mode nsc``
    (pass-through). Target p99 <= 6 ms added. The proxy's CPU share over the run is the CPU per
    trainee (target <= 3% of a core).
-3. ``--trainees 1,2,4,8``: that many ``copilot demo`` (sim + proxy + co-pilot) each flown by a
-   ``copilot pilot`` (expert-1, whose session starts by itself) on task C; over ``--fly`` seconds of flight a trainee misses ticks when its
-   co-pilot stepped fewer than 50 times a second or answered late (its ``/health``). Target:
-   >= 8 with none missed.
+3. ``--trainees 1,2,4,8,16``: that many ``copilot demo`` (sim + proxy + co-pilot) each flown by a
+   ``copilot pilot`` (expert-1, whose session starts by itself) on task C; over ``--fly`` seconds
+   of flight a trainee missed ticks when its co-pilot stepped fewer than 50 times a second, and
+   late ones when a step overran its budget (both from its ``/health``). Target: 8 with <= 0.5%.
 
-    .venv/bin/python bench/decision.py [--seconds 10] [--trainees 1,2,4,8 --fly 30] [--bundle PATH]
+    .venv/bin/python bench/decision.py [--seconds 10] [--trainees 1,2,4,8,16 --fly 30] [--bundle PATH]
+
+The figures are kept in docs/figures/decision.md (``bench/figures.py``).
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from collections import defaultdict
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from figures import Figures  # noqa: E402  (bench/figures.py)
 from proxy import cpu_seconds, free_port, one_way_us, udp_socket  # noqa: E402  (bench/proxy.py)
 
 OFFBOARD = 6 << 16
@@ -89,8 +92,7 @@ def fly(bundle, mode: str, classifier: str, ticks: int) -> tuple[dict, dict]:
     core.warm_up()
     wall, cpu = defaultdict(list), defaultdict(list)
     core.classifier.push = timed(wall["classifier"], cpu["classifier"], core.classifier.push)
-    for name in ("score_conditional", "score_unconditioned", "score_reference"):
-        setattr(bundle, name, timed(wall["discriminators"], cpu["discriminators"], getattr(bundle, name)))
+    bundle.score_rows = timed(wall["discriminators"], cpu["discriminators"], bundle.score_rows)
     for mpc in core.mpcs.values():
         mpc.solve = timed(wall["MPC"], cpu["MPC"], mpc.solve)
     core.start_session("C", immediate=True)
@@ -105,8 +107,7 @@ def fly(bundle, mode: str, classifier: str, ticks: int) -> tuple[dict, dict]:
     try:
         rollout(start_state(task), copilot, min(ticks, len(task)))
     finally:
-        for name in ("score_conditional", "score_unconditioned", "score_reference"):
-            delattr(bundle, name)
+        del bundle.score_rows
     return wall, cpu
 
 
@@ -239,14 +240,15 @@ def trainees(counts: list[int], fly: float, bundle_path) -> None:
             process.terminate()
             process.wait(10)
         expected = 50 * (t1 - t0)
-        missed = []
+        missed, late = [], []
         for b, a in zip(before, after):
             ticks = a["decision_counts"].get("ticks", 0) - b["decision_counts"].get("ticks", 0)
-            late = a["fallbacks"].get("late", 0) - b["fallbacks"].get("late", 0)
-            missed.append(max(0, round(expected - ticks)) + late)
-        ok = all(m <= 0.01 * expected for m in missed)  # 1%: the clocks of two processes, read 5 ms apart
-        print(f"  {n} trainee(s): missed or late ticks per trainee {missed} of {expected:.0f}  "
-              f"{'ok' if ok else 'MISSED'}")
+            missed.append(max(0, round(expected - ticks)))
+            late.append(a["fallbacks"].get("late", 0) - b["fallbacks"].get("late", 0))
+        worst = max(m + x for m, x in zip(missed, late)) / expected
+        ok = worst <= 0.005  # the target; a tick or two is the two processes' clocks, read 5 ms apart
+        print(f"  {n:2d} trainee(s) of {expected:.0f} ticks each: missed {missed}  late {late}  "
+              f"worst {100 * worst:.1f}%  {'ok' if ok else 'MISSED'} (target <= 0.5%)")
 
 
 def main() -> None:
@@ -270,4 +272,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    with Figures("decision"):
+        main()
