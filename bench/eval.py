@@ -4,7 +4,7 @@ The baseline in the same run is the same job under NSC alone (the pilots and the
 without the models), so the ratio is what the co-pilot costs per tick.
 
 ``--campaign`` times ``copilot eval all`` on a subset (task A, every variant, progressive levels
-1/4/7/10, 2 runs of each progressive and uneven pilot, 1 of each confusable and expert one), on
+1/4/7/10, one run of each pilot), on
 every core, twice in the same run: the per-run path (``batch`` 0: each decision core steps
 alone, as before lockstep batches) and the lockstep batches; it prints both wall times, their
 ratio, and whether both wrote the same results. ``--full`` also times the whole campaign
@@ -34,7 +34,7 @@ from trainer.evaluate import EvalConfig, evaluate
 
 TARGET_S = 8 * 60
 SUBSET = EvalConfig(tasks=("A",), levels=(1, 4, 7, 10), progress=False, fig4=("A", "uneven-2", 0),
-                    runs={"progressive": 2, "uneven": 2, "confusable": 1, "expert": 1})
+                    runs=dict.fromkeys(("progressive", "uneven", "confusable", "expert"), 1))
 
 
 def rate(bundle, variants) -> float:
@@ -56,8 +56,8 @@ def campaign_subset() -> None:
         per_run, batched = Path(folder, "per-run"), Path(folder, "batched")
         before = timed_campaign(dataclasses.replace(SUBSET, batch=0), per_run)
         after = timed_campaign(SUBSET, batched)
-        same = all(pq.read_table(per_run / name).equals(pq.read_table(batched / name))
-                   for name in ("runs.parquet", "ticks.parquet"))
+        same = all(pq.read_table(per_run / name).to_pandas().equals(pq.read_table(batched / name).to_pandas())
+                   for name in ("runs.parquet", "ticks.parquet"))  # pandas: NaN scores equal (Arrow's: never)
         runs = pq.read_metadata(batched / "runs.parquet").num_rows
     print(f"copilot eval all on a subset ({runs} runs of task A, every core): per-run path {before:.0f} s, "
           f"lockstep batches of {SUBSET.batch} jobs {after:.0f} s: {before / after:.2f}x faster; "
