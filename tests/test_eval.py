@@ -29,10 +29,11 @@ def _tiny_jobs():
 
 @pytest.fixture(scope="module")
 def alone():
-    """``_tiny_jobs()`` flown in this process: uneven-2 on task A, runs 0 and 1, NSC and MD-SC."""
+    """``_tiny_jobs()`` flown in this process, each core stepped alone (no batch): uneven-2 on task A,
+    runs 0 and 1, NSC and MD-SC."""
     from trainer.eval_campaign import run_jobs
 
-    return run_jobs(_tiny_jobs(), workers=1, progress=False)
+    return run_jobs(_tiny_jobs(), workers=1, progress=False, batch=0)
 
 
 def test_every_variant_of_a_run_meets_the_same_hand(bundle, alone):
@@ -102,10 +103,11 @@ np.savez(sys.argv[1], error=np.array([r.error for r in records]), alpha=np.array
 
 
 def test_a_process_pool_and_a_local_ray_fly_what_one_process_flies(tmp_path, alone):
+    """Each core stepped alone, in one process (``alone``); lockstep batches of one job over two processes; on Ray, one batch."""
     from trainer.eval_campaign import run_jobs
 
     jobs = _tiny_jobs()
-    pooled = run_jobs(jobs, workers=2, progress=False)
+    pooled = run_jobs(jobs, workers=2, progress=False, batch=1)
     assert [(r.job, r.variant) for r in pooled] == [(r.job, r.variant) for r in alone]
     for a, b in zip(alone, pooled):
         np.testing.assert_array_equal(a.error, b.error)
