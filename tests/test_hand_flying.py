@@ -21,6 +21,14 @@ from copilot.proxy import ProxyConfig
 COPILOT = 191  # the co-pilot's own component: what it adds, it sends as itself
 
 
+# How often an expert on sticks is left alone, and that its frames at alpha 1 reach the vehicle byte for
+# byte (frame by frame, through the same proxy core), is judged in lockstep (tests/test_sticks_eval.py): in
+# real time the same flight (expert-1, seed 1, task C, 2x) was left alone in 59% to 97% of its ticks
+# (seven runs on a quiet machine, four commits, two of which decide alike in lockstep), always at
+# 0.09-0.10 m RMSE: its strafe and climb scores sit at the threshold, and the 25 Hz sticks' timing
+# against the vehicle's clock tips them either way.
+
+
 def fly_by_hand(tmp_path, profile: str):
     """(pilot output, every decision, the tlog's MANUAL_CONTROL frames from the pilot)."""
     tlog = tmp_path / "flight.tlog"
@@ -55,18 +63,3 @@ def test_a_novice_on_sticks_is_armed_in_stabilized_guided_started_and_assisted(t
     assert mean_alpha < 0.7, mean_alpha
     assert re_encoded(sticks) > 0.3 * len(sticks) / 2, "assisted sticks go out re-encoded"
     print(output.splitlines()[-1], f"mean alpha {mean_alpha:.2f}")
-
-
-@pytest.mark.slow
-@trained_on_the_tasks
-def test_an_expert_on_sticks_is_left_alone_and_its_frames_go_out_byte_for_byte(tmp_path):
-    output, decisions, sticks = fly_by_hand(tmp_path, "expert-1")
-    alpha = np.array([d.alpha for d in decisions if d.k is not None])
-    assert len(alpha) > 4000 and np.mean(alpha == 1.0) >= 0.9, np.mean(alpha == 1.0)
-    # Each pilot frame is recorded as it came; only the ones the co-pilot blended are recorded again,
-    # changed. At alpha 1 nothing is: over the whole flight (the guided climb to the start included)
-    # the re-encoded share is at most the share of assisted decisions.
-    assisted = np.mean([d.alpha < 1.0 and d.u is not None for d in decisions])
-    originals = len(sticks) - re_encoded(sticks)
-    assert re_encoded(sticks) <= assisted * originals + 10, (re_encoded(sticks), originals, assisted)
-    print(output.splitlines()[-1], f"alpha 1 in {100 * np.mean(alpha == 1.0):.0f}% of ticks")
