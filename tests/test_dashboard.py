@@ -19,6 +19,7 @@ from urllib.parse import urlsplit
 
 import httpx
 import pytest
+from browsers import launch, needs_chromium
 from bundles import trained_on_the_tasks
 from test_api import TOKEN, ServerThread, bundle, stepped  # noqa: F401 (bundle: its fixture)
 from test_copilot_e2e import CopilotThread, options
@@ -29,17 +30,12 @@ from copilot.conventions import SCORE_THRESHOLDS
 from copilot.dashboard import PAGES
 from copilot.proxy import ProxyConfig
 
-CHROMIUM = shutil.which("chromium")
-needs_chromium = pytest.mark.skipif(
-    CHROMIUM is None, reason="no chromium on PATH: install Debian's (`apt-get install chromium`; make test does, as root)")
-
-
 @pytest.fixture(scope="module")
-def browser():
+def browser(tmp_path_factory):
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as playwright:
-        browser = playwright.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        browser = launch(playwright, tmp_path_factory.mktemp("chromium"))
         yield browser
         browser.close()
 

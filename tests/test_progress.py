@@ -17,6 +17,7 @@ import httpx
 import numpy as np
 import pytest
 import sqlalchemy as sa
+from browsers import launch, needs_chromium
 from test_api import ServerThread
 
 from copilot.api import CopilotState
@@ -343,10 +344,7 @@ def test_the_default_store_is_a_file_in_the_users_data_folder_and_progress_db_pi
     assert _progress_db("postgresql://u@h/school") == "postgresql://u@h/school"
 
 
-CHROMIUM = shutil.which("chromium")
-
-
-@pytest.mark.skipif(CHROMIUM is None, reason="no chromium on PATH: install Debian's (`apt-get install chromium`)")
+@needs_chromium
 def test_the_progress_page_lists_the_trainees_and_draws_their_curves_in_a_real_browser(tmp_path):
     from playwright.sync_api import expect, sync_playwright
 
@@ -358,7 +356,7 @@ def test_the_progress_page_lists_the_trainees_and_draws_their_curves_in_a_real_b
     state.progress = recorder = ProgressRecorder(store, SessionTracker({}))
     errors = []
     with ServerThread(state, step=False) as server, sync_playwright() as playwright:
-        browser = playwright.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        browser = launch(playwright, tmp_path)
         try:
             page = browser.new_page(viewport={"width": 1200, "height": 900})
             page.on("pageerror", lambda error: errors.append(str(error)))
