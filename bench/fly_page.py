@@ -6,7 +6,8 @@ through it. Two windows of --seconds in the same flight:
 
 - without the page, from 15 s into the session: the co-pilot's late ticks, and the messages a
   plain WebSocket client gets from `/stream`;
-- with headless Chromium (Debian's, through Playwright) on `/fly` at 1280x800, from --at
+- with headless Chromium (Debian's, through Playwright, launched as the tests launch it: unable
+  to raise its own priority, as a user's browser) on `/fly` at 1280x800, from --at
   seconds: the same two, plus the stream messages the page received, the frames its chase view
   drew and the resolution it settled at (chase.js lowers it while frames are slow).
 
@@ -22,15 +23,19 @@ import asyncio
 import contextlib
 import json
 import os
-import shutil
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 from websockets.asyncio.client import connect
 
-from copilot.conventions import DT
-from copilot.proxy import ProxyConfig
-from copilot.service import Copilot, CopilotOptions
+sys.path.append(str(Path(__file__).resolve().parents[1] / "tests"))  # the page tests' browser
+from browsers import launch  # noqa: E402
+
+from copilot.conventions import DT  # noqa: E402
+from copilot.proxy import ProxyConfig  # noqa: E402
+from copilot.service import Copilot, CopilotOptions  # noqa: E402
 
 PROFILE, TASK = "novice-2", "C"
 BASELINE_AT = 15.0  # s into the session: the window without the page
@@ -88,7 +93,7 @@ async def run(args) -> tuple[dict, dict]:
     async with Flight() as flight, async_playwright() as playwright:
         await flight.until(BASELINE_AT)
         without = await flight.window(args.seconds)
-        browser = await playwright.chromium.launch(executable_path=shutil.which("chromium"), args=["--no-sandbox"])
+        browser = await launch(playwright, Path(tempfile.mkdtemp(prefix="fly-page-")))
         page = await browser.new_page(viewport={"width": 1280, "height": 800})
         errors, received = [], []  # the page's uncaught errors; when each stream message reached it
         page.on("pageerror", lambda error: errors.append(str(error)))
