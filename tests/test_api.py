@@ -29,7 +29,7 @@ def bundle():
 
 
 def stepped(bundle, ticks=60, mode="fixed:0.5"):
-    core = DecisionCore(bundle, DecisionConfig(mode=mode))
+    core = DecisionCore(bundle, DecisionConfig(mode=mode).on_simulated_clock())
     core.start_session("C", "ann", immediate=True)
     x = np.zeros(12)
     x[:3] = core.sessions.starts["C"]

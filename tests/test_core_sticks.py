@@ -181,13 +181,13 @@ def bundle():
 @pytest.mark.parametrize("custom_mode, vehicle_mode", [(STABILIZED, "stabilized"), (ALTCTL, "altctl")])
 def test_through_the_co_pilot_alpha_one_sends_the_sticks_as_they_came_and_a_blend_re_encodes_them(
         bundle, custom_mode, vehicle_mode):
-    """A 25 Hz stick stream through ProxyCore and CopilotAssist (the budget is the runner's, not this test's)."""
+    """A 25 Hz stick stream through ProxyCore and CopilotAssist, on a simulated clock."""
     from copilot.conventions import DT
     from copilot.skills.assist import CopilotAssist
-    from copilot.skills.decision import DecisionConfig, DecisionCore
+    from copilot.skills.decision import UNBOUNDED_S, DecisionConfig, DecisionCore
 
-    core = DecisionCore(bundle, DecisionConfig(mode="nsc"))
-    assist = CopilotAssist(core, budget_s=1.0)
+    core = DecisionCore(bundle, DecisionConfig(mode="nsc").on_simulated_clock())
+    assist = CopilotAssist(core, budget_s=UNBOUNDED_S)  # a simulated clock: no step is late
     proxy, pilot, vehicle = flying(custom_mode)
     x = np.zeros(12)
     x[:3] = core.sessions.starts["C"]
@@ -217,8 +217,8 @@ def test_through_the_co_pilot_alpha_one_sends_the_sticks_as_they_came_and_a_blen
     out = [parse_frame(raw) for raw in sent]
     assert all(f.msgid == 69 for f in out) and len(out) > len(frames)  # the gaps between 25 Hz frames held
     assert any(read_axes(f) != (40, -30, 560, 20) for f in out)
-    # no stick falls back once the vehicle is known; a solve may hit its time limit on a busy machine
-    assert set(proxy.fallback_counts) <= {"not_stick_mode", "no_stick_params", "mpc_failed"}, proxy.fallback_counts
+    # no stick falls back once the vehicle is known
+    assert set(proxy.fallback_counts) <= {"not_stick_mode", "no_stick_params"}, proxy.fallback_counts
 
 
 def test_health_says_which_stick_parameters_the_co_pilot_still_lacks():

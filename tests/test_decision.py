@@ -13,7 +13,7 @@ from copilot.rotations import quaternion_from_euler
 from copilot.skills.assist import CopilotAssist
 from copilot.skills.blend import VehicleSpec
 from copilot.skills.bundle import BundleError, load_bundle
-from copilot.skills.decision import DecisionConfig, DecisionCore, parse_mode
+from copilot.skills.decision import UNBOUNDED_S, DecisionConfig, DecisionCore, parse_mode
 from copilot.service import CopilotOptions, build_core
 
 VEHICLE = VehicleSpec()
@@ -58,7 +58,7 @@ def test_modes_parse_and_bad_ones_say_what_is_allowed():
 
 
 def test_before_the_window_fills_there_is_no_sub_skill_and_no_assistance(bundle):
-    core = DecisionCore(bundle, DecisionConfig(mode="md-sc", scores=ARGMAX))
+    core = DecisionCore(bundle, DecisionConfig(mode="md-sc", scores=ARGMAX).on_simulated_clock())
     core.start_session("C", immediate=True)
     decisions = run(core, 60)
     assert all(d.subskill is None and d.alpha == 1.0 and d.u is None for d in decisions[:49])
@@ -67,7 +67,7 @@ def test_before_the_window_fills_there_is_no_sub_skill_and_no_assistance(bundle)
 
 
 def test_without_a_session_it_scores_but_never_assists(bundle):
-    core = DecisionCore(bundle, DecisionConfig(mode="fixed:0.1", scores=ARGMAX))
+    core = DecisionCore(bundle, DecisionConfig(mode="fixed:0.1", scores=ARGMAX).on_simulated_clock())
     decisions = run(core, 80)
     assert all(d.alpha == 1.0 and d.u is None and d.k is None for d in decisions)
     assert decisions[-1].subskill is not None and decisions[-1].score is not None
@@ -80,7 +80,7 @@ def test_without_a_session_it_scores_but_never_assists(bundle):
     ("md-sc", "conditional", "global", 49),  # ablation: MD's score under z, one memory
 ])
 def test_the_score_path_is_a_discriminator_and_a_memory(bundle, mode, discriminator, memory, scored_from):
-    config = DecisionConfig(mode=mode, discriminator=discriminator, memory=memory, scores=ARGMAX)
+    config = DecisionConfig(mode=mode, discriminator=discriminator, memory=memory, scores=ARGMAX).on_simulated_clock()
     core = DecisionCore(bundle, config)
     decisions = run(core, 60)
     first = next(i for i, d in enumerate(decisions) if d.score is not None)
@@ -92,7 +92,7 @@ def test_the_score_path_is_a_discriminator_and_a_memory(bundle, mode, discrimina
 
 
 def test_the_reference_aware_path_needs_a_session_and_has_its_own_memory(bundle):
-    core = DecisionCore(bundle, DecisionConfig(mode="md-sc-ref", scores=ARGMAX))
+    core = DecisionCore(bundle, DecisionConfig(mode="md-sc-ref", scores=ARGMAX).on_simulated_clock())
     assert core.score_path() == ("conditional", "subskill")  # outside a session: the paper's D
     run(core, 60)
     outside = core.last.scores
@@ -105,7 +105,7 @@ def test_the_reference_aware_path_needs_a_session_and_has_its_own_memory(bundle)
 
 
 def test_fixed_alpha_blends_eq_12_with_the_mpc(bundle):
-    core = DecisionCore(bundle, DecisionConfig(mode="fixed:0.25"))
+    core = DecisionCore(bundle, DecisionConfig(mode="fixed:0.25").on_simulated_clock())
     core.start_session("C", immediate=True)
     u_h = np.array([0.1, -0.05, 0.2, 16.0])
     d = run(core, 3, u_h=u_h)[-1]
@@ -116,7 +116,7 @@ def test_fixed_alpha_blends_eq_12_with_the_mpc(bundle):
 @pytest.mark.parametrize("change, reason", [({"ok": False, "status": "time limit reached"}, "mpc_failed"),
                                              ({"command": np.array([0.0, np.nan, 0.0, 14.7])}, "non_finite_assist")])
 def test_a_failed_or_non_finite_assist_leaves_the_pilot_command_and_is_counted(bundle, change, reason):
-    core = DecisionCore(bundle, DecisionConfig(mode="fixed:0.1"))
+    core = DecisionCore(bundle, DecisionConfig(mode="fixed:0.1").on_simulated_clock())
     core.mpcs = {task: Injected(mpc, **change) for task, mpc in core.mpcs.items()}
     core.start_session("C", immediate=True)
     decisions = run(core, 5)
@@ -126,7 +126,7 @@ def test_a_failed_or_non_finite_assist_leaves_the_pilot_command_and_is_counted(b
 
 
 def test_stale_or_missing_telemetry_means_pass_through_and_is_counted(bundle):
-    core = DecisionCore(bundle, DecisionConfig(mode="fixed:0.1"))
+    core = DecisionCore(bundle, DecisionConfig(mode="fixed:0.1").on_simulated_clock())
     core.start_session("C", immediate=True)
     assert core.step(0.0, None, HOVER).fallback == "no_telemetry"
     stale = run(core, 3, x_age=0.3)
@@ -137,7 +137,7 @@ def test_stale_or_missing_telemetry_means_pass_through_and_is_counted(bundle):
 
 
 def test_the_blend_stays_inside_the_vehicle_limits(bundle):
-    core = DecisionCore(bundle, DecisionConfig(mode="fixed:0.9"))
+    core = DecisionCore(bundle, DecisionConfig(mode="fixed:0.9").on_simulated_clock())
     core.start_session("C", immediate=True)
     wild = np.array([1.2, -1.2, 8.0, 60.0])  # beyond tilt, yaw-rate and thrust limits
     d = run(core, 2, u_h=wild)[-1]
@@ -173,8 +173,8 @@ def attitude_frame(mav, thrust=0.55):
 
 def test_through_the_proxy_core_alpha_one_sends_the_pilot_bytes_and_a_blend_re_encodes(bundle):
     """The seam: the timer tick steps the core, each pilot frame gets the last alpha and u_a."""
-    core = DecisionCore(bundle, DecisionConfig(mode="nsc"))
-    assist = CopilotAssist(core)
+    core = DecisionCore(bundle, DecisionConfig(mode="nsc").on_simulated_clock())
+    assist = CopilotAssist(core, budget_s=UNBOUNDED_S)  # a simulated clock: no step is late
     proxy = ProxyCore(["pilot"], "vehicle", max_thrust=VEHICLE.max_thrust)
     vehicle, pilot = sender(2, 1, 1), sender()
     x = start_state(core)
@@ -247,5 +247,5 @@ def test_the_shipped_bundle_matches_the_tasks(bundle):
 
 def test_the_authority_mapping_takes_the_bundles_thresholds(bundle):
     calibrated = dataclasses.replace(bundle, manifest={**bundle.manifest, "score_thresholds": [0.2, 0.25]})
-    core = DecisionCore(calibrated, DecisionConfig(mode="md-sc"))
+    core = DecisionCore(calibrated, DecisionConfig(mode="md-sc").on_simulated_clock())
     assert core.authority.thresholds == (0.2, 0.25) and core.authority.update(0.3, 0.0) == 1.0

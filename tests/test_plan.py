@@ -52,7 +52,7 @@ def test_the_bundle_carries_each_task_s_designed_plan(bundle):
 
 
 def test_inside_a_session_z_is_the_plan_at_tick_k_from_the_first_tick(bundle):
-    core = DecisionCore(bundle, DecisionConfig(mode="md-sc-plan"))
+    core = DecisionCore(bundle, DecisionConfig(mode="md-sc-plan").on_simulated_clock())
     core.start_session("C", immediate=True)
     decisions = fly(core, 200)  # hover, then the climb from tick 150
     plan = get_task("C").subskill
@@ -63,11 +63,11 @@ def test_inside_a_session_z_is_the_plan_at_tick_k_from_the_first_tick(bundle):
 
 
 def test_outside_a_session_it_is_md_sc(bundle):
-    plan, md = (DecisionCore(bundle, DecisionConfig(mode=mode)) for mode in ("md-sc-plan", "md-sc"))
+    plan, md = (DecisionCore(bundle, DecisionConfig(mode=mode).on_simulated_clock()) for mode in ("md-sc-plan", "md-sc"))
     ours, theirs = fly(plan, 80), fly(md, 80)
     assert [(d.subskill, d.confidence, d.scores) for d in ours] == [(d.subskill, d.confidence, d.scores) for d in theirs]
     assert ours[-1].subskill is not None and ours[-1].k is None
-    told = DecisionCore(bundle, DecisionConfig(mode="md-sc-plan"), classifier=SaysTurn())
+    told = DecisionCore(bundle, DecisionConfig(mode="md-sc-plan").on_simulated_clock(), classifier=SaysTurn())
     told.start_session("C", immediate=True)
     assert fly(told, 5)[-1].subskill == "hover"
     told.stop_session()  # the session over, z is the classifier's again
@@ -75,8 +75,8 @@ def test_outside_a_session_it_is_md_sc(bundle):
 
 
 def test_with_an_override_a_lasting_disagreement_hands_z_to_the_classifier(bundle):
-    strict = DecisionCore(bundle, DecisionConfig(mode="md-sc-plan"), classifier=SaysTurn())
-    overridable = DecisionCore(bundle, DecisionConfig(mode="md-sc-plan", plan_override_s=1.0), classifier=SaysTurn())
+    strict = DecisionCore(bundle, DecisionConfig(mode="md-sc-plan").on_simulated_clock(), classifier=SaysTurn())
+    overridable = DecisionCore(bundle, DecisionConfig(mode="md-sc-plan", plan_override_s=1.0).on_simulated_clock(), classifier=SaysTurn())
     for core in (strict, overridable):
         core.start_session("C", immediate=True)
     assert {d.subskill for d in fly(strict, 80)} == {"hover"}

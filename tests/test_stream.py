@@ -137,7 +137,7 @@ x = np.zeros(12)
 x[:3] = core.sessions.starts["C"]
 for k in range(60):
     d = core.step(k * 0.02, x, np.array([0.0, 0.0, 0.0, 14.7]))
-assert d.subskill is not None and d.u is not None, d
+assert d.subskill is not None and d.mpc_status is not None, d  # scored and solved (in time or not: a wall clock)
 assert "torch" not in sys.modules, sorted(m for m in sys.modules if m.startswith("torch"))
 """
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=False)
