@@ -327,8 +327,8 @@ class CopilotState:
                                "receive_buffer": getattr(links_by_name.get(name), "receive_buffer", None),
                                "peers": peers.get(name, {}), **link_limits(links_by_name.get(name))}
             fallbacks = dict(core.fallback_counts)
-            if core.sticks is not None:  # what the co-pilot still lacks to read MANUAL_CONTROL
-                sticks = {"missing_params": core.params.missing(core.sticks.params)}
+            if core.sticks is not None:  # what the co-pilot still lacks to read sticks, and why it passes them
+                sticks = {"missing_params": core.missing_stick_params(), "passthrough": core.model.stick_passthrough}
             guard = {source: dict(counts) for source, counts in core.guard_counts.items()}
             vehicle = core.model.health()  # the autopilot, what it published, what passes through and why
             age = core.state.age(now)

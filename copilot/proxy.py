@@ -1,7 +1,7 @@
 """The MAVLink proxy: pilot-side links and one vehicle link around ``ProxyCore``, and the assist seam.
 
 Every frame is forwarded unchanged except a pilot's ``SET_ATTITUDE_TARGET`` or
-``MANUAL_CONTROL`` (read with PX4's stick semantics, ``Px4Sticks``) to the vehicle, which
+``MANUAL_CONTROL`` or ``RC_CHANNELS_OVERRIDE`` (read with the vehicle's stick semantics, ``stick_codec``) to the vehicle, which
 becomes a ``Tick`` for the ``Assist``: it gets the pilot's command u_h, the state
 estimate x and the time, and returns the command to send (or ``None``: the pilot's, untouched).
 A fixed-rate tick (50 Hz) asks the same assist whether to send a command of its own from the
@@ -47,7 +47,7 @@ from copilot.options import DEFAULT_VEHICLE
 from copilot.links import MAX_TCP_CONNECTIONS, PX4_SITL_PEERS, UDP_RECEIVE_BUFFER, Link, open_link
 from copilot.peers import Budget, peer_stats
 from copilot.mavlink.core import ProxyCore, Tick, Transmit
-from copilot.mavlink.stick_codec import Px4Sticks
+from copilot.mavlink.stick_codec import stick_codecs
 from copilot.mavlink.tlog import TlogWriter
 from copilot.signing_state import StreamFile
 
@@ -214,7 +214,7 @@ class Proxy:
             unix_offset=time.time() - time.monotonic(),
             heartbeat=assist is not None,
             record=self._record if self.tlog else None,
-            sticks=Px4Sticks(config.max_thrust),
+            sticks=stick_codecs(),
             assume_defaults=config.assume_defaults if assist is not None else None,  # a bare proxy asks nothing
         )
         self.urls = dict(zip(pilot_names, config.pilots)) | {"vehicle": config.vehicle}

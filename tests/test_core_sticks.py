@@ -12,16 +12,16 @@ from pymavlink.dialects.v20 import common as mavlink2
 from copilot.mavlink.core import ProxyCore, Tick, Transmit
 from copilot.mavlink.framing import parse_frame
 from copilot.mavlink.manual_control import read_axes
-from copilot.mavlink.stick_codec import Px4Sticks
+from copilot.mavlink.stick_codec import Px4Sticks, stick_codecs
 from copilot.mavlink.sticks import PARAM_NAMES, StickParams, decode_stabilized, sticks_from_axes
 
-from copilot.vehicle_defaults import MAX_THRUST
+from copilot.vehicle_defaults import GRAVITY, MASS, MAX_THRUST
 STABILIZED, ALTCTL, OFFBOARD = 7 << 16, 2 << 16, 6 << 16
 PARAMS = StickParams(thr_hover=0.45)
 
 
 def make_core():
-    return ProxyCore(["pilot"], "vehicle", max_thrust=MAX_THRUST, sticks=Px4Sticks(MAX_THRUST))
+    return ProxyCore(["pilot"], "vehicle", max_thrust=MAX_THRUST, sticks=stick_codecs())
 
 
 def sent(out, endpoint="vehicle"):
@@ -81,7 +81,9 @@ def test_a_stick_tick_decodes_with_the_vehicles_parameters_and_alpha_one_is_byte
     frame = manual(pilot)
     (tick,) = ticks(core.receive("pilot", frame, 0.01))
     expected = decode_stabilized(sticks_from_axes(100, -200, 550, 50), PARAMS)
-    np.testing.assert_allclose(tick.u_h, [*expected[:3], expected[3] * MAX_THRUST])
+    full = core.model.limits.max_thrust  # the vehicle model's: its weight over its hover thrust, not --max-thrust
+    assert full == pytest.approx(MASS * GRAVITY / PARAMS.thr_hover) and full != MAX_THRUST
+    np.testing.assert_allclose(tick.u_h, [*expected[:3], expected[3] * full])
     assert sent(core.finish(tick, None, 0.011)) == [frame]
     (tick,) = ticks(core.receive("pilot", frame, 0.02))
     assert sent(core.finish(tick, tick.u_h.copy(), 0.021)) == [frame]  # the same u: the pilot's bytes
@@ -96,7 +98,7 @@ def test_a_blended_u_is_encoded_into_the_pilots_frame_with_buttons_and_extension
     out, before = mavlink2.MAVLink(None).decode(bytearray(raw)), mavlink2.MAVLink(None).decode(bytearray(frame))
     for field in ("target", "buttons", "buttons2", "enabled_extensions", "s", "t"):
         assert getattr(out, field) == getattr(before, field)
-    again = Px4Sticks(MAX_THRUST).decode(read_axes(parse_frame(raw)), PARAMS.to_params(), "stabilized")
+    again = Px4Sticks().decode(read_axes(parse_frame(raw)), PARAMS.to_params(), "stabilized", core.model.limits.max_thrust)
     assert np.all(np.abs(again - u) <= [1e-3, 1e-3, 3e-3, 0.05])  # one count of each axis
 
 
@@ -153,9 +155,9 @@ def test_a_25_hz_stick_stream_is_held_at_50_hz_in_the_pilots_name():
 @given(st.integers(-1000, 1000), st.integers(-1000, 1000), st.integers(0, 1000), st.integers(-1000, 1000),
        st.sampled_from(["stabilized", "altitude"]))
 def test_sticks_round_trip_through_u_and_stay_in_range(x, y, z, r, mode):
-    codec, values = Px4Sticks(MAX_THRUST), PARAMS.to_params()
-    u = codec.decode((x, y, z, r), values, mode)
-    axes = codec.encode(u, values, mode)
+    codec, values = Px4Sticks(), PARAMS.to_params()
+    u = codec.decode((x, y, z, r), values, mode, MAX_THRUST)
+    axes = codec.encode(u, values, mode, MAX_THRUST)
     assert all(-1000 <= a <= 1000 for a in axes) and 0 <= axes[2] <= 1000
     if np.hypot(x, y) <= 1000 and (mode == "stabilized" or abs(z - 500) > 50):  # inside the disk, outside the deadzone
         assert np.abs(np.subtract(axes, (x, y, z, r))).max() <= 1
@@ -164,7 +166,7 @@ def test_sticks_round_trip_through_u_and_stay_in_range(x, y, z, r, mode):
 @settings(max_examples=300, deadline=None)
 @given(st.lists(st.floats(-10, 10), min_size=3, max_size=3), st.floats(-5, 40), st.sampled_from(["stabilized", "altitude"]))
 def test_any_u_encodes_to_sticks_in_range(angles, last, mode):
-    axes = Px4Sticks(MAX_THRUST).encode([*angles, last], PARAMS.to_params(), mode)
+    axes = Px4Sticks().encode([*angles, last], PARAMS.to_params(), mode, MAX_THRUST)
     assert all(-1000 <= a <= 1000 for a in axes) and 0 <= axes[2] <= 1000
 
 
@@ -232,9 +234,9 @@ def test_health_says_which_stick_parameters_the_co_pilot_still_lacks():
     heartbeat(Proxy.core, sender(2, 1, 1), STABILIZED)
     Proxy.core.receive("pilot", manual(sender()), 0.01)
     health = state.health()
-    assert health["sticks"] == {"missing_params": list(PARAM_NAMES)} and health["fallbacks"] == {"no_stick_params": 1}
+    assert health["sticks"] == {"missing_params": list(PARAM_NAMES), "passthrough": None} and health["fallbacks"] == {"no_stick_params": 1}
     tell_params(Proxy.core, sender(2, 1, 1))
-    assert state.health()["sticks"] == {"missing_params": []}
+    assert state.health()["sticks"] == {"missing_params": [], "passthrough": None}
 
 
 def test_sessions_run_in_the_stick_modes_and_end_when_the_vehicle_leaves_them():

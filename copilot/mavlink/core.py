@@ -84,10 +84,11 @@ from .attitude import SET_ATTITUDE_TARGET
 from .component import Component
 from .dialect import field_reader
 from .framing import Frame, FrameDropped, FrameParser, parse_frame
-from .guard import Verdict, check_attitude_target, check_command, check_manual_control
-from .manual_control import INVALID, MANUAL_CONTROL, axes_payload, manual_target, read_axes
+from .guard import Verdict, check_attitude_target, check_command, check_manual_control, check_rc_channels_override
+from .manual_control import MANUAL_CONTROL, manual_target
 from .params import PARAM_REQUEST_READ, PARAM_VALUE, VehicleParams, request_read
 from .payload import with_payload
+from .rc_override import RC_CHANNELS_OVERRIDE
 from .routing import Router, frame_target
 from .signing import SignatureCheck, check_key, resign
 from .state import HEARTBEAT, STATE_MSGIDS, StateEstimate
@@ -98,7 +99,8 @@ __all__ = ["ProxyCore", "Transmit", "Tick", "Fallback", "EndpointCounters", "Sti
 _BUTTONS = field_reader(MANUAL_CONTROL, ("buttons", "target"))
 MAV_SEVERITY_WARNING, MAV_SEVERITY_INFO = 4, 6
 HEARTBEAT_PERIOD = 1.0  # s, the co-pilot's HEARTBEAT to the pilot links
-_COMMANDS = frozenset((SET_ATTITUDE_TARGET, MANUAL_CONTROL))  # what the assist may change
+_STICKS = frozenset((MANUAL_CONTROL, RC_CHANNELS_OVERRIDE))  # a pilot's sticks
+_COMMANDS = _STICKS | {SET_ATTITUDE_TARGET}  # what the assist may change
 PARAM_RETRY = 1.0  # s between the co-pilot's requests for the stick parameters it lacks
 PARAM_WAIT = 2.0  # s after asking for the vehicle's parameters before their absence is announced
 
@@ -144,18 +146,19 @@ class Fallback:
 
 
 class StickCodec(Protocol):
-    """PX4's stick semantics: MANUAL_CONTROL axes <-> u = [roll, pitch, yaw_rate, thrust_N]."""
+    """One autopilot's stick semantics: a stick frame <-> u = [roll, pitch, yaw_rate, thrust_N or climb rate]."""
 
-    params: tuple[str, ...]  # the vehicle parameters the mapping needs
+    def param_names(self, params: dict[str, float]) -> tuple[str, ...]:
+        """The vehicle parameters the mapping needs, given those known so far."""
 
     def stick_mode(self, custom_mode: int | None) -> str | None:
         """How the vehicle in ``custom_mode`` reads the sticks, or None (not a mode the codec reads)."""
 
-    def decode(self, axes: tuple[int, int, int, int], params: dict[str, float], mode: str) -> np.ndarray:
-        """u_h of the four axes (x, y, z, r), none of them INT16_MAX."""
+    def read(self, frame: Frame, params: dict[str, float], mode: str, limits: Limits) -> tuple:
+        """(u_h, None) of a stick frame, or (None, why it cannot be read)."""
 
-    def encode(self, u: np.ndarray, params: dict[str, float], mode: str) -> tuple[int, int, int, int]:
-        """The axes that ask for ``u``, inside the stick ranges."""
+    def write(self, frame: Frame, u: np.ndarray, params: dict[str, float], mode: str, limits: Limits) -> bytes | None:
+        """The payload of ``frame`` that asks for ``u`` (clamped to the sticks' ranges); None: the frame's own."""
 
 
 @dataclass(slots=True)
@@ -185,12 +188,13 @@ class ProxyCore:
         unix_offset: float = 0.0,
         heartbeat: bool = False,
         record=None,
-        sticks: StickCodec | None = None,
+        sticks: dict[str, StickCodec] | None = None,
         assume_defaults: bool | None = None,
     ):
         """``record(raw)`` is called once per frame received and per frame the core makes.
 
-        ``sticks``: how to read MANUAL_CONTROL; None: sticks pass through (``no_stick_mapping``).
+        ``sticks``: how to read stick frames, a codec per vehicle flavour (``stick_codec.stick_codecs()``);
+        None: sticks pass through (``no_stick_mapping``).
 
         ``unix_offset``: Unix time minus ``now`` (s), the signing timestamps' wall clock.
         ``heartbeat``: the co-pilot heartbeats (a proxy with a co-pilot; a bare one adds nothing).
@@ -317,6 +321,10 @@ class ProxyCore:
         """Seconds since a pilot's last command for the vehicle arrived (inf before the first)."""
         return now - self._pilot_at
 
+    def missing_stick_params(self) -> list[str]:
+        """The vehicle parameters the stick codec of the vehicle's flavour needs and has not heard."""
+        return self.params.missing(self._codec().param_names(self.params.values))
+
     def send_failed(self, endpoint: str) -> None:
         self.counters[endpoint].drops += 1
 
@@ -332,7 +340,7 @@ class ProxyCore:
             out = self._to_pilots(self._own["pilot"].heartbeat(now + self.unix_offset))
         if self.companion is not None:
             self._send_own(self.companion.timer(now), now, out)
-        if self._pilot_u is None or self._pending is not None:
+        if self._pilot_u is None or self._pending is not None or self._unheld_sticks():
             return out
         age = now - self._pilot_at
         if age > self.stale_after:
@@ -370,6 +378,15 @@ class ProxyCore:
         return out
 
     # -- inside --------------------------------------------------------------------------
+    def _unheld_sticks(self) -> bool:
+        """ArduCopter hears sticks only from its ground station's system id (SYSID_MYGCS), so the co-pilot's
+        own stick frames would be ignored: its sticks are the pilot's frames, edited, and none held between."""
+        return self._pilot_frame.msgid in _STICKS and self.model.flavour == "ardupilot"
+
+    def _codec(self) -> StickCodec | None:
+        """The stick codec of the vehicle's flavour (PX4's before the first heartbeat)."""
+        return None if self.sticks is None else self.sticks.get(self.model.flavour or "px4")
+
     def _thrust_range(self, tick: Tick) -> tuple[float, float]:
         """(high, low) of the co-pilot's last command entry: thrust in newtons, or a climb rate (the encoding clamps)."""
         if tick.vertical == "climb_rate":
@@ -420,7 +437,7 @@ class ProxyCore:
         if now - self._params_asked_at < PARAM_RETRY:
             return
         self._params_asked_at = now
-        self._request(self.params.missing(self.sticks.params), now, out)
+        self._request(self.missing_stick_params(), now, out)
 
     def _request(self, names, now: float, out: list) -> None:
         target = (self.state.sysid, self.state.compid)
@@ -436,7 +453,7 @@ class ProxyCore:
             if self._ask_vehicle:
                 self._model_asked_at = now
                 self._request(self.params.missing(model.param_names), now, out)
-        reason = model.passthrough
+        reason = model.announced
         if reason is None or (model.unknown and now - self._model_asked_at < PARAM_WAIT):
             self._said = None if reason is None else self._said
         elif reason != self._said:
@@ -459,20 +476,17 @@ class ProxyCore:
             return u_h, None, None
         if (why := self.model.stick_passthrough) is not None:
             return None, None, f"passthrough: {why}"
-        if self.sticks is None:
+        codec = self._codec()
+        if codec is None:
             return None, None, "no_stick_mapping"
-        if self.params.missing(self.sticks.params):
+        if self.params.missing(codec.param_names(self.params.values)):
             return None, None, "no_stick_params"
-        mode = self.sticks.stick_mode(self.state.custom_mode)
+        mode = codec.stick_mode(self.state.custom_mode)
         if mode is None:
             return None, None, "not_stick_mode"
-        axes = read_axes(frame)
-        if INVALID in axes:
-            return None, None, "invalid_axis"
-        try:
-            u_h = self.sticks.decode(axes, self.params.values, mode)
-        except ValueError:  # parameters the mapping refuses (MPC_THR_HOVER above MPC_THR_MAX, ...)
-            return None, None, "bad_stick_params"
+        u_h, reason = codec.read(frame, self.params.values, mode, self.model.limits)
+        if reason is not None:
+            return None, None, reason
         return np.asarray(u_h, dtype=float), mode, None
 
     def _guard(self, frame: Frame) -> tuple[Frame | None, bool]:
@@ -499,7 +513,11 @@ class ProxyCore:
 
     @staticmethod
     def _verdict(msgid: int, payload: bytes) -> Verdict:
-        return check_manual_control(payload) if msgid == MANUAL_CONTROL else check_attitude_target(payload)
+        if msgid == MANUAL_CONTROL:
+            return check_manual_control(payload)
+        if msgid == RC_CHANNELS_OVERRIDE:
+            return check_rc_channels_override(payload)
+        return check_attitude_target(payload)
 
     def _read_buttons(self, frame: Frame) -> None:
         buttons, target = _BUTTONS(frame.payload)
@@ -530,7 +548,7 @@ class ProxyCore:
 
     def _tick(self, now: float, u_h: np.ndarray, x: np.ndarray | None, age: float, trigger: str) -> Tick:
         state = self.state
-        sticks = self._pilot_frame.msgid == MANUAL_CONTROL
+        sticks = self._pilot_frame.msgid in _STICKS
         return Tick(now, u_h, x, age, trigger, state.age(now), state.armed, self.model.px4_custom_mode,
                     "sticks" if sticks else "attitude", self._stick_mode if sticks else None,
                     self._vertical(sticks), self.model.limits)
@@ -546,11 +564,10 @@ class ProxyCore:
 
         Sticks that encode to the pilot's own axes are ``None`` too: nothing changed.
         """
-        if frame.msgid == MANUAL_CONTROL:
-            axes = tuple(self.sticks.encode(u, self.params.values, tick.stick_mode))
-            if axes == read_axes(frame):
+        if frame.msgid in _STICKS:
+            payload = self._codec().write(frame, u, self.params.values, tick.stick_mode, tick.limits)
+            if payload is None:
                 return None
-            payload = axes_payload(frame, axes)
         else:
             yaw = None if tick.x is None else tick.x[8]
             payload = self.model.encode(frame, u, yaw)

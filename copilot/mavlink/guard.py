@@ -50,7 +50,7 @@ import numpy as np
 from .dialect import msgid_of, spec
 from .manual_control import AXIS_RANGES, INVALID
 
-__all__ = ["Verdict", "check_attitude_target", "check_manual_control", "check_command", "DROPS", "REPAIRS", "UNIT",
+__all__ = ["Verdict", "check_attitude_target", "check_manual_control", "check_rc_channels_override", "check_command", "DROPS", "REPAIRS", "UNIT",
            "NEAR_UNIT"]
 
 _SPEC = spec(msgid_of("SET_ATTITUDE_TARGET"))
@@ -149,3 +149,9 @@ def check_command(u, max_thrust: float, min_thrust: float = 0.0) -> tuple[np.nda
     if thrust == u[3]:
         return u, ()
     return np.array([u[0], u[1], u[2], thrust]), ("thrust_clamped",)
+
+
+def check_rc_channels_override(payload: bytes) -> Verdict:
+    """RC_CHANNELS_OVERRIDE: every uint16 is legal on the wire (PWM, or the spec's "ignore"/"release"
+    values), and the autopilot clamps a PWM to its channel's range; nothing to drop or repair."""
+    return _PASS

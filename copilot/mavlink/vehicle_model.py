@@ -57,7 +57,7 @@ from .dialect import field_reader, msgid_of, spec
 from .framing import Frame
 from .state import PX4_MAIN_MODES
 
-__all__ = ["ARDUCOPTER_MODES", "Limits", "VehicleModel", "GUIDED_THRUST_AS_THRUST"]
+__all__ = ["ARDUCOPTER_MODES", "ARDUCOPTER_STICK_MODES", "Limits", "VehicleModel", "GUIDED_THRUST_AS_THRUST"]
 
 HEARTBEAT = msgid_of("HEARTBEAT")
 _HEARTBEAT = field_reader(HEARTBEAT, ("custom_mode", "type", "autopilot", "base_mode"))
@@ -78,6 +78,8 @@ ARDUCOPTER_MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUI
 _PX4_OF_ARDUCOPTER = {0: (7, 0), 1: (5, 0), 2: (2, 0), 3: (4, 4), 4: (6, 0), 5: (3, 0), 6: (4, 5), 9: (4, 6),
                       16: (3, 0), 20: (6, 0)}  # ArduCopter mode -> PX4 (main, sub) mode that flies alike
 ARDUCOPTER_GUIDED = frozenset((4, 20))  # GUIDED, GUIDED_NOGPS: where ArduCopter flies SET_ATTITUDE_TARGET
+ARDUCOPTER_STICK_MODES = {0: "stabilized", 2: "altitude"}
+"""ArduCopter mode number (STABILIZE, ALT_HOLD) -> how the co-pilot reads the sticks there (``stick_codec``)."""
 GUIDED_THRUST_AS_THRUST = 1 << 3  # GUID_OPTIONS: SET_ATTITUDE_TARGET's thrust is thrust, not a climb rate
 ARDUPILOT_YAW_P = 4.5  # ATC_ANG_YAW_P's default, 1/s
 _BOOST_FLOOR = 0.1  # ArduPilot's angle boost divides by cos(tilt) no smaller than this
@@ -181,6 +183,21 @@ class VehicleModel:
     @property
     def passthrough(self) -> str | None:
         """Why the co-pilot must not touch attitude targets now (None: it may read them)."""
+        return self._passthrough(sticks=False)
+
+    @property
+    def stick_passthrough(self) -> str | None:
+        """Why stick frames must pass unread (None: the flavour's stick codec decides; also before a heartbeat)."""
+        return None if self.flavour is None else self._passthrough(sticks=True)
+
+    @property
+    def announced(self) -> str | None:
+        """What the co-pilot says it is off for: the attitude targets' reason, unless the mode flies sticks it reads."""
+        if self.flavour == "ardupilot" and self.custom_mode in ARDUCOPTER_STICK_MODES and not self.stick_passthrough:
+            return None
+        return self.passthrough
+
+    def _passthrough(self, sticks: bool) -> str | None:
         flavour = self.flavour
         if flavour is None:  # confirmed defaults: the built-in PX4 vehicle's semantics until a heartbeat
             return None if self.assume_defaults else "no heartbeat from the vehicle yet"
@@ -190,22 +207,13 @@ class VehicleModel:
             return f"{_TYPES.get(self.mav_type, f'vehicle type {self.mav_type}')}: not a multirotor"
         if self._custom_enabled and self.mode_name is None:
             return f"{flavour} custom mode {self.custom_mode}: unknown"
-        if flavour == "ardupilot" and self.custom_mode not in ARDUCOPTER_GUIDED:
+        if not sticks and flavour == "ardupilot" and self.custom_mode not in ARDUCOPTER_GUIDED:
             return f"{self.mode_name}: ArduCopter ignores targets"
         if self.unknown and not self.assume_defaults:
             return f"not published: {', '.join(self.unknown)} (confirm defaults: --assume-vehicle-defaults)"
         if self.limits is None:
             return "vehicle parameters out of range"
         return None
-
-    @property
-    def stick_passthrough(self) -> str | None:
-        """Why MANUAL_CONTROL must pass unread (None: PX4's sticks, or no heartbeat yet: the stick codec decides)."""
-        if self.flavour is None:
-            return None
-        if self.flavour == "ardupilot" and self.mav_type in MULTIROTORS:
-            return "ArduCopter sticks: not read"
-        return self.passthrough
 
     @property
     def px4_custom_mode(self) -> int | None:

@@ -37,7 +37,7 @@ def fly_lockstep(profile: str = "novice-2", task: str = "A", seed: int = 0, inpu
 
     from copilot.conventions import DT
     from copilot.mavlink.core import ProxyCore, Tick, Transmit
-    from copilot.mavlink.stick_codec import Px4Sticks
+    from copilot.mavlink.stick_codec import stick_codecs
     from copilot.mavlink.tlog import TlogWriter, read_tlog
     from copilot.skills.assist import CopilotAssist
     from copilot.skills.blend import VehicleSpec
@@ -64,7 +64,7 @@ def fly_lockstep(profile: str = "novice-2", task: str = "A", seed: int = 0, inpu
         recorder, tlog = DecisionRecorder(Path(folder)), TlogWriter(Path(folder) / "flight.tlog")
         clock = 0.0  # the simulated time of what the proxy handles now: its recording's time
         assist = CopilotAssist(core, lambda d, _: recorder.write(d), budget_s=UNBOUNDED_S)
-        proxy = ProxyCore(["pilot"], "vehicle", max_thrust=p.max_thrust, sticks=Px4Sticks(p.max_thrust),
+        proxy = ProxyCore(["pilot"], "vehicle", max_thrust=p.max_thrust, sticks=stick_codecs(),
                           heartbeat=True, record=lambda raw: tlog.write(raw, clock))
         vehicle = Vehicle(p)
         session = PilotSession(get_profile(profile, profiles), get_task(task), seed=seed, input=input)
