@@ -9,9 +9,21 @@
   take it for an ArduCopter and name its modes.
 * Modes: STABILIZE (0), ALT_HOLD (2), GUIDED (4), LOITER (5), RTL (6), LAND (9), POSHOLD (16)
   and GUIDED_NOGPS (20), set by ``MAV_CMD_DO_SET_MODE`` (param 2 the mode number) or SET_MODE.
-  They fly the PX4 flavour's control laws of the same kind (STABILIZE as STABILIZED, ALT_HOLD
-  as ALTCTL, LOITER as HOLD, POSHOLD as POSCTL); the manual ones need a live MANUAL_CONTROL
-  stream, as ArduCopter needs RC. GUIDED needs no setpoint stream to enter: it holds position.
+  LOITER flies as the PX4 flavour's HOLD, POSHOLD as POSCTL (from the sticks read as PX4's).
+  GUIDED needs no setpoint stream to enter: it holds position.
+* Sticks (``copilot.mavlink.ardupilot_sticks``, the co-pilot's decoding too): MANUAL_CONTROL
+  and RC_CHANNELS_OVERRIDE set RC channel overrides, as ArduCopter's GCS handlers do, heard only
+  from the ground station ``SYSID_MYGCS`` (255); MANUAL_CONTROL must target this system, and one
+  with a negative z is ignored. An override lasts ``RC_OVERRIDE_TIME`` s. STABILIZE flies the
+  sticks' lean, yaw rate and thrust demand (boosted), ALT_HOLD the lean and yaw rate with the
+  throttle a climb-rate demand (the PX4 flavour's altitude law; ``PILOT_ACCEL_Z`` and the
+  throttle-headroom lean limit are not modelled). Entering or arming in them needs RC (all four
+  stick channels overridden, a stick frame within ``RC_FS_TIMEOUT`` s); arming needs the throttle
+  at zero in STABILIZE and not above the deadband in ALT_HOLD ("Arm: Throttle too high"), and
+  not below ``FS_THR_VALUE``.
+* Radio failsafe (outline): in STABILIZE or ALT_HOLD, armed, no RC as above or the throttle PWM
+  below ``FS_THR_VALUE`` -> ``FS_THR_ENABLE``'s action (1 RTL, 3 LAND; 0 none), and a vehicle
+  that never left the ground disarms, with a STATUSTEXT.
 * SET_ATTITUDE_TARGET in GUIDED and GUIDED_NOGPS only, as ``copilot.mavlink.vehicle_model``
   reads it (the co-pilot's decoding is this vehicle's, one module for both): the quaternion's
   roll and pitch, limited together to ``ANGLE_MAX``; the heading tracked by the angle loop
@@ -24,8 +36,11 @@
   altitude (it stays in GUIDED, as ArduCopter does, and says so once).
 * Parameters: ArduCopter's ``GUID_OPTIONS``, ``ANGLE_MAX`` (centidegrees), ``MOT_THST_HOVER``,
   ``PILOT_Y_RATE`` (deg/s), ``WPNAV_SPEED_UP``/``_DN`` (cm/s), ``GUID_TIMEOUT``,
-  ``ATC_ANGLE_BOOST``, ``ATC_ANG_YAW_P`` beside the PX4 flavour's, integers sent as plain floats
-  (ArduPilot's encoding, not PX4's bytewise one).
+  ``ATC_ANGLE_BOOST``, ``ATC_ANG_YAW_P``, the sticks' (``RCMAP_*``, ``RC1``-``RC4`` ``_MIN``/``_MAX``/
+  ``_TRIM``/``_DZ``/``_REVERSED``, ``PILOT_Y_EXPO``, ``THR_DZ``, ``PILOT_SPEED_UP``/``_DN``) and the
+  radio's (``SYSID_MYGCS``, ``RC_OVERRIDE_TIME``, ``RC_FS_TIMEOUT``, ``FS_THR_ENABLE``,
+  ``FS_THR_VALUE``) beside the PX4 flavour's, integers sent as plain floats (ArduPilot's encoding,
+  not PX4's bytewise one). A value that leaves the sticks unflyable is refused and said.
 """
 
 from __future__ import annotations
@@ -35,9 +50,18 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from copilot.mavlink import ardupilot_sticks as sticks
 from copilot.mavlink.framing import parse_frame
 from copilot.mavlink.params import VehicleParams
-from copilot.mavlink.vehicle_model import ARDUCOPTER_GUIDED, ARDUCOPTER_MODES, Limits, VehicleModel
+from copilot.mavlink.rc_override import IGNORE, RELEASE, channel_value
+from copilot.mavlink.sticks import Sticks
+from copilot.mavlink.vehicle_model import (
+    ARDUCOPTER_GUIDED,
+    ARDUCOPTER_MODES,
+    ARDUCOPTER_STICK_MODES,
+    Limits,
+    VehicleModel,
+)
 from copilot.rotations import euler_from_quaternion, quaternion_from_euler, wrap_angle
 from sim.control import VEL_GAIN, hold_velocity, track_velocity
 from sim.vehicle import CommandRejected, FlightMode, Vehicle, _Param, _Rejected
@@ -48,6 +72,7 @@ _FLOWN_AS = {0: FlightMode.STABILIZED, 2: FlightMode.ALTCTL, 4: FlightMode.OFFBO
              6: FlightMode.RETURN, 9: FlightMode.LAND, 16: FlightMode.POSCTL, 20: FlightMode.OFFBOARD}
 _NUMBER = {FlightMode.STABILIZED: 0, FlightMode.MANUAL: 0, FlightMode.ALTCTL: 2, FlightMode.OFFBOARD: 4,
            FlightMode.TAKEOFF: 4, FlightMode.HOLD: 5, FlightMode.RETURN: 6, FlightMode.LAND: 9, FlightMode.POSCTL: 16}
+RADIO_FAILSAFE_ACTIONS = {0: None, 1: FlightMode.RETURN, 3: FlightMode.LAND}  # FS_THR_ENABLE (those modelled)
 _POSITION_CONTROLLED = frozenset((FlightMode.HOLD, FlightMode.RETURN, FlightMode.LAND, FlightMode.POSCTL,
                                   FlightMode.TAKEOFF))
 
@@ -67,6 +92,7 @@ class ArduCopter(Vehicle):
 
     def __init__(self, *args, guid_options: int = 0, **kwargs):
         self._guid_options, self._next_number = guid_options, None  # the mode number a command asked for
+        self._overrides: dict[int, tuple[int, float]] = {}  # RC channel -> (PWM, when set); PWM 0: released
         super().__init__(*args, **kwargs)
         self.mode_number = 5  # LOITER, as the PX4 flavour boots in HOLD
         self._reads = VehicleParams(self.system_id)  # what the co-pilot would read: the model's parameters
@@ -98,9 +124,37 @@ class ArduCopter(Vehicle):
             "GUID_TIMEOUT": (3.0, False),
             "ATC_ANGLE_BOOST": (1, True),
         }
+        defaults = sticks.CopterSticks()
+        for axis, number in zip(sticks.AXES, range(1, 5)):
+            channel = getattr(defaults, axis)
+            writable[sticks.RCMAP[axis]] = (number, True)
+            writable.update({f"RC{number}_MIN": (channel.min, True), f"RC{number}_MAX": (channel.max, True),
+                             f"RC{number}_TRIM": (channel.trim, True), f"RC{number}_DZ": (channel.dead_zone, True),
+                             f"RC{number}_REVERSED": (int(channel.reversed), True)})
+        writable.update({
+            "PILOT_Y_EXPO": (defaults.yaw_expo, False),
+            "THR_DZ": (defaults.throttle_deadzone, True),
+            "PILOT_SPEED_UP": (defaults.climb_max * 100.0, False),  # cm/s
+            "PILOT_SPEED_DN": (0.0, False),  # cm/s; 0: PILOT_SPEED_UP
+            "SYSID_MYGCS": (255, True),  # the ground station whose sticks are heard
+            "RC_OVERRIDE_TIME": (3.0, False),  # s an override lasts
+            "RC_FS_TIMEOUT": (1.0, False),  # s without RC before the radio failsafe
+            "FS_THR_ENABLE": (1, True),  # radio failsafe action: 0 none, 1 RTL, 3 LAND
+            "FS_THR_VALUE": (975, True),  # throttle PWM below which the radio has failed
+        })
         table.update({name: _Param(float(v), is_int, False) for name, (v, is_int) in read_only.items()})
         table.update({name: _Param(float(v), is_int, True) for name, (v, is_int) in writable.items()})
         return table
+
+    def _manual_params(self):
+        """The PX4 flavour's manual parameters, and ArduCopter's sticks; ValueError when they cannot be flown."""
+        values = {name: param.value for name, param in self.params_table.items()}
+        self.copter_sticks = sticks.CopterSticks.from_params(values)
+        if int(values["FS_THR_ENABLE"]) not in RADIO_FAILSAFE_ACTIONS or values["RC_FS_TIMEOUT"] <= 0.0:
+            raise ValueError(f"need FS_THR_ENABLE in {sorted(RADIO_FAILSAFE_ACTIONS)} and RC_FS_TIMEOUT > 0")
+        if values["RC_OVERRIDE_TIME"] <= 0.0:
+            raise ValueError("RC_OVERRIDE_TIME must be > 0 (overrides that never last)")
+        return super()._manual_params()
 
     def _learn_params(self) -> None:
         for name in self.model.param_names:
@@ -204,7 +258,108 @@ class ArduCopter(Vehicle):
             self._send(self._mav.statustext_encode(mavlink.MAV_SEVERITY_WARNING,
                                                    f"GUIDED: no target for {timeout:g} s, levelling".encode()))
 
+    # -- sticks --------------------------------------------------------------------------------
+    def _from_my_gcs(self, msg) -> bool:
+        """ArduCopter hears sticks only from its ground station (``SYSID_MYGCS``)."""
+        if msg.get_srcSystem() != int(self.params_table["SYSID_MYGCS"].value):
+            self.counters["not_my_gcs"] += 1
+            return False
+        return True
+
+    def _on_manual_control(self, msg, now, link) -> None:
+        """MANUAL_CONTROL as RC overrides (``manual_override``): for this system only, z >= 0."""
+        if not self._from_my_gcs(msg):
+            return
+        if msg.target != self.system_id:
+            self.counters["not_for_us"] += 1
+            return
+        if msg.z < 0:
+            return self._drop("negative_throttle")  # "Copter doesn't do negative thrust"
+        axes = {"roll": msg.y, "pitch": msg.x, "throttle": msg.z, "yaw": msg.r}
+        for axis, channel in zip(sticks.AXES, self.copter_sticks.channels):
+            self._overrides[channel.number] = (sticks.pwm_of_axis(axes[axis], channel, axis), now)
+        self._took_sticks(now)
+
+    def _on_rc_channels_override(self, msg, now, link) -> None:
+        """RC_CHANNELS_OVERRIDE: each channel's PWM, or the spec's "ignore" and "release"."""
+        if not self._from_my_gcs(msg):
+            return
+        for number in range(1, 19):
+            value = channel_value(getattr(msg, f"chan{number}_raw"), number)
+            if value != IGNORE:
+                self._overrides[number] = (0 if value == RELEASE else value, now)
+        self._took_sticks(now)
+
+    def _took_sticks(self, now: float) -> None:
+        self._sticks_time = now
+        pwm = self.stick_pwm()
+        if pwm is not None:  # the PX4 reading of the same sticks, for POSHOLD
+            s = self.copter_sticks
+            self.sticks = Sticks(roll=sticks.norm_in(pwm.roll, s.roll), pitch=-sticks.norm_in(pwm.pitch, s.pitch),
+                                 yaw=sticks.norm_in(pwm.yaw, s.yaw),
+                                 throttle=sticks.range_in(pwm.throttle, s.throttle) / 500.0 - 1.0)
+        if self.mode.is_manual:
+            self.setpoints_accepted += 1
+
+    def stick_pwm(self) -> sticks.Pwm | None:
+        """The four sticks' PWM as the vehicle flies them now (None: a stick channel has no live override)."""
+        timeout = self.params_table["RC_OVERRIDE_TIME"].value
+        pwm = []
+        for channel in self.copter_sticks.channels:
+            value, at = self._overrides.get(channel.number, (0, -math.inf))
+            if value == 0 or self.time - at > timeout:
+                return None
+            pwm.append(value)
+        return sticks.Pwm(*pwm)
+
+    def _manual_control_live(self) -> bool:
+        """RC is there: every stick channel overridden, the last stick frame within RC_FS_TIMEOUT."""
+        recent = self.time - self._sticks_time <= self.params_table["RC_FS_TIMEOUT"].value
+        return recent and self.stick_pwm() is not None
+
+    def _throttle_failed(self) -> bool:
+        pwm = self.stick_pwm()
+        return pwm is not None and pwm.throttle < self.params_table["FS_THR_VALUE"].value
+
+    def _check_manual_control(self) -> None:
+        """The radio failsafe in STABILIZE/ALT_HOLD: FS_THR_ENABLE's action; on the ground, disarm."""
+        if not (self.armed and self.mode.is_manual) or (self._manual_control_live() and not self._throttle_failed()):
+            return
+        action = RADIO_FAILSAFE_ACTIONS[int(self.params_table["FS_THR_ENABLE"].value)]
+        reason = "failsafe: radio"
+        if self.landed and not self._airborne:
+            self._set_armed(False, reason)
+        elif action is not None:
+            self._set_mode(action, reason)
+
+    def _check_manual_arming(self) -> None:
+        """ArduCopter's RC arming checks: RC present, throttle not below FS_THR_VALUE, not too high for the mode."""
+        if not self._manual_control_live():
+            raise _Rejected(mavlink.MAV_RESULT_DENIED, "Arm: no RC")
+        if self._throttle_failed():
+            raise _Rejected(mavlink.MAV_RESULT_DENIED, "Arm: Throttle below failsafe")
+        pwm, s = self.stick_pwm(), self.copter_sticks
+        climb = sticks.decode_althold(pwm, s).last
+        if climb > 0.0 or (self.mode_number == 0 and sticks.range_in(pwm.throttle, s.throttle) > 0):
+            raise _Rejected(mavlink.MAV_RESULT_DENIED, "Arm: Throttle too high")
+
+    def _fly_sticks(self) -> np.ndarray:
+        """STABILIZE and ALT_HOLD from the sticks' PWM (no live sticks: level, and no climb)."""
+        s, p = self.copter_sticks, self.params
+        pwm = self.stick_pwm() or sticks.Pwm(s.roll.trim, s.pitch.trim, s.throttle.min, s.yaw.trim)
+        if self.mode_number == 0:
+            self.climb_demand = None
+            roll, pitch, yaw_rate, thrust = sticks.decode_stabilize(pwm, s)
+            if self.landed and sticks.range_in(pwm.throttle, s.throttle) == 0:
+                return np.zeros(4)  # throttle zero on the ground: the motors idle
+            return np.array([roll, pitch, yaw_rate, thrust * p.max_thrust])
+        roll, pitch, yaw_rate, climb = sticks.decode_althold(pwm, s)
+        self.climb_demand = climb
+        return self._manual.hold_altitude(roll, pitch, yaw_rate, climb, (0.0, p.max_thrust), self.x, self.landed, p)
+
     def _control(self) -> np.ndarray:
+        if self.armed and self.mode.is_manual and self.mode_number in ARDUCOPTER_STICK_MODES:
+            return self._fly_sticks()
         if not (self.armed and self.mode is FlightMode.OFFBOARD):
             return super()._control()
         if self._angle is None:  # GUIDED before any target: hold position
@@ -233,4 +388,5 @@ class ArduCopter(Vehicle):
         q = quaternion_from_euler(roll, pitch, self._angle[2])
         return self._mav.attitude_target_encode(self._boot_ms, 0, q, 0.0, 0.0, yaw_rate, thrust / self.params.max_thrust)
 
-    _handlers.update({"SET_ATTITUDE_TARGET": _on_set_attitude_target, "SET_MODE": _on_set_mode})
+    _handlers.update({"SET_ATTITUDE_TARGET": _on_set_attitude_target, "SET_MODE": _on_set_mode,
+                      "MANUAL_CONTROL": _on_manual_control, "RC_CHANNELS_OVERRIDE": _on_rc_channels_override})

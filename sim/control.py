@@ -88,14 +88,21 @@ class ManualController:
 
     def altitude(self, sticks: Sticks, stick_params: StickParams, limits: PositionLimits, x: np.ndarray,
                  landed: bool, params: MultirotorParams) -> np.ndarray:
-        climb = self._climb_or_idle(sticks, stick_params, landed)
-        if climb is None:
-            return np.zeros(4)
         roll, pitch, yaw_rate, _ = decode_stabilized(sticks, stick_params)
+        climb = climb_rate_from_throttle(sticks.throttle, stick_params)
+        thrust_range = limits.thr_min * params.max_thrust, limits.thr_max * params.max_thrust
+        return self.hold_altitude(roll, pitch, yaw_rate, climb, thrust_range, x, landed, params)
+
+    def hold_altitude(self, roll: float, pitch: float, yaw_rate: float, climb: float, thrust_range: tuple[float, float],
+                      x: np.ndarray, landed: bool, params: MultirotorParams) -> np.ndarray:
+        """An altitude mode's law: the tilt and yaw rate as asked, the thrust flying the climb-rate demand (m/s up)
+        within ``thrust_range`` (N); on the ground with no climb asked the motors idle."""
+        if landed and climb <= 0.0:
+            self.reset()
+            return np.zeros(4)
         accel_down = VEL_GAIN * (self._vertical_velocity(climb, x) - x[5])
         thrust = params.mass * (params.gravity - accel_down) / (math.cos(roll) * math.cos(pitch))
-        low, high = limits.thr_min * params.max_thrust, limits.thr_max * params.max_thrust
-        return np.array([roll, pitch, yaw_rate, min(max(thrust, low), high)])
+        return np.array([roll, pitch, yaw_rate, min(max(thrust, thrust_range[0]), thrust_range[1])])
 
     def position(self, sticks: Sticks, stick_params: StickParams, limits: PositionLimits, x: np.ndarray,
                  landed: bool, params: MultirotorParams) -> np.ndarray:

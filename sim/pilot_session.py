@@ -40,7 +40,9 @@ The weakness model is the same; only the wire differs.
 Against an ArduCopter (its HEARTBEAT says ``MAV_AUTOPILOT_ARDUPILOTMEGA``) the pilot speaks its
 dialect: it asks for the parameters ``copilot.mavlink.vehicle_model`` reads, switches to GUIDED
 (mode 4), and writes each command as ArduCopter reads it (all body rates given, the yaw rate as
-feed-forward; thrust, or the climb rate that asks for it, per ``GUID_OPTIONS``).
+feed-forward; thrust, or the climb rate that asks for it, per ``GUID_OPTIONS``). With
+``input="manual"`` it flies STABILIZE (mode 0) with ArduCopter's sticks (its RC calibration and
+pilot parameters, ``copilot.mavlink.ardupilot_sticks``).
 
 Whatever goes wrong ends in ``FAILED`` with the reason in ``report.error``: a refused
 command, no vehicle within ``CONNECT_TIMEOUT``, telemetry silent for ``TELEMETRY_TIMEOUT``,
@@ -59,18 +61,19 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from copilot.mavlink.framing import parse_frame
 from copilot.mavlink.params import VehicleParams
+from copilot.mavlink import ardupilot_sticks
 from copilot.mavlink.sticks import PARAM_NAMES, StickParams
 from copilot.mavlink.vehicle_model import VehicleModel
 from copilot.conventions import go_text, guide_text
 from copilot.rotations import quaternion_from_euler
 from sim.control import VEL_GAIN
 from sim.dynamics import DT, MultirotorParams
-from sim.joystick import JOYSTICK_HZ, joystick_axes
+from sim.joystick import JOYSTICK_HZ, ardupilot_joystick_axes, joystick_axes
 from sim.pilots import PilotProfile, Pilots
 from sim.tasks import SUBSKILLS, Task, takeoff
 from sim.vehicle import IGNORE_PITCH_RATE, IGNORE_ROLL_RATE, FlightMode
 
-GUIDED = 4  # the ArduCopter mode an attitude-target pilot flies in
+GUIDED, STABILIZE = 4, 0  # the ArduCopter modes an attitude-target and a stick pilot fly in
 
 __all__ = ["FlightReport", "Phase", "PilotSession"]
 
@@ -303,7 +306,7 @@ class PilotSession:
         return self.model.flavour == "ardupilot"
 
     def _advance_phase(self, now: float) -> None:
-        flying = GUIDED if self.ardupilot else self.flight_mode.custom_mode
+        flying = self._ardupilot_mode if self.ardupilot else self.flight_mode.custom_mode
         if self.phase is Phase.CONNECTING and self.target is not None and self._state is not None:
             self.phase = Phase.ARMING
         elif self.phase is Phase.ARMING:
@@ -345,11 +348,17 @@ class PilotSession:
         self.phase, self._plan, self._tick = phase, plan, 0
         self._pilots = Pilots([self.profile], plan, self.rng, self.params)
 
+    @property
+    def _ardupilot_mode(self) -> int:
+        return STABILIZE if self.input == "manual" else GUIDED
+
     def _ask_stick_params(self, now: float) -> list:
-        """PARAM_REQUEST_READ for each stick parameter not heard yet, once a second."""
-        missing = self.vehicle_params.missing(PARAM_NAMES)
+        """PARAM_REQUEST_READ for each stick parameter not heard yet (PX4's, or ArduCopter's), once a second."""
+        values = self.vehicle_params.values
+        missing = self.vehicle_params.missing(ardupilot_sticks.param_names(values) if self.ardupilot else PARAM_NAMES)
         if not missing:
-            self._stick_params = StickParams.from_params(self.vehicle_params.values)
+            kind = ardupilot_sticks.CopterSticks if self.ardupilot else StickParams
+            self._stick_params = kind.from_params(values)
             return []
         return self._ask_params(missing, now)
 
@@ -380,7 +389,8 @@ class PilotSession:
                 self._idle_sent += 1
                 axes = THROTTLE_LOW
             else:
-                axes = joystick_axes((roll, pitch, yaw_rate, thrust), self._stick_params, self.params.max_thrust)
+                encode = ardupilot_joystick_axes if self.ardupilot else joystick_axes
+                axes = encode((roll, pitch, yaw_rate, thrust), self._stick_params, self.params.max_thrust)
             return [self._mav.manual_control_encode(self.target[0], *axes, 0)]
         if self.phase is Phase.ARMING:
             self._idle_sent += 1

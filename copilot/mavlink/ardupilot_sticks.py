@@ -54,8 +54,8 @@ from typing import NamedTuple
 
 __all__ = [
     "AXES", "AXIS_INVALID", "Channel", "CopterSticks", "Pwm",
-    "axis_of_pwm", "decode_althold", "decode_stabilize", "encode_althold", "encode_stabilize",
-    "param_names", "pwm_of_axis",
+    "axes_of_pwm", "axis_of_pwm", "decode_althold", "norm_in", "range_in", "decode_stabilize", "encode_althold", "encode_stabilize",
+    "param_names", "pwm_of_axes", "pwm_of_axis",
 ]
 
 AXIS_INVALID = 32767  # MANUAL_CONTROL's INT16_MAX: releases the channel's override
@@ -199,6 +199,22 @@ def axis_of_pwm(pwm: int, channel: Channel, axis: str) -> int:
     return -value if flipped else value
 
 
+_WIRE_ORDER = ("pitch", "roll", "throttle", "yaw")  # MANUAL_CONTROL's x, y, z, r
+
+
+def axes_of_pwm(pwm: Pwm, s: CopterSticks) -> tuple[int, int, int, int]:
+    """MANUAL_CONTROL's (x, y, z, r) that set the sticks to ``pwm``."""
+    return tuple(axis_of_pwm(getattr(pwm, axis), getattr(s, axis), axis) for axis in _WIRE_ORDER)
+
+
+def pwm_of_axes(axes: tuple[int, int, int, int], s: CopterSticks) -> Pwm | None:
+    """The sticks' PWM that MANUAL_CONTROL's (x, y, z, r) set (None: an axis is INT16_MAX, its channel released)."""
+    if AXIS_INVALID in axes:
+        return None
+    by_axis = dict(zip(_WIRE_ORDER, axes))
+    return Pwm(*(pwm_of_axis(by_axis[axis], getattr(s, axis), axis) for axis in AXES))
+
+
 # ---------------------------------------------------------------------------- channel -> control value
 
 
@@ -225,7 +241,7 @@ def _pwm_of_angle(value: float, c: Channel) -> int:
     return c.trim
 
 
-def _norm_in(pwm: int, c: Channel) -> float:
+def norm_in(pwm: int, c: Channel) -> float:
     """RC_Channel::norm_input_dz: -1..1, float."""
     low, high = c.trim - c.dead_zone, c.trim + c.dead_zone
     sign = -1.0 if c.reversed else 1.0
@@ -242,7 +258,7 @@ def _pwm_of_norm(value: float, c: Channel) -> int:
     return _pwm_of_angle(value * ANGLE_INPUT_MAX, c)  # the same breakpoints, float instead of int
 
 
-def _range_in(pwm: int, c: Channel) -> int:
+def range_in(pwm: int, c: Channel) -> int:
     """RC_Channel::pwm_to_range_dz: 0..1000."""
     r = min(max(pwm, c.min), c.max)
     if c.reversed:
@@ -291,7 +307,7 @@ def _lean_in(roll: float, pitch: float, s: CopterSticks) -> tuple[float, float]:
 
 
 def _yaw_rate(pwm: int, s: CopterSticks) -> float:
-    x, e = _norm_in(pwm, s.yaw), s.yaw_expo
+    x, e = norm_in(pwm, s.yaw), s.yaw_expo
     return s.yaw_rate_max * (1.0 - e) * x / (1.0 - e * abs(x))  # input_expo
 
 
@@ -369,13 +385,13 @@ def _tilt_and_yaw(pwm: Pwm, s: CopterSticks) -> tuple[float, float, float]:
 def decode_stabilize(pwm: Pwm, s: CopterSticks) -> Attitude:
     """STABILIZE: the sticks' PWM -> (roll, pitch, yaw rate, boosted thrust 0..1)."""
     roll, pitch, yaw_rate = _tilt_and_yaw(pwm, s)
-    thrust = _throttle(_range_in(pwm.throttle, s.throttle), s) / _boost(roll, pitch, s)
+    thrust = _throttle(range_in(pwm.throttle, s.throttle), s) / _boost(roll, pitch, s)
     return Attitude(roll, pitch, yaw_rate, min(thrust, 1.0))
 
 
 def decode_althold(pwm: Pwm, s: CopterSticks) -> Attitude:
     """ALT_HOLD: the sticks' PWM -> (roll, pitch, yaw rate, climb rate m/s)."""
-    return Attitude(*_tilt_and_yaw(pwm, s), _climb_rate(_range_in(pwm.throttle, s.throttle), s))
+    return Attitude(*_tilt_and_yaw(pwm, s), _climb_rate(range_in(pwm.throttle, s.throttle), s))
 
 
 def _encode(att: Attitude, throttle_in: float, s: CopterSticks) -> Pwm:

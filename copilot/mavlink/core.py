@@ -340,7 +340,7 @@ class ProxyCore:
             out = self._to_pilots(self._own["pilot"].heartbeat(now + self.unix_offset))
         if self.companion is not None:
             self._send_own(self.companion.timer(now), now, out)
-        if self._pilot_u is None or self._pending is not None or self._unheld_sticks():
+        if self._pilot_u is None or self._pending is not None:
             return out
         age = now - self._pilot_at
         if age > self.stale_after:
@@ -368,6 +368,7 @@ class ProxyCore:
             self._fall_back(now, tick.trigger, fallback)
         out: list = []
         changed = fallback is None and u is not None and not np.array_equal(u, tick.u_h)
+        changed = changed and not (tick.trigger == "timer" and self._unheld(frame))
         payload = self._encode(frame, u, tick, now) if changed else None
         if tick.trigger == "pilot":
             self._emit_to_vehicle(frame, out, None if payload is None else with_payload(frame, payload, self.key))
@@ -378,10 +379,11 @@ class ProxyCore:
         return out
 
     # -- inside --------------------------------------------------------------------------
-    def _unheld_sticks(self) -> bool:
+    def _unheld(self, frame: Frame) -> bool:
         """ArduCopter hears sticks only from its ground station's system id (SYSID_MYGCS), so the co-pilot's
-        own stick frames would be ignored: its sticks are the pilot's frames, edited, and none held between."""
-        return self._pilot_frame.msgid in _STICKS and self.model.flavour == "ardupilot"
+        own stick frames would be ignored: its sticks are the pilot's frames, edited; the timer's ticks
+        still come (the assist decides on them) but send nothing."""
+        return frame.msgid in _STICKS and self.model.flavour == "ardupilot"
 
     def _codec(self) -> StickCodec | None:
         """The stick codec of the vehicle's flavour (PX4's before the first heartbeat)."""

@@ -154,20 +154,14 @@ class ArduCopterSticks:
         if pwm == _pwm(frame, s):
             return None
         if frame.msgid == MANUAL_CONTROL:
-            x, y, z, r = (ap.axis_of_pwm(getattr(pwm, axis), getattr(s, axis), axis)
-                          for axis in ("pitch", "roll", "throttle", "yaw"))
-            return axes_payload(frame, (x, y, z, r))
+            return axes_payload(frame, ap.axes_of_pwm(pwm, s))
         return channels_payload(frame, {getattr(s, axis).number: getattr(pwm, axis) for axis in ap.AXES})
 
 
 def _pwm(frame: Frame, s: ap.CopterSticks) -> ap.Pwm | None:
     """The four sticks' PWM as ArduCopter takes them from ``frame`` (None: one is not set by it)."""
     if frame.msgid == MANUAL_CONTROL:
-        x, y, z, r = read_axes(frame)
-        values = dict(roll=y, pitch=x, throttle=z, yaw=r)
-        if INVALID in values.values():
-            return None
-        return ap.Pwm(*(ap.pwm_of_axis(values[axis], getattr(s, axis), axis) for axis in ap.AXES))
+        return ap.pwm_of_axes(read_axes(frame), s)
     channels = read_channels(frame)
     pwm = [channel_value(channels[c.number - 1], c.number) for c in s.channels]
     return ap.Pwm(*pwm) if all(isinstance(v, int) for v in pwm) else None

@@ -27,12 +27,14 @@ __all__ = ["fly_lockstep"]
 
 
 def fly_lockstep(profile: str = "novice-2", task: str = "A", seed: int = 0, input: str = "attitude",
-                 mode: str = "md-sc", bundle=None, profiles=(), limit_s: float = 300.0, seconds: float | None = None):
+                 mode: str = "md-sc", bundle=None, profiles=(), limit_s: float = 300.0, seconds: float | None = None,
+                 autopilot: str = "px4"):
     """One flight of ``profile`` on ``task`` in lockstep; returns its ``Run`` (``clock_offset`` 0: every time
     is the simulated clock). ``bundle``: a folder, a loaded bundle, or None for the shipped one;
     ``profiles``: a TOML file of your own pilot profiles, or the ``PilotProfile``s loaded from one. ``limit_s`` bounds the
     simulated time of a whole flight; ``seconds`` stops the flight that early instead, a part of it to pin
-    quickly. Raises ``FlightFailed`` if the pilot gives the flight up, or a whole flight is not done in time."""
+    quickly. ``autopilot``: the built-in vehicle's flavour, "px4" or "ardupilot" (then the proxy reads the vehicle
+    as the service does, from its heartbeat and parameters). Raises ``FlightFailed`` if the pilot gives the flight up, or a whole flight is not done in time."""
     from pymavlink.dialects.v20 import common as mavlink
 
     from copilot.conventions import DT
@@ -51,6 +53,7 @@ def fly_lockstep(profile: str = "novice-2", task: str = "A", seed: int = 0, inpu
     from sim.pilot_session import Phase, PilotSession
     from sim.profile_files import get_profile, load_profiles
     from sim.tasks import get_task
+    from sim.ardupilot import ArduCopter
     from sim.vehicle import Vehicle
 
     if isinstance(profiles, (str, Path)):
@@ -65,8 +68,9 @@ def fly_lockstep(profile: str = "novice-2", task: str = "A", seed: int = 0, inpu
         clock = 0.0  # the simulated time of what the proxy handles now: its recording's time
         assist = CopilotAssist(core, lambda d, _: recorder.write(d), budget_s=UNBOUNDED_S)
         proxy = ProxyCore(["pilot"], "vehicle", max_thrust=p.max_thrust, sticks=stick_codecs(),
-                          heartbeat=True, record=lambda raw: tlog.write(raw, clock))
-        vehicle = Vehicle(p)
+                          heartbeat=True, record=lambda raw: tlog.write(raw, clock),
+                          assume_defaults=False if autopilot == "ardupilot" else None)
+        vehicle = {"px4": Vehicle, "ardupilot": ArduCopter}[autopilot](p)
         session = PilotSession(get_profile(profile, profiles), get_task(task), seed=seed, input=input)
         gcs, parser = mavlink.MAVLink(None, 255, mavlink.MAV_COMP_ID_MISSIONPLANNER), mavlink.MAVLink(None)
 
