@@ -17,6 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common
 from test_autopilots import Bench
+from test_vehicle_udp import sim_process  # noqa: F401 (the fixture)
 
 from copilot.mavlink import ardupilot_sticks as ap
 from copilot.mavlink.framing import parse_frame
@@ -249,6 +250,39 @@ def test_stabilize_does_not_say_the_co_pilot_is_off_but_loiter_does():
     airborne(b, STABILIZE)
     b.step(60)
     assert not any("STABILIZE" in t for t in b.texts())
+
+
+def test_over_udp_sticks_set_the_mode_and_arming_needs_the_throttle_low(sim_process):
+    """`copilot sim --autopilot ardupilot` on a real socket, a pymavlink ground station (system 255) streaming
+    MANUAL_CONTROL at 25 Hz as QGroundControl would."""
+    import time
+
+    from pymavlink import mavutil
+
+    _, port = sim_process("--autopilot", "ardupilot")
+    gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190)
+    try:
+        def stream(z: int, cmd=None, *params, wait: str = "COMMAND_ACK", seconds: float = 5.0):
+            deadline, sent = time.monotonic() + seconds, cmd is None
+            while time.monotonic() < deadline:
+                gcs.mav.manual_control_send(1, 0, 0, z, 0, 0)
+                if not sent and time.monotonic() > deadline - seconds + 0.3:  # sticks live first
+                    gcs.mav.command_long_send(1, 1, cmd, 0, *params, *[0.0] * (7 - len(params)))
+                    sent = True
+                msg = gcs.recv_match(type=wait, blocking=True, timeout=0.04)
+                if msg is not None and sent and (wait != "HEARTBEAT" or msg.get_srcComponent() == 1):
+                    return msg
+            raise AssertionError(f"no {wait}")
+
+        gcs.mav.heartbeat_send(6, 8, 0, 0, 0)
+        assert stream(0, common.MAV_CMD_DO_SET_MODE, 1, STABILIZE).result == common.MAV_RESULT_ACCEPTED
+        assert stream(600, common.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == common.MAV_RESULT_DENIED
+        assert stream(0, common.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == common.MAV_RESULT_ACCEPTED
+        beat = stream(0, wait="HEARTBEAT")
+        assert beat.autopilot == common.MAV_AUTOPILOT_ARDUPILOTMEGA and beat.custom_mode == STABILIZE
+        assert beat.base_mode & common.MAV_MODE_FLAG_SAFETY_ARMED
+    finally:
+        gcs.close()
 
 
 # ---------------------------------------------------------------------------- a novice, assisted
