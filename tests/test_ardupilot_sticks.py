@@ -311,3 +311,18 @@ def test_a_novice_over_arducopter_sticks_is_assisted_as_over_its_attitude_target
     assert float(session["alpha"].mean()) < 0.7 and sticks.fallbacks == {}
     assert abs(sticks.report.rmse / targets.report.rmse - 1) <= 0.25
     assert_byte_identical(sticks)
+
+
+def test_an_rc_override_to_a_px4_passes_unread_whatever_its_target_component():
+    from mavlink_helpers import sender
+
+    from copilot.mavlink.core import ProxyCore
+
+    core = ProxyCore(["pilot"], "vehicle", max_thrust=29.43, sticks=stick_codecs())
+    pilot, vehicle = sender(), sender(2, 1, 1)
+    hb = vehicle.heartbeat_encode(2, 12, common.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | 128, 7 << 16, 4).pack(vehicle)
+    core.receive("vehicle", hb, 0.0)
+    raw = pilot.rc_channels_override_encode(1, 77, *[1500] * 8).pack(pilot)
+    out = core.receive("pilot", raw, 0.01)
+    assert [t.data for t in out] == [raw] and core.fallback_counts == {"unread_input": 1}
+    assert core.guard_counts["pilot"] == {}

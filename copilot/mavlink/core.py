@@ -148,6 +148,8 @@ class Fallback:
 class StickCodec(Protocol):
     """One autopilot's stick semantics: a stick frame <-> u = [roll, pitch, yaw_rate, thrust_N or climb rate]."""
 
+    inputs: frozenset[int]  # the stick messages the codec reads
+
     def param_names(self, params: dict[str, float]) -> tuple[str, ...]:
         """The vehicle parameters the mapping needs, given those known so far."""
 
@@ -304,9 +306,8 @@ class ProxyCore:
         """A pilot's command to the vehicle whose state we track (not another system on its link)."""
         if endpoint not in self.pilots:
             return False
-        if frame.msgid == MANUAL_CONTROL:
-            return manual_target(frame.payload) in (0, self.state.sysid)
-        return frame_target(frame)[0] in (0, self.state.sysid)
+        system = manual_target(frame.payload) if frame.msgid == MANUAL_CONTROL else frame_target(frame)[0]
+        return system in (0, self.state.sysid)
 
     def forget(self, endpoint: str, peer) -> None:
         """A stream peer went away (or a UDP peer expired): drop its half-read bytes."""
@@ -481,6 +482,8 @@ class ProxyCore:
         codec = self._codec()
         if codec is None:
             return None, None, "no_stick_mapping"
+        if frame.msgid not in codec.inputs:  # PX4 takes an RC override as a radio receiver's input
+            return None, None, "unread_input"
         if self.params.missing(codec.param_names(self.params.values)):
             return None, None, "no_stick_params"
         mode = codec.stick_mode(self.state.custom_mode)
@@ -530,10 +533,11 @@ class ProxyCore:
     def _target_ok(self, frame: Frame) -> bool:
         """PX4's rule for our vehicle (its system and autopilot, or 0); another system must live behind the vehicle link.
 
-        MANUAL_CONTROL names a system only (PX4: its own id or 0).
+        Sticks name a system only: MANUAL_CONTROL has no component, and ArduPilot takes an RC override
+        whatever its target component says.
         """
-        if frame.msgid == MANUAL_CONTROL:
-            system = manual_target(frame.payload)
+        if frame.msgid in _STICKS:
+            system = manual_target(frame.payload) if frame.msgid == MANUAL_CONTROL else frame_target(frame)[0]
             return system in (0, self.state.sysid) or system in self.router.systems_behind(self.vehicle)
         system, component = frame_target(frame)
         if system in (0, self.state.sysid):

@@ -33,7 +33,7 @@ import numpy as np
 from . import ardupilot_sticks as ap
 from .framing import Frame
 from .manual_control import INVALID, MANUAL_CONTROL, axes_payload, read_axes
-from .rc_override import channel_value, channels_payload, read_channels
+from .rc_override import RC_CHANNELS_OVERRIDE, channel_value, channels_payload, read_channels
 from .state import main_mode_name
 from .sticks import (
     PARAM_NAMES,
@@ -71,6 +71,8 @@ class _Params:
 class Px4Sticks:
     """PX4's sticks: MANUAL_CONTROL axes <-> u."""
 
+    inputs = frozenset((MANUAL_CONTROL,))  # PX4 takes an RC override as a radio receiver's: not read here
+
     def __init__(self):
         self._params = _Params(StickParams.from_params)
 
@@ -99,8 +101,6 @@ class Px4Sticks:
         return axes_from_sticks(sticks)
 
     def read(self, frame: Frame, values, mode: str, limits: Limits) -> tuple[np.ndarray | None, str | None]:
-        if frame.msgid != MANUAL_CONTROL:
-            return None, "unread_input"  # PX4 takes an RC override as a radio: not read here
         axes = read_axes(frame)
         if INVALID in axes:
             return None, "invalid_axis"
@@ -116,6 +116,8 @@ class Px4Sticks:
 
 class ArduCopterSticks:
     """ArduCopter's sticks: MANUAL_CONTROL axes or RC_CHANNELS_OVERRIDE PWM <-> u."""
+
+    inputs = frozenset((MANUAL_CONTROL, RC_CHANNELS_OVERRIDE))
 
     def __init__(self):
         self._params = _Params(ap.CopterSticks.from_params)
