@@ -32,18 +32,20 @@ place, and the timer stops holding it), a repairable one re-encoded, each counte
 ``guard_counts``. A command must also target the vehicle (system and autopilot component, or
 broadcast) or a system the router has seen behind the vehicle link; others are ``bad_target``.
 
-Sticks. A pilot's MANUAL_CONTROL passes the guard (``check_manual_control``; its ``target``
-must be our vehicle's system or 0, as PX4 checks, or a system behind the vehicle link), then
-``sticks`` (a ``StickCodec``) reads its axes as u_h with the vehicle's *own* parameters, which
+Sticks. A pilot's MANUAL_CONTROL or RC_CHANNELS_OVERRIDE passes the guard (``check_manual_control``;
+its target system must be our vehicle's or 0, as PX4 checks, or a system behind the vehicle link),
+then the ``StickCodec`` of the vehicle's flavour (``sticks``: PX4's, ArduCopter's) reads it as u_h
+with the vehicle's *own* parameters, which
 ``params`` learns from the vehicle's PARAM_VALUE frames as they pass, in the stick mode the
 vehicle's heartbeat says it flies. Those it has not heard the co-pilot asks for itself, as its
 own component (PARAM_REQUEST_READ, at most once every ``PARAM_RETRY`` s while sticks come).
 Until all of them are known, in a mode the codec does not read, or with an axis ``INT16_MAX``
 (invalid), the frame goes out unchanged and the fallback says why (``no_stick_params``,
-``not_stick_mode``, ``invalid_axis``). The answer u is encoded
-back into the pilot's frame (``axes_payload``: buttons and extensions kept), clamped to the
-stick ranges; a u that encodes to the pilot's own axes sends the pilot's bytes. The timer's
-held sticks are the co-pilot's own MANUAL_CONTROL, like its held attitude targets.
+``not_stick_mode``, ``invalid_axis``, ``unread_input``). The answer u is encoded back into the
+pilot's frame (every other field kept), clamped to the stick ranges; a u that encodes to the
+pilot's own sticks sends the pilot's bytes. The timer's held sticks are the co-pilot's own
+MANUAL_CONTROL, like its held attitude targets; an ArduCopter hears sticks only from its ground
+station, so there the timer's ticks send nothing.
 
 ``companion`` (None, or an object with ``msgids``, ``address``, ``receive(frame, now)`` and
 ``timer(now)``) is a part of the co-pilot that speaks to the vehicle as its own component
