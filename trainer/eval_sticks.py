@@ -63,27 +63,28 @@ def _flight(pilot_input: str, record: Path, log: str) -> Flight:
 
 
 def compare_inputs(profile: str = "novice-2", task: str = "C", seed: int = 0, speed: float = 1.0,
-                   timeout: float = 300.0) -> dict[str, Flight]:
-    """The same pilot through the co-pilot over attitude targets and over sticks: input -> Flight."""
+                   timeout: float = 300.0, autopilot: str = "px4") -> dict[str, Flight]:
+    """The same pilot through the co-pilot over attitude targets and over sticks: input -> Flight.
+    ``autopilot``: the built-in vehicle's flavour (``copilot demo --autopilot``)."""
     flights = {}
     for pilot_input in ("attitude", "manual"):
         with tempfile.TemporaryDirectory() as folder:
             record, log = fly_through_demo(
                 profile, task, Path(folder), timeout,
                 pilot_options=("--seed", str(seed), "--input", pilot_input),
-                demo_options=("--speed", f"{speed:g}", "--progress-db", "off"))
+                demo_options=("--speed", f"{speed:g}", "--progress-db", "off", "--autopilot", autopilot))
             flights[pilot_input] = _flight(pilot_input, record, log)
     return flights
 
 
 def fly_lockstep(profile: str, task: str, seed: int, pilot_input: str, bundle, mode: str = "md-sc",
-                 limit_s: float = 300.0) -> Flight:
+                 limit_s: float = 300.0, autopilot: str = "px4") -> Flight:
     """One flight of ``profile`` through the sans-IO proxy core and co-pilot, in lockstep with the vehicle
     (``copilot.testing.lockstep``: deterministic). The session's clock starts when the pilot's task does,
     as ``copilot pilot --copilot-api`` starts it."""
     from copilot.testing.lockstep import fly_lockstep as fly
 
-    run = fly(profile, task, seed, pilot_input, mode=mode, bundle=bundle, limit_s=limit_s)
+    run = fly(profile, task, seed, pilot_input, mode=mode, bundle=bundle, limit_s=limit_s, autopilot=autopilot)
     flying = run.session
     return Flight(pilot_input, run.report.rmse, float(flying["alpha"].mean()) if len(flying) else 1.0, len(flying),
                   tuple(sorted(set(flying["input"]))), tuple(sorted(set(flying["vehicle_mode"].fillna("?")))))
