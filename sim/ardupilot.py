@@ -50,7 +50,7 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from copilot.mavlink import ardupilot_sticks as sticks
+from copilot.mavlink import ardupilot_sticks as ap_sticks
 from copilot.mavlink.framing import parse_frame
 from copilot.mavlink.params import VehicleParams
 from copilot.mavlink.rc_override import IGNORE, RELEASE, channel_value
@@ -124,10 +124,10 @@ class ArduCopter(Vehicle):
             "GUID_TIMEOUT": (3.0, False),
             "ATC_ANGLE_BOOST": (1, True),
         }
-        defaults = sticks.CopterSticks()
-        for axis, number in zip(sticks.AXES, range(1, 5)):
+        defaults = ap_sticks.CopterSticks()
+        for axis, number in zip(ap_sticks.AXES, range(1, 5)):
             channel = getattr(defaults, axis)
-            writable[sticks.RCMAP[axis]] = (number, True)
+            writable[ap_sticks.RCMAP[axis]] = (number, True)
             writable.update({f"RC{number}_MIN": (channel.min, True), f"RC{number}_MAX": (channel.max, True),
                              f"RC{number}_TRIM": (channel.trim, True), f"RC{number}_DZ": (channel.dead_zone, True),
                              f"RC{number}_REVERSED": (int(channel.reversed), True)})
@@ -149,7 +149,7 @@ class ArduCopter(Vehicle):
     def _manual_params(self):
         """The PX4 flavour's manual parameters, and ArduCopter's sticks; ValueError when they cannot be flown."""
         values = {name: param.value for name, param in self.params_table.items()}
-        self.copter_sticks = sticks.CopterSticks.from_params(values)
+        self.copter_sticks = ap_sticks.CopterSticks.from_params(values)
         if int(values["FS_THR_ENABLE"]) not in RADIO_FAILSAFE_ACTIONS or values["RC_FS_TIMEOUT"] <= 0.0:
             raise ValueError(f"need FS_THR_ENABLE in {sorted(RADIO_FAILSAFE_ACTIONS)} and RC_FS_TIMEOUT > 0")
         if values["RC_OVERRIDE_TIME"] <= 0.0:
@@ -276,8 +276,8 @@ class ArduCopter(Vehicle):
         if msg.z < 0:
             return self._drop("negative_throttle")  # "Copter doesn't do negative thrust"
         axes = {"roll": msg.y, "pitch": msg.x, "throttle": msg.z, "yaw": msg.r}
-        for axis, channel in zip(sticks.AXES, self.copter_sticks.channels):
-            self._overrides[channel.number] = (sticks.pwm_of_axis(axes[axis], channel, axis), now)
+        for axis, channel in zip(ap_sticks.AXES, self.copter_sticks.channels):
+            self._overrides[channel.number] = (ap_sticks.pwm_of_axis(axes[axis], channel, axis), now)
         self._took_sticks(now)
 
     def _on_rc_channels_override(self, msg, now, link) -> None:
@@ -295,13 +295,13 @@ class ArduCopter(Vehicle):
         pwm = self.stick_pwm()
         if pwm is not None:  # the PX4 reading of the same sticks, for POSHOLD
             s = self.copter_sticks
-            self.sticks = Sticks(roll=sticks.norm_in(pwm.roll, s.roll), pitch=-sticks.norm_in(pwm.pitch, s.pitch),
-                                 yaw=sticks.norm_in(pwm.yaw, s.yaw),
-                                 throttle=sticks.range_in(pwm.throttle, s.throttle) / 500.0 - 1.0)
+            self.sticks = Sticks(roll=ap_sticks.norm_in(pwm.roll, s.roll), pitch=-ap_sticks.norm_in(pwm.pitch, s.pitch),
+                                 yaw=ap_sticks.norm_in(pwm.yaw, s.yaw),
+                                 throttle=ap_sticks.range_in(pwm.throttle, s.throttle) / 500.0 - 1.0)
         if self.mode.is_manual:
             self.setpoints_accepted += 1
 
-    def stick_pwm(self) -> sticks.Pwm | None:
+    def stick_pwm(self) -> ap_sticks.Pwm | None:
         """The four sticks' PWM as the vehicle flies them now (None: a stick channel has no live override)."""
         timeout = self.params_table["RC_OVERRIDE_TIME"].value
         pwm = []
@@ -310,7 +310,7 @@ class ArduCopter(Vehicle):
             if value == 0 or self.time - at > timeout:
                 return None
             pwm.append(value)
-        return sticks.Pwm(*pwm)
+        return ap_sticks.Pwm(*pwm)
 
     def _manual_control_live(self) -> bool:
         """RC is there: every stick channel overridden, the last stick frame within RC_FS_TIMEOUT."""
@@ -339,21 +339,21 @@ class ArduCopter(Vehicle):
         if self._throttle_failed():
             raise _Rejected(mavlink.MAV_RESULT_DENIED, "Arm: Throttle below failsafe")
         pwm, s = self.stick_pwm(), self.copter_sticks
-        climb = sticks.decode_althold(pwm, s).last
-        if climb > 0.0 or (self.mode_number == 0 and sticks.range_in(pwm.throttle, s.throttle) > 0):
+        climb = ap_sticks.decode_althold(pwm, s).last
+        if climb > 0.0 or (self.mode_number == 0 and ap_sticks.range_in(pwm.throttle, s.throttle) > 0):
             raise _Rejected(mavlink.MAV_RESULT_DENIED, "Arm: Throttle too high")
 
     def _fly_sticks(self) -> np.ndarray:
         """STABILIZE and ALT_HOLD from the sticks' PWM (no live sticks: level, and no climb)."""
         s, p = self.copter_sticks, self.params
-        pwm = self.stick_pwm() or sticks.Pwm(s.roll.trim, s.pitch.trim, s.throttle.min, s.yaw.trim)
+        pwm = self.stick_pwm() or ap_sticks.Pwm(s.roll.trim, s.pitch.trim, s.throttle.min, s.yaw.trim)
         if self.mode_number == 0:
             self.climb_demand = None
-            roll, pitch, yaw_rate, thrust = sticks.decode_stabilize(pwm, s)
-            if self.landed and sticks.range_in(pwm.throttle, s.throttle) == 0:
+            roll, pitch, yaw_rate, thrust = ap_sticks.decode_stabilize(pwm, s)
+            if self.landed and ap_sticks.range_in(pwm.throttle, s.throttle) == 0:
                 return np.zeros(4)  # throttle zero on the ground: the motors idle
             return np.array([roll, pitch, yaw_rate, thrust * p.max_thrust])
-        roll, pitch, yaw_rate, climb = sticks.decode_althold(pwm, s)
+        roll, pitch, yaw_rate, climb = ap_sticks.decode_althold(pwm, s)
         self.climb_demand = climb
         return self._manual.hold_altitude(roll, pitch, yaw_rate, climb, (0.0, p.max_thrust), self.x, self.landed, p)
 
