@@ -156,8 +156,23 @@ def test_only_the_ground_station_and_a_frame_for_this_system_are_heard():
     b._run(b.core.receive("pilot", stranger.manual_control_encode(1, 0, 0, 500, 0, 0).pack(stranger), b.now))
     b.send(manual(b, z=-1))  # Copter doesn't do negative thrust: the core's guard drops it already
     b.step()
-    assert b.vehicle.counters["not_my_gcs"] == 1 and b.vehicle.stick_pwm() is None
-    assert b.core.guard_counts["pilot"]["axis_range"] == 1
+    raw = manual(b, z=500, target=0).pack(b.pilot)  # PX4 takes target 0; ArduCopter ignores it
+    out = b.core.receive("pilot", raw, b.now)
+    assert [t.data for t in out if getattr(t, "endpoint", None) == "vehicle"] == [raw]
+    b._run(out)
+    assert b.vehicle.counters["not_my_gcs"] == 1 and b.vehicle.counters["not_for_us"] == 1
+    assert b.vehicle.stick_pwm() is None and b.core.guard_counts["pilot"]["axis_range"] == 1
+
+
+def test_a_manual_control_for_target_zero_is_not_read_as_arducopter_ignores_it():
+    b = bench()
+    airborne(b, STABILIZE)
+    before = b.vehicle.counters["not_for_us"]
+    raw = manual(b, x=500, z=650, target=0).pack(b.pilot)
+    out = b.core.receive("pilot", raw, b.now)
+    assert [t.data for t in out if getattr(t, "endpoint", None) == "vehicle"] == [raw]
+    b._run(out)
+    assert b.core.fallback_counts == {"ignored_by_vehicle": 1} and b.vehicle.counters["not_for_us"] == before + 1
 
 
 @pytest.mark.parametrize("sticks", [manual, override], ids=["manual_control", "rc_override"])

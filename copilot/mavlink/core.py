@@ -143,7 +143,8 @@ class Fallback:
     reason: str  # "late", "busy", "raised: ...", "bad_command", "non_finite_pilot", "signed_no_key",
     # "rate_command" (a body-rate command: the co-pilot blends attitudes), "refused_mask" (one the vehicle refuses),
     # "passthrough: ..." (a vehicle the co-pilot cannot read), "guard: ..." (its encoding failed the guard),
-    # sticks: "no_stick_mapping", "no_stick_params", "bad_stick_params", "not_stick_mode", "invalid_axis"
+    # sticks: "no_stick_mapping", "no_stick_params", "bad_stick_params", "not_stick_mode", "invalid_axis",
+    # "unread_input", "ignored_by_vehicle"
     # (module docstring)
 
 

@@ -18,7 +18,8 @@ ALTCTL, ArduCopter's ALT_HOLD: ``"altitude"``) that the co-pilot blends as one.
 * ``ArduCopterSticks`` reads MANUAL_CONTROL and RC_CHANNELS_OVERRIDE in STABILIZE (0) and
   ALT_HOLD (2), through the RC channels ArduCopter maps them onto (``RCMAP_*``, ``RCn_*``). A
   stick channel the frame does not set (INT16_MAX in MANUAL_CONTROL, "ignore" or "release" in an
-  override) is not read: the vehicle flies the value it had, or none.
+  override) is not read: the vehicle flies the value it had, or none. Nor is a MANUAL_CONTROL
+  with target 0, which ArduCopter ignores.
 
 ``read`` gives (u, None) or (None, why not); ``write`` the frame's payload with u in it, every
 other field kept, or None when u asks for the sticks the pilot sent (then the pilot's bytes go).
@@ -32,7 +33,7 @@ import numpy as np
 
 from . import ardupilot_sticks as ap
 from .framing import Frame
-from .manual_control import INVALID, MANUAL_CONTROL, axes_payload, read_axes
+from .manual_control import INVALID, MANUAL_CONTROL, axes_payload, manual_target, read_axes
 from .rc_override import RC_CHANNELS_OVERRIDE, channel_value, channels_payload, read_channels
 from .state import main_mode_name
 from .sticks import (
@@ -138,6 +139,8 @@ class ArduCopterSticks:
             s = self.sticks(values)
         except ValueError:
             return None, "bad_stick_params"
+        if frame.msgid == MANUAL_CONTROL and manual_target(frame.payload) == 0:
+            return None, "ignored_by_vehicle"  # ArduCopter takes MANUAL_CONTROL for its own system id only
         pwm = _pwm(frame, s)
         if pwm is None:
             return None, "invalid_axis"
