@@ -68,7 +68,8 @@ def rendered(u_h: np.ndarray, hold: int, quantise: bool) -> np.ndarray:
     from sim.vehicle import Vehicle
 
     p = MultirotorParams()
-    values = {name: Vehicle(p)._param(name) for name in PARAM_NAMES}
+    table = Vehicle(p).params_table  # the built-in vehicle's own values, as it publishes them
+    values = {name: table[name].value for name in PARAM_NAMES}
     params, codec = StickParams.from_params(values), Px4Sticks(p.max_thrust)
     held = u_h[np.arange(len(u_h)) // hold * hold]
     if not quantise:

@@ -22,11 +22,11 @@ COPILOT = 191  # the co-pilot's own component: what it adds, it sends as itself
 
 
 # How often an expert on sticks is left alone, and that its frames at alpha 1 reach the vehicle byte for
-# byte (frame by frame, through the same proxy core), is judged in lockstep (tests/test_sticks_eval.py): in
-# real time the same flight (expert-1, seed 1, task C, 2x) was left alone in 59% to 97% of its ticks
-# (seven runs on a quiet machine, four commits, two of which decide alike in lockstep), always at
-# 0.09-0.10 m RMSE: its strafe and climb scores sit at the threshold, and the 25 Hz sticks' timing
-# against the vehicle's clock tips them either way.
+# byte (frame by frame, through the same proxy core), is judged in lockstep (tests/test_sticks_eval.py). In
+# real time the same flight (expert-1, seed 1, task C) is left alone in 58% to 98% of its ticks over sticks
+# (44% to 90% over attitude targets), at 2x and at 1x: its strafe dips under the threshold, and the
+# co-pilot's assistance then makes the pilot look less expert (bench/expert_alone.py; docs/hand-flying.md,
+# "An expert on sticks").
 
 
 def fly_by_hand(tmp_path, profile: str):
