@@ -44,7 +44,7 @@ def _value(rng: random.Random, ftype: str, count: int):
     return [one() for _ in range(count)] if count else one()
 
 
-_GUARDED = ("SET_ATTITUDE_TARGET", "MANUAL_CONTROL")
+_GUARDED = ("SET_ATTITUDE_TARGET", "MANUAL_CONTROL", "RC_CHANNELS_OVERRIDE")
 
 
 def random_frame(rng: random.Random, mav, targets: tuple[int, ...] = (0,), message: str | None = None) -> bytes:
@@ -52,8 +52,8 @@ def random_frame(rng: random.Random, mav, targets: tuple[int, ...] = (0,), messa
 
     A ``target_system`` field, where the message has one, is drawn from ``targets``;
     ``message`` (e.g. "SET_ATTITUDE_TARGET") fixes the type instead. The commands the guard
-    judges (SET_ATTITUDE_TARGET, MANUAL_CONTROL) come only when asked for, and then as commands
-    it passes as they are.
+    judges (SET_ATTITUDE_TARGET, MANUAL_CONTROL, RC_CHANNELS_OVERRIDE) come only when asked for,
+    and then as commands it passes as they are.
     """
     if message == "SET_ATTITUDE_TARGET":
         return valid_attitude_target(rng, mav, rng.choice(targets))
