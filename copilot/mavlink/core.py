@@ -107,6 +107,11 @@ PARAM_RETRY = 1.0  # s between the co-pilot's requests for the stick parameters 
 PARAM_WAIT = 2.0  # s after asking for the vehicle's parameters before their absence is announced
 
 
+def _target_system(frame: Frame) -> int:
+    """The system a command names (MANUAL_CONTROL's ``target`` has no component)."""
+    return manual_target(frame.payload) if frame.msgid == MANUAL_CONTROL else frame_target(frame)[0]
+
+
 class Transmit(NamedTuple):  # a tuple: made for every frame forwarded, so it must be cheap
     endpoint: str
     data: bytes
@@ -309,8 +314,7 @@ class ProxyCore:
         """A pilot's command to the vehicle whose state we track (not another system on its link)."""
         if endpoint not in self.pilots:
             return False
-        system = manual_target(frame.payload) if frame.msgid == MANUAL_CONTROL else frame_target(frame)[0]
-        return system in (0, self.state.sysid)
+        return _target_system(frame) in (0, self.state.sysid)
 
     def forget(self, endpoint: str, peer) -> None:
         """A stream peer went away (or a UDP peer expired): drop its half-read bytes."""
@@ -540,7 +544,7 @@ class ProxyCore:
         whatever its target component says.
         """
         if frame.msgid in _STICKS:
-            system = manual_target(frame.payload) if frame.msgid == MANUAL_CONTROL else frame_target(frame)[0]
+            system = _target_system(frame)
             return system in (0, self.state.sysid) or system in self.router.systems_behind(self.vehicle)
         system, component = frame_target(frame)
         if system in (0, self.state.sysid):
