@@ -23,8 +23,8 @@ BIN = "/venv-bin"  # a stand-in for the Makefile's venv: the steps run in this i
 
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
-    """Expert and novice runs of task A, one per pilot, and four of them flown assisted at both authorities
-    (a trained and a held-out pilot of each group), labelled by a short HSMM fit."""
+    """Expert and novice runs of task A, one per pilot, and four of them flown assisted (a trained and a
+    held-out pilot of each group), labelled by a short HSMM fit."""
     folder = tmp_path_factory.mktemp("skills-data")
     generate(GenerateConfig(out=folder, datasets=("expert", "novice"), tasks=("A",), runs=1, progress=False))
     generate_assisted(AssistedConfig(out=folder, tasks=("A",), runs=1, progress=False,
@@ -40,7 +40,7 @@ def test_quick_training_writes_a_bundle_that_loads(data, tmp_path, capsys):
     assert cli_main(["train", "all", "--quick", "--data", str(data), "--out", str(out), "--no-progress"]) == 0
     printed = capsys.readouterr().out
     assert "held-out pilots: expert-6, novice-6" in printed and "AUC" in printed
-    assert "assisted, for the discriminators: 4 runs (held out: 4)" in printed
+    assert "assisted, for the discriminators: 2 runs (held out: 2)" in printed
     bundle = load_bundle(out / "bundle")
     assert sorted(bundle.expert) == ["A"] and bundle.manifest["training"]["holdout"] == ["expert-6", "novice-6"]
     assert bundle.classify(np.zeros((10, 16)) + 1e-3).sum() == pytest.approx(1.0)

@@ -13,8 +13,8 @@ def register(sub) -> None:
         help="fly the synthetic pilots on tasks A-C and write expert/novice/progressive/uneven/assisted Parquet files",
         description="Fly every pilot profile of each dataset on the tasks in closed loop (batched) and "
         "write <out>/<dataset>.parquet (schema: trainer/datasets.py). Prints tracking-error sanity tables. "
-        "`assisted` flies the expert and novice pilots through the co-pilot at each fixed authority below 1 "
-        "(trainer/assisted.py): the discriminators learn from it how an assisted expert looks.",
+        "`assisted` flies the expert and novice pilots through the co-pilot, its authority stepping at random "
+        "between its levels (trainer/assisted.py): the discriminators learn from it how an assisted expert looks.",
     )
     generate.add_argument("--out", default="data", help="output folder (default: data/)")
     generate.add_argument("--seed", type=int, default=0, help="seed of the pilots' noise (default: %(default)s)")
@@ -27,7 +27,7 @@ def register(sub) -> None:
                           help="which tasks each pilot flies (default: A B C)")
     generate.add_argument("--runs", type=count, default=None,
                           help="runs per pilot per task for every dataset (default: the paper's, 10; uneven 6; "
-                          "assisted 2 per authority)")
+                          "assisted 4)")
     generate.add_argument("--bundle", default=None,
                           help="the model bundle whose co-pilot flies the assisted set (default: the shipped one)")
     generate.add_argument("--no-progress", action="store_true", help="hide the progress bar")
