@@ -124,10 +124,10 @@ def test_a_process_pool_and_a_local_ray_fly_what_one_process_flies(tmp_path, alo
 
 @pytest.mark.slow
 def test_one_run_over_mavlink_flies_like_the_offline_rollout():
-    """copilot demo + copilot pilot over real UDP, in real time (~80 s), against the offline rollout."""
+    """copilot demo + copilot pilot over real UDP, in real time at 2x (~60 s), against the offline rollout."""
     from trainer.eval_mavlink import compare_over_mavlink
 
-    comparison = compare_over_mavlink("uneven-3", "A", runs=4)  # weak at hover: the co-pilot assists
+    comparison = compare_over_mavlink("uneven-3", "A", runs=4, speed=2.0)  # weak at hover: the co-pilot assists
     print("\n" + comparison.table())
     assert set(comparison.rows) == {"hover", "strafe"}
     assert comparison.ok

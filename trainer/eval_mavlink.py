@@ -124,13 +124,16 @@ def fly_through_demo(profile: str, task: str, folder: Path, timeout: float, pilo
 
 
 def compare_over_mavlink(profile: str = "uneven-3", task_name: str = "A", runs: int = 5, bundle=None,
-                         timeout: float = 240.0) -> Comparison:
-    """Fly ``profile`` on ``task_name`` over MAVLink and offline ``runs`` times; compare per sub-skill."""
+                         timeout: float = 240.0, speed: float = 1.0) -> Comparison:
+    """Fly ``profile`` on ``task_name`` over MAVLink (``copilot demo --speed speed``) and offline ``runs``
+    times; compare per sub-skill."""
     from copilot.skills.bundle import load_bundle
 
     task = get_task(task_name)
     with tempfile.TemporaryDirectory() as folder:
-        table = pq.read_table(fly_through_demo(profile, task_name, Path(folder), timeout)[0]).to_pydict()
+        demo = ("--speed", str(speed)) + (("--bundle", str(bundle)) if bundle is not None else ())
+        record = fly_through_demo(profile, task_name, Path(folder), timeout, demo_options=demo)[0]
+        table = pq.read_table(record).to_pydict()
     k = np.array([v if v is not None else -1 for v in table["k"]])
     flying = k >= 0
     state = np.column_stack([np.array(table[c], dtype=float)[flying] for c in STATE])
