@@ -42,17 +42,15 @@ docs: $(STAMP)
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
 
 # The offline pipeline from nothing: data -> HSMM labels -> bundle -> evaluation, into
-# runs/reproduce/ (never over the shipped bundle). The assisted set is flown by the shipped
-# bundle's co-pilot (its MPC tracks that bundle's expert distributions). QUICK=1: the same chain,
-# small (a few minutes): task A once per pilot, no assisted set, a short HSMM fit, and the
-# trainer's and the evaluation's --quick.
+# runs/reproduce/ (never over the shipped bundle). QUICK=1: the same chain, small (a few minutes):
+# task A once per pilot, a short HSMM fit, and the trainer's and the evaluation's --quick.
 REPRODUCE ?= runs/reproduce
 ifeq ($(QUICK),1)
 DATA_SIZE := --datasets expert novice --tasks A --runs 1
 HSMM_SIZE := --datasets expert novice --chains 1 --max-states 10 --min-sweeps 5 --max-sweeps 5
 STEP_SIZE := --quick
 else
-HSMM_SIZE := --datasets expert novice progressive uneven assisted
+HSMM_SIZE := --datasets expert novice progressive uneven
 endif
 
 reproduce: $(STAMP)

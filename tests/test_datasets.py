@@ -11,7 +11,6 @@ from sim.dynamics import DT, MultirotorParams, step
 from sim.profile_files import profile_sets
 from copilot.cli import shared as cli
 from sim.tasks import SUBSKILLS, TASK_NAMES, get_task
-from trainer.assisted import ASSISTED
 from trainer.datasets import (
     CONTROL_COLUMNS,
     DATASETS,
@@ -30,7 +29,7 @@ from trainer.datasets import (
 )
 
 def test_the_cli_offers_exactly_the_datasets_and_tasks_there_are():
-    assert cli.DATASETS == (*DATASETS, ASSISTED) and cli.TASKS == TASK_NAMES
+    assert cli.DATASETS == DATASETS and cli.TASKS == TASK_NAMES
 
 
 SCHEMA = ID_COLUMNS + STATE_COLUMNS + CONTROL_COLUMNS + REFERENCE_COLUMNS + (TRUTH_COLUMN,)

@@ -12,7 +12,6 @@ import pytest
 
 from copilot.cli import main as cli_main
 from copilot.skills.bundle import load_bundle
-from trainer.assisted import AssistedConfig, generate_assisted
 from trainer.datasets import GenerateConfig, generate
 from trainer.labels import DEFAULT_HSMM, LabelConfig, label_datasets
 from trainer.skill_data import DataError, load_labelled, split_by_pilot
@@ -23,15 +22,11 @@ BIN = "/venv-bin"  # a stand-in for the Makefile's venv: the steps run in this i
 
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
-    """Expert and novice runs of task A, one per pilot, and four of them flown assisted (a trained and a
-    held-out pilot of each group), labelled by a short HSMM fit."""
+    """Expert and novice runs of task A, one per pilot, labelled by a short HSMM fit."""
     folder = tmp_path_factory.mktemp("skills-data")
     generate(GenerateConfig(out=folder, datasets=("expert", "novice"), tasks=("A",), runs=1, progress=False))
-    generate_assisted(AssistedConfig(out=folder, tasks=("A",), runs=1, progress=False,
-                                     pilots=("expert-1", "expert-6", "novice-1", "novice-6")))
     hsmm = dataclasses.replace(DEFAULT_HSMM, max_states=10, min_sweeps=5, max_sweeps=5)
-    label_datasets(LabelConfig(data=folder, datasets=("expert", "novice", "assisted"), chains=1, hsmm=hsmm,
-                               progress=False, trace_every=0, figure=False))
+    label_datasets(LabelConfig(data=folder, chains=1, hsmm=hsmm, progress=False, trace_every=0, figure=False))
     return folder
 
 
@@ -40,13 +35,11 @@ def test_quick_training_writes_a_bundle_that_loads(data, tmp_path, capsys):
     assert cli_main(["train", "all", "--quick", "--data", str(data), "--out", str(out), "--no-progress"]) == 0
     printed = capsys.readouterr().out
     assert "held-out pilots: expert-6, novice-6" in printed and "AUC" in printed
-    assert "assisted, for the discriminators: 2 runs (held out: 2)" in printed
     bundle = load_bundle(out / "bundle")
     assert sorted(bundle.expert) == ["A"] and bundle.manifest["training"]["holdout"] == ["expert-6", "novice-6"]
     assert bundle.classify(np.zeros((10, 16)) + 1e-3).sum() == pytest.approx(1.0)
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["discriminators"]) == {"conditional", "unconditioned", "reference"}
-    assert all(set(r["holdout_assisted"]) == set(r["holdout"]) for r in metrics["discriminators"].values())
     for name in ("classifier", "discriminator_conditional", "discriminator_unconditioned", "discriminator_reference"):
         rows = json.loads((out / f"{name}.json").read_text())
         assert len(rows) == 3 and all(k.startswith(("epoch", "losses/", "metrics/")) for k in rows[0])
@@ -55,10 +48,10 @@ def test_quick_training_writes_a_bundle_that_loads(data, tmp_path, capsys):
 
 
 def test_the_held_out_pilots_never_reach_training(data):
-    for runs in (load_labelled(data, "expert") + load_labelled(data, "novice"), load_labelled(data, "assisted")):
-        train, held = split_by_pilot(runs, ("expert-6", "novice-6"))
-        assert {r.pilot for r in held} == {"expert-6", "novice-6"}
-        assert not {r.pilot for r in train} & {r.pilot for r in held}
+    runs = load_labelled(data, "expert") + load_labelled(data, "novice")
+    train, held = split_by_pilot(runs, ("expert-6", "novice-6"))
+    assert {r.pilot for r in held} == {"expert-6", "novice-6"}
+    assert not {r.pilot for r in train} & {r.pilot for r in held}
 
 
 def test_missing_labels_are_a_clear_error(tmp_path, capsys):

@@ -89,8 +89,6 @@ __all__ = [
     "RunError",
     "RunIds",
     "generate",
-    "dataset_metadata",
-    "write_dataset",
     "fly",
     "load_dataset",
     "load_runs",
@@ -243,46 +241,33 @@ def generate(config: GenerateConfig) -> dict[str, tuple[Path, list[RunError]]]:
     if config.runs is not None and config.runs < 1:
         raise ValueError(f"runs must be at least 1, got {config.runs}")
     tasks = [get_task(name) for name in config.tasks]
+    config.out.mkdir(parents=True, exist_ok=True)
     plans = {name: _runs_plan(sets[name], name, config.runs) for name in config.datasets}
     total = sum(len(task) for task in tasks) * len(plans)
     results = {}
     with tqdm(total=total, unit="tick", desc="flying", disable=not config.progress) as progress:
         for name, (profiles, repeats) in plans.items():
-            def flights(name=name, profiles=profiles, repeats=repeats):
+            metadata = {
+                "schema_version": SCHEMA_VERSION, "dataset": name, "seed": config.seed, "dt": DT,
+                "subskills": list(SUBSKILLS), "tasks": [t.name for t in tasks],
+                "profiles": [p.as_dict() for p in sets[name]],
+            }
+            schema = _schema(metadata)
+            path = config.out / f"{name}.parquet"
+            errors: list[RunError] = []
+            partial = path.with_suffix(".parquet.partial")  # renamed once complete: never a torn file
+            with pq.ParquetWriter(partial, schema, compression="zstd") as writer:
                 for task in tasks:
                     progress.set_postfix_str(f"{name} {task.name}")
                     rng = np.random.default_rng([config.seed, _stream(name), TASK_NAMES.index(task.name)])
-                    yield fly(profiles, repeats, task, rng, config.params, progress)
-
-            metadata = dataset_metadata(name, config.seed, tasks, sets[name])
-            results[name] = write_dataset(config.out / f"{name}.parquet", metadata, flights())
+                    flight = fly(profiles, repeats, task, rng, config.params, progress)
+                    columns = _columns(flight, first_run=len(errors))
+                    errors += tracking_errors(columns)
+                    writer.write_table(_to_table(columns, schema))
+            partial.replace(path)
+            log.info("wrote %s: %d runs", path, len(errors))
+            results[name] = (path, errors)
     return results
-
-
-def dataset_metadata(name: str, seed: int, tasks: Sequence[Task], profiles: Sequence[PilotProfile], **extra) -> dict:
-    """The file's ``copilot`` metadata: schema version, seed, tick, sub-skills, tasks, profiles (and ``extra``)."""
-    return {"schema_version": SCHEMA_VERSION, "dataset": name, "seed": seed, "dt": DT,
-            "subskills": list(SUBSKILLS), "tasks": [t.name for t in tasks],
-            "profiles": [p.as_dict() for p in profiles], **extra}
-
-
-def write_dataset(path: Path, metadata: dict, flights: Iterable[Flight]) -> tuple[Path, list[RunError]]:
-    """Write ``flights`` (one per task) as one dataset file; returns its path and per-run tracking errors.
-
-    Written as ``.parquet.partial`` and renamed once complete: a file that exists is whole.
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    schema = _schema(metadata)
-    errors: list[RunError] = []
-    partial = path.with_suffix(".parquet.partial")
-    with pq.ParquetWriter(partial, schema, compression="zstd") as writer:
-        for flight in flights:
-            columns = _columns(flight, first_run=len(errors))
-            errors += tracking_errors(columns)
-            writer.write_table(_to_table(columns, schema))
-    partial.replace(path)
-    log.info("wrote %s: %d runs", path, len(errors))
-    return path, errors
 
 
 def read_metadata(path: str | Path) -> dict:

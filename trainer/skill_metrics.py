@@ -155,13 +155,9 @@ def uneven_scores(bundle: Bundle, kind: str, runs: Sequence[LabelledRun], stride
 
 
 def discriminator_report(bundle: Bundle, kind: str, holdout: dict[str, np.ndarray],
-                         progressive: Sequence[LabelledRun], uneven: Sequence[LabelledRun], stride: int,
-                         holdout_assisted: dict[str, np.ndarray] | None = None) -> dict:
-    """Every figure of discriminator ``kind``: held-out pilots (also flown assisted, if given), then
-    progressive and uneven (if given)."""
+                         progressive: Sequence[LabelledRun], uneven: Sequence[LabelledRun], stride: int) -> dict:
+    """Every figure of discriminator ``kind``: held-out pilots, then progressive and uneven (if given)."""
     report = {"holdout": holdout_scores(bundle, kind, holdout)}
-    if holdout_assisted is not None:
-        report["holdout_assisted"] = holdout_scores(bundle, kind, holdout_assisted)
     if progressive:
         report["progressive"] = progressive_scores(bundle, kind, progressive, stride)
     if uneven:

@@ -42,12 +42,6 @@ def _discriminators(reports: dict) -> list[str]:
                 r.get("expert_wrong_subskill_mean", 0.0) < 0.3)
             cells.append(f"{r['auc']:.3f} {r['expert_mean']:.2f} {r['novice_mean']:.2f} {wrong} {_mark(ok):>4}")
         lines.append(f"  {s:<15}" + "".join(f"{c:>30}" for c in cells))
-    if all("holdout_assisted" in reports[k] for k in kinds):
-        lines.append("  the same pilots flown with the co-pilot at alpha 0.5 and 0.1: AUC / expert mean / novice mean")
-        for s in SUBSKILLS:
-            lines.append(f"  {s:<15}" + "".join(
-                f"{r['auc']:>20.3f} {r['expert_mean']:.2f} {r['novice_mean']:.2f}"
-                for r in (reports[k]["holdout_assisted"][s] for k in kinds)))
     if all("progressive" in reports[k] for k in kinds):
         lines.append("progressive pilots: Spearman of mean score against level per task (target >= 0.9)")
         for task in reports[kinds[0]]["progressive"]:

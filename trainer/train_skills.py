@@ -9,11 +9,6 @@ Held out of all training: ``holdout`` pilots (default: the last expert and the l
 profile of the datasets). The progressive and uneven datasets, when their files and labels
 are present, are scored but never trained or tuned on.
 
-The discriminators also learn from the ``assisted`` set when it is there (``trainer/assisted.py``:
-the same expert and novice pilots flown with the co-pilot in the loop), so that an expert the
-co-pilot is helping still scores as one; its held-out pilots' runs are scored apart
-(``holdout_assisted``). The normalisation and the classifier stay on the unassisted flights.
-
 The run folder (``out``) gets ``<model>.csv/.json`` (per-epoch ``losses/...`` and
 ``metrics/...``), ``<model>_losses.png``, ``confusion.png``, ``metrics.json`` and
 ``config.json``; ``all`` writes the bundle to ``bundle`` (default ``<out>/bundle``).
@@ -33,7 +28,6 @@ import torch
 from copilot.conventions import SUBSKILLS, WINDOW
 from copilot.skills.bundle import DISCRIMINATORS, Bundle, save_bundle
 from copilot.skills.features import Normaliser
-from trainer.assisted import ASSISTED
 from trainer.expert_distributions import expert_distributions
 from trainer.run_log import RunLog
 from trainer.skill_data import DataError, default_holdout, load_labelled, split_by_pilot, stack
@@ -123,10 +117,8 @@ def train(config: SkillsConfig, part: str = "all") -> dict:
         raise DataError(f"hold out at least one expert and one novice pilot and train on the rest; got {holdout}")
     train_ticks = stack(train_runs)
     features, errors = Normaliser.fit(train_ticks["xu"]), Normaliser.fit(train_ticks["error"])
-    assisted_train, assisted_held = split_by_pilot(_optional(config, ASSISTED), holdout)
     print(f"data: {len(train_runs)} training runs ({len(train_ticks['label'])} ticks) of "
           f"{len({r.pilot for r in train_runs})} pilots; held out {', '.join(holdout)} ({len(held_runs)} runs); "
-          f"assisted, for the discriminators: {len(assisted_train)} runs (held out: {len(assisted_held)}); "
           f"evaluation only: {len(progressive)} progressive, {len(uneven)} uneven runs")
     config.out.mkdir(parents=True, exist_ok=True)
     stub = {"window": WINDOW, "subskills": list(SUBSKILLS)}  # what evaluation reads of a manifest
@@ -149,20 +141,17 @@ def train(config: SkillsConfig, part: str = "all") -> dict:
     # --- the discriminators
     if part in ("discriminator", "all"):
         held_ticks = stack(held_runs, config.eval_stride)
-        judged_ticks = stack(train_runs + assisted_train) if assisted_train else train_ticks
         for kind in DISCRIMINATORS:
             log = RunLog(config.out, f"discriminator_{kind}")
             normalised = {name: {"inputs": model_inputs(kind, features(t["xu"]), errors(t["error"])),
                                  "label": t["label"], "expert": t["expert"]}
-                          for name, t in (("train", judged_ticks), ("held", held_ticks))}
+                          for name, t in (("train", train_ticks), ("held", held_ticks))}
             discriminators[kind] = train_discriminator(kind, config.discriminator, normalised["train"],
                                                        normalised["held"], log, rng, device, config.progress)
             log.write()
         bundle = Bundle.from_modules(stub, classifier, discriminators, features, errors, {})
-        held_assisted = stack(assisted_held, config.eval_stride) if assisted_held else None
         metrics["discriminators"] = {kind: discriminator_report(bundle, kind, held_ticks, progressive, uneven,
-                                                                config.eval_stride, held_assisted)
-                                     for kind in DISCRIMINATORS}
+                                                                config.eval_stride) for kind in DISCRIMINATORS}
 
     # --- the expert distributions and the bundle
     metrics["train_seconds"] = time.perf_counter() - started

@@ -10,11 +10,9 @@ def register(sub) -> None:
     actions = parser.add_subparsers(dest="data_command", required=True, metavar="ACTION")
     generate = actions.add_parser(
         "generate",
-        help="fly the synthetic pilots on tasks A-C and write expert/novice/progressive/uneven/assisted Parquet files",
+        help="fly the synthetic pilots on tasks A-C and write expert/novice/progressive/uneven Parquet files",
         description="Fly every pilot profile of each dataset on the tasks in closed loop (batched) and "
-        "write <out>/<dataset>.parquet (schema: trainer/datasets.py). Prints tracking-error sanity tables. "
-        "`assisted` flies the expert and novice pilots through the co-pilot, its authority stepping at random "
-        "between its levels (trainer/assisted.py): the discriminators learn from it how an assisted expert looks.",
+        "write <out>/<dataset>.parquet (schema: trainer/datasets.py). Prints tracking-error sanity tables.",
     )
     generate.add_argument("--out", default="data", help="output folder (default: data/)")
     generate.add_argument("--seed", type=int, default=0, help="seed of the pilots' noise (default: %(default)s)")
@@ -26,10 +24,7 @@ def register(sub) -> None:
     generate.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS,
                           help="which tasks each pilot flies (default: A B C)")
     generate.add_argument("--runs", type=count, default=None,
-                          help="runs per pilot per task for every dataset (default: the paper's, 10; uneven 6; "
-                          "assisted 4)")
-    generate.add_argument("--bundle", default=None,
-                          help="the model bundle whose co-pilot flies the assisted set (default: the shipped one)")
+                          help="runs per pilot per task for every dataset (default: the paper's, 10; uneven 6)")
     generate.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     generate.set_defaults(func=_data_generate)
     plot = actions.add_parser("plot-tasks", help="draw tasks A-C in 3D, coloured by designed sub-skill (paper Fig. 2)")
@@ -55,30 +50,21 @@ def _data_generate(args) -> int:
 
     from trainer.datasets import GenerateConfig, format_against_paper, format_errors, generate
 
-    from trainer.assisted import ASSISTED, AssistedConfig, generate_assisted
-
     extra = args.profiles or ()
     datasets = args.datasets or list(DATASETS) + [g for g in dict.fromkeys(p.group for p in extra) if g not in DATASETS]
-    flown = [name for name in datasets if name != ASSISTED]
     config = GenerateConfig(
-        out=Path(args.out), seed=args.seed, datasets=tuple(flown), tasks=tuple(args.tasks),
+        out=Path(args.out), seed=args.seed, datasets=tuple(datasets), tasks=tuple(args.tasks),
         runs=args.runs, progress=not args.no_progress, profiles=tuple(extra),
     )
     start = time.perf_counter()
     try:
-        results = generate(config) if flown else {}
-        if ASSISTED in datasets:
-            path, errors, alphas = generate_assisted(AssistedConfig(
-                out=Path(args.out), bundle=Path(args.bundle) if args.bundle else None, seed=args.seed,
-                tasks=tuple(args.tasks), runs=args.runs or AssistedConfig.runs, profiles=tuple(extra),
-                progress=not args.no_progress))
-            results[ASSISTED] = (path, errors)
-    except (ValueError, FileNotFoundError) as error:
+        results = generate(config)
+    except ValueError as error:
         return fail("copilot data generate", error)
     elapsed = time.perf_counter() - start
     for name, (path, errors) in results.items():
         print(f"\n{name}: {len(errors)} runs -> {path}   position RMSE, m, mean (std) over runs")
-        print(format_errors(errors, by="group" if name in ("expert", "novice", ASSISTED) else "pilot"))
+        print(format_errors(errors, by="group" if name in ("expert", "novice") else "pilot"))
         if name == "uneven":
             print("\nuneven pilots pooled (as paper Table 2 pools them), no assistance:")
             print(format_against_paper(errors))

@@ -9,9 +9,9 @@ from copilot.conventions import TASKS
 
 __all__ = ["DATASETS", "TASKS", "count", "fail", "lat_lon_alt", "link", "positive", "profiles_option", "system_id"]
 
-# trainer.datasets.DATASETS and trainer.assisted.ASSISTED, spelled out so `copilot --help` imports
-# neither pyarrow nor numpy; tests/test_datasets.py checks that they and sim.tasks.TASK_NAMES agree with ours.
-DATASETS = ("expert", "novice", "progressive", "uneven", "assisted")
+# trainer.datasets.DATASETS, spelled out so `copilot --help` imports neither pyarrow nor numpy;
+# tests/test_datasets.py checks that it and sim.tasks.TASK_NAMES agree with ours.
+DATASETS = ("expert", "novice", "progressive", "uneven")
 
 
 def fail(command: str, error) -> int:
