@@ -70,11 +70,11 @@ def rendered(u_h: np.ndarray, hold: int, quantise: bool) -> np.ndarray:
     p = MultirotorParams()
     table = Vehicle(p).params_table  # the built-in vehicle's own values, as it publishes them
     values = {name: table[name].value for name in PARAM_NAMES}
-    params, codec = StickParams.from_params(values), Px4Sticks(p.max_thrust)
+    params, codec = StickParams.from_params(values), Px4Sticks()
     held = u_h[np.arange(len(u_h)) // hold * hold]
     if not quantise:
         return held
-    return np.array([codec.decode(joystick_axes(u, params, p.max_thrust), values, "stabilized") for u in held])
+    return np.array([codec.decode(joystick_axes(u, params, p.max_thrust), values, "stabilized", p.max_thrust) for u in held])
 
 
 def signal_effect(session, bundle) -> None:
