@@ -13,11 +13,18 @@ command rendered as the stick wire would carry it (quantised to QGroundControl's
 decoded with the vehicle's parameters; held for two ticks, as the co-pilot's 50 Hz hold presents a
 25 Hz stream; both; held four ticks, a 12.5 Hz stream): the stick signal's own effect on D.
 
+``--sweep`` instead flies experts 1-6 x seeds 0-2 on the task under md-sc twice: through the
+MAVLink path in lockstep (sticks, as above) and through the evaluation's offline rollout
+(``trainer.eval_campaign.fly_jobs``, run r for seed r: the same profile, another noise draw), and
+prints each flight's share at alpha 1: how far the evaluated path and the shipped one agree on
+leaving an expert alone. ``--bundle`` flies another bundle (e.g. one trained on other data).
+
 ``--real-time N`` also flies ``copilot pilot`` through ``copilot demo``'s service over UDP on
 127.0.0.1, N times per input and ``--speed``, with the session ``make demo`` arms, and prints each
 flight's share at alpha 1 and whether every frame flown at alpha 1 reached the vehicle byte for byte.
 
     .venv/bin/python bench/expert_alone.py [--profile expert-1] [--task C] [--seed 1] [--real-time 3 --speed 2 1]
+    .venv/bin/python bench/expert_alone.py --sweep [--bundle FOLDER]      # ~6 min
 """
 
 from __future__ import annotations
@@ -112,6 +119,32 @@ def lockstep(args) -> None:
     signal_effect(flown["attitude", "nsc"], bundle)
 
 
+def sweep(args) -> None:
+    import torch
+
+    from copilot.skills.bundle import load_bundle
+    from copilot.testing import fly_lockstep
+    from sim.profile_files import get_profile
+    from trainer.eval_campaign import Job, fly_jobs
+
+    torch.set_num_threads(1)
+    bundle = load_bundle(args.bundle)
+    experts, seeds = [f"expert-{i}" for i in range(1, 7)], (0, 1, 2)
+    offline = fly_jobs([Job("expert", get_profile(e), args.task, seed, ("md-sc",)) for e in experts for seed in seeds],
+                       bundle)
+    print(f"task {args.task}, md-sc, {args.bundle or 'the shipped bundle'}: % of the session's ticks at alpha 1")
+    print("| pilot | seed | MAVLink path, lockstep, sticks | offline rollout (evaluation) |")
+    print("|---|---|---|---|")
+    online_all, offline_all = [], []
+    for (expert, seed), record in zip(((e, s) for e in experts for s in seeds), offline):
+        online = share_alone(fly_lockstep(expert, args.task, seed, "manual", "md-sc", bundle).session)
+        online_all.append(online)
+        offline_all.append(100.0 * float((record.alpha == 1.0).mean()))
+        print(f"| {expert} | {seed} | {online:.1f} | {offline_all[-1]:.1f} |", flush=True)
+    print(f"| mean (min) | | {np.mean(online_all):.1f} ({min(online_all):.1f}) | "
+          f"{np.mean(offline_all):.1f} ({min(offline_all):.1f}) |")
+
+
 def real_time(args) -> None:
     from copilot.testing import assert_byte_identical
     from copilot.testing.service import CopilotService, ServiceOptions
@@ -154,7 +187,13 @@ def main() -> None:
                         help="also fly N times per input and speed over UDP in real time (default: 0, lockstep only)")
     parser.add_argument("--speed", type=float, nargs="+", default=[2.0],
                         help="the simulator's speed(s) for --real-time (default: 2, as tests/test_hand_flying.py)")
+    parser.add_argument("--sweep", action="store_true",
+                        help="experts 1-6 x seeds 0-2: the MAVLink path in lockstep against the offline rollout")
+    parser.add_argument("--bundle", default=None, help="model bundle folder for --sweep (default: the shipped one)")
     args = parser.parse_args()
+    if args.sweep:
+        sweep(args)
+        return
     lockstep(args)
     if args.real_time:
         real_time(args)
