@@ -13,10 +13,9 @@ is another draw (its session has its own generator and flies a takeoff first), a
 the window already holds the takeoff when the clock starts while offline it starts empty
 (alpha 1 for its first second, the scores still warming), so the comparison is loose:
 each MAVLink figure must lie within ``TOLERANCE`` of the offline mean, a share of that mean
-plus an absolute floor. Measured (uneven-3, task A, 4 offline seeds): hover RMSE 1.11 m over
-MAVLink against 1.69 +- 0.04 m offline, mean alpha 0.20 against 0.41 +- 0.11; strafe 0.14
-against 0.39 +- 0.15 m, alpha 0.65 against 0.69: the same assistance pattern, the online run
-assisted from its first tick.
+plus an absolute floor. Measured (uneven-3, task A, 4 offline seeds, at 2x; docs/evaluation.md):
+hover RMSE 0.18 m over MAVLink against 0.31 +- 0.06 m offline, mean alpha 0.35 against
+0.40 +- 0.07; strafe 0.11 against 0.10 +- 0.01 m, alpha 0.63 against 0.80 +- 0.02.
 """
 
 from __future__ import annotations
