@@ -17,7 +17,9 @@ decoded with the vehicle's parameters; held for two ticks, as the co-pilot's 50 
 MAVLink path in lockstep (sticks, as above) and through the evaluation's offline rollout
 (``trainer.eval_campaign.fly_jobs``, run r for seed r: the same profile, another noise draw), and
 prints each flight's share at alpha 1: how far the evaluated path and the shipped one agree on
-leaving an expert alone. ``--bundle`` flies another bundle (e.g. one trained on other data).
+leaving an expert alone. The offline experts fly again reacting ``--extra-delay`` later (one and
+two ticks by default), as if their loop had the MAVLink path's latency. ``--bundle`` flies
+another bundle (e.g. one trained on other data).
 
 ``--real-time N`` also flies ``copilot pilot`` through ``copilot demo``'s service over UDP on
 127.0.0.1, N times per input and ``--speed``, with the session ``make demo`` arms, and prints each
@@ -119,6 +121,13 @@ def lockstep(args) -> None:
     signal_effect(flown["attitude", "nsc"], bundle)
 
 
+def slower(profile, extra_s: float):
+    """``profile`` reacting ``extra_s`` later in every sub-skill: a loop with that much more latency."""
+    from dataclasses import replace
+
+    return replace(profile, handling=tuple(replace(h, delay=h.delay + extra_s) for h in profile.handling))
+
+
 def sweep(args) -> None:
     import torch
 
@@ -129,20 +138,23 @@ def sweep(args) -> None:
 
     torch.set_num_threads(1)
     bundle = load_bundle(args.bundle)
-    experts, seeds = [f"expert-{i}" for i in range(1, 7)], (0, 1, 2)
-    offline = fly_jobs([Job("expert", get_profile(e), args.task, seed, ("md-sc",)) for e in experts for seed in seeds],
-                       bundle)
+    experts, seeds, extras = [f"expert-{i}" for i in range(1, 7)], (0, 1, 2), (0.0, *args.extra_delay)
+    offline = {extra: fly_jobs([Job("expert", slower(get_profile(e), extra), args.task, seed, ("md-sc",))
+                                for e in experts for seed in seeds], bundle) for extra in extras}
     print(f"task {args.task}, md-sc, {args.bundle or 'the shipped bundle'}: % of the session's ticks at alpha 1")
-    print("| pilot | seed | MAVLink path, lockstep, sticks | offline rollout (evaluation) |")
-    print("|---|---|---|---|")
-    online_all, offline_all = [], []
-    for (expert, seed), record in zip(((e, s) for e in experts for s in seeds), offline):
+    print("| pilot | seed | MAVLink path, lockstep, sticks | offline rollout (evaluation) | "
+          + " | ".join(f"offline, reacting {1000 * e:.0f} ms later" for e in extras[1:]) + " |")
+    print("|---|---|---|---|" + "---|" * len(extras[1:]))
+    online_all, offline_all = [], {e: [] for e in extras}
+    for i, (expert, seed) in enumerate((e, s) for e in experts for s in seeds):
         online = share_alone(fly_lockstep(expert, args.task, seed, "manual", "md-sc", bundle).session)
         online_all.append(online)
-        offline_all.append(100.0 * float((record.alpha == 1.0).mean()))
-        print(f"| {expert} | {seed} | {online:.1f} | {offline_all[-1]:.1f} |", flush=True)
+        for extra in extras:
+            offline_all[extra].append(100.0 * float((offline[extra][i].alpha == 1.0).mean()))
+        print(f"| {expert} | {seed} | {online:.1f} | " + " | ".join(f"{offline_all[e][-1]:.1f}" for e in extras) + " |",
+              flush=True)
     print(f"| mean (min) | | {np.mean(online_all):.1f} ({min(online_all):.1f}) | "
-          f"{np.mean(offline_all):.1f} ({min(offline_all):.1f}) |")
+          + " | ".join(f"{np.mean(v):.1f} ({min(v):.1f})" for v in offline_all.values()) + " |")
 
 
 def real_time(args) -> None:
@@ -190,6 +202,9 @@ def main() -> None:
     parser.add_argument("--sweep", action="store_true",
                         help="experts 1-6 x seeds 0-2: the MAVLink path in lockstep against the offline rollout")
     parser.add_argument("--bundle", default=None, help="model bundle folder for --sweep (default: the shipped one)")
+    parser.add_argument("--extra-delay", type=float, nargs="*", default=[0.02, 0.04], metavar="S",
+                        help="--sweep also flies the offline experts reacting S later (default: 0.02 0.04, "
+                        "one and two ticks: the MAVLink loop's latency)")
     args = parser.parse_args()
     if args.sweep:
         sweep(args)
