@@ -26,7 +26,7 @@ another bundle (e.g. one trained on other data).
 flight's share at alpha 1 and whether every frame flown at alpha 1 reached the vehicle byte for byte.
 
     .venv/bin/python bench/expert_alone.py [--profile expert-1] [--task C] [--seed 1] [--real-time 3 --speed 2 1]
-    .venv/bin/python bench/expert_alone.py --sweep [--bundle FOLDER]      # ~6 min
+    .venv/bin/python bench/expert_alone.py --sweep [--bundle FOLDER]      # ~2 min
 """
 
 from __future__ import annotations
@@ -48,8 +48,9 @@ STATE, PILOT = list(FEATURE_NAMES[:12]), ["h_roll", "h_pitch", "h_yaw_rate", "h_
 FULL = SCORE_THRESHOLDS[-1]  # above it, alpha is 1
 
 
-def share_alone(session) -> float:
-    return 100.0 * float((session["alpha"] == 1.0).mean())
+def share_alone(alpha) -> float:
+    """% of the ticks of an alpha series (a session's column, a run record's array) flown at alpha 1."""
+    return 100.0 * float((np.asarray(alpha) == 1.0).mean())
 
 
 def scores_cell(session) -> str:
@@ -117,7 +118,7 @@ def lockstep(args) -> None:
             run = fly_lockstep(args.profile, args.task, args.seed, pilot_input, mode, bundle)
             session = flown[pilot_input, mode] = run.session
             d = d_by_alpha(session, bundle) if mode != "nsc" else ""
-            print(f"| {name} | {mode} | {share_alone(session):.1f} | {run.report.rmse:.3f} | {scores_cell(session)} | {d} |")
+            print(f"| {name} | {mode} | {share_alone(session['alpha']):.1f} | {run.report.rmse:.3f} | {scores_cell(session)} | {d} |")
     signal_effect(flown["attitude", "nsc"], bundle)
 
 
@@ -147,10 +148,10 @@ def sweep(args) -> None:
     print("|---|---|---|---|" + "---|" * len(extras[1:]))
     online_all, offline_all = [], {e: [] for e in extras}
     for i, (expert, seed) in enumerate((e, s) for e in experts for s in seeds):
-        online = share_alone(fly_lockstep(expert, args.task, seed, "manual", "md-sc", bundle).session)
+        online = share_alone(fly_lockstep(expert, args.task, seed, "manual", "md-sc", bundle).session["alpha"])
         online_all.append(online)
         for extra in extras:
-            offline_all[extra].append(100.0 * float((offline[extra][i].alpha == 1.0).mean()))
+            offline_all[extra].append(share_alone(offline[extra][i].alpha))
         print(f"| {expert} | {seed} | {online:.1f} | " + " | ".join(f"{offline_all[e][-1]:.1f}" for e in extras) + " |",
               flush=True)
     print(f"| mean (min) | | {np.mean(online_all):.1f} ({min(online_all):.1f}) | "
@@ -186,7 +187,7 @@ def real_time(args) -> None:
                     exact = "byte for byte"
                 except AssertionError as error:
                     exact = str(error).splitlines()[0]
-                print(f"| {name} | {speed:g}x | {share_alone(run.session):.1f} | {exact} | {scores_cell(run.session)} "
+                print(f"| {name} | {speed:g}x | {share_alone(run.session['alpha']):.1f} | {exact} | {scores_cell(run.session)} "
                       f"| {time.monotonic() - started:.0f} | {os.getloadavg()[0]:.1f} |", flush=True)
 
 
